@@ -1,0 +1,101 @@
+"""Forward kinematics on the device: genomes of a whole population to posed capsules.
+
+Genome of one individual (G floats): root position [m] (0-2), root quaternion (x, y, z, w)
+(3-6), then link parameters in [0, 1]. The skeleton's static arrays travel in
+:class:`SkeletonModel` (built on the host by ``warpose.state.model_arrays``).
+"""
+
+import warp as wp
+
+
+@wp.struct
+class SkeletonModel:
+    """Static arrays of one skeleton (L links, R rotation entries, C collision pairs)."""
+
+    n_links: int
+    parent: wp.array[wp.int32]  # (L,) parent link, -1 under the root
+    attach: wp.array[float]  # (L,) joint position along the parent [fraction of its length]
+    len_lo: wp.array[float]  # (L,) [m]
+    len_hi: wp.array[float]
+    len_slot: wp.array[wp.int32]  # (L,) genome slot, -1 fixed at len_lo
+    rad_lo: wp.array[float]  # (L,) radius as a fraction of half the length
+    rad_hi: wp.array[float]
+    rad_slot: wp.array[wp.int32]
+    rot_start: wp.array[wp.int32]  # (L + 1,)
+    rot_q_lo: wp.array[wp.quat]  # (R,) SLERP start, parent link frame
+    rot_axis: wp.array[wp.vec3]  # (R,) SLERP arc axis
+    rot_angle: wp.array[float]  # (R,) SLERP arc angle [rad]
+    rot_slot: wp.array[wp.int32]  # (R,) genome slot, -1 fixed
+    node_start: wp.array[wp.int32]  # (L + 2,) genome slots of node n (0 = root, k + 1 = link k)
+    n_pairs: int
+    pair_i: wp.array[wp.int32]  # (C,) links tested for self-collision
+    pair_j: wp.array[wp.int32]
+    epsilon: float  # collision weight of Eq. 1
+
+
+@wp.func
+def genome_param(genome: wp.array3d[float], b: int, i: int, slot: wp.int32) -> float:
+    if slot < 0:
+        return 0.0
+    return genome[b, i, slot]
+
+
+@wp.func
+def pose_individual(
+    model: SkeletonModel,
+    genome: wp.array3d[float],
+    b: int,
+    i: int,
+    # Data out (rows b, i):
+    origin: wp.array3d[wp.vec3],
+    rot: wp.array3d[wp.quat],
+    length: wp.array3d[float],
+    seg_a: wp.array3d[wp.vec3],
+    seg_b: wp.array3d[wp.vec3],
+    radius: wp.array3d[float],
+):
+    """Pose individual (b, i): link origins, orientations, lengths and capsules."""
+    root_p = wp.vec3(genome[b, i, 0], genome[b, i, 1], genome[b, i, 2])
+    root_q = wp.normalize(wp.quat(genome[b, i, 3], genome[b, i, 4], genome[b, i, 5], genome[b, i, 6]))
+    z = wp.vec3(0.0, 0.0, 1.0)
+    for k in range(model.n_links):
+        lk = model.len_lo[k] + (model.len_hi[k] - model.len_lo[k]) * genome_param(genome, b, i, model.len_slot[k])
+        fk = model.rad_lo[k] + (model.rad_hi[k] - model.rad_lo[k]) * genome_param(genome, b, i, model.rad_slot[k])
+        rk = fk * 0.5 * lk
+        local = wp.quat_identity()
+        for e in range(model.rot_start[k], model.rot_start[k + 1]):
+            ang = model.rot_angle[e] * genome_param(genome, b, i, model.rot_slot[e])
+            local = local * (model.rot_q_lo[e] * wp.quat_from_axis_angle(model.rot_axis[e], ang))
+        p = model.parent[k]
+        o = root_p
+        q = root_q * local
+        if p >= 0:
+            qp = rot[b, i, p]
+            o = origin[b, i, p] + wp.quat_rotate(qp, z) * (model.attach[k] * length[b, i, p])
+            q = qp * local
+        q = wp.normalize(q)
+        axis = wp.quat_rotate(q, z)
+        origin[b, i, k] = o
+        rot[b, i, k] = q
+        length[b, i, k] = lk
+        radius[b, i, k] = rk
+        seg_a[b, i, k] = o + axis * rk
+        seg_b[b, i, k] = o + axis * (lk - rk)
+
+
+@wp.kernel
+def forward_kinematics(
+    # Model:
+    model: SkeletonModel,
+    # Data in:
+    genome: wp.array3d[float],  # (B, M, G)
+    # Data out:
+    origin: wp.array3d[wp.vec3],  # (B, M, L) [m]
+    rot: wp.array3d[wp.quat],  # (B, M, L)
+    length: wp.array3d[float],  # (B, M, L) [m]
+    seg_a: wp.array3d[wp.vec3],  # (B, M, L) capsule core start [m]
+    seg_b: wp.array3d[wp.vec3],  # (B, M, L) capsule core end [m]
+    radius: wp.array3d[float],  # (B, M, L) [m]
+):
+    b, i = wp.tid()
+    pose_individual(model, genome, b, i, origin, rot, length, seg_a, seg_b, radius)

@@ -1,0 +1,259 @@
+"""The Python API: :func:`infer` (one cloud) and :func:`infer_batch` (several at once)."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, OptionError
+from .scheduler import VARIANTS, SearchConfig, run_search
+from .skeleton import Skeleton, load_skeleton
+
+__all__ = ["infer", "infer_batch", "InferResult", "SearchConfig", "VARIANTS", "validate_cloud", "write_atomic"]
+
+
+@dataclass
+class InferResult:
+    """The best pose found for one cloud.
+
+    Attributes:
+        skeleton: the skeleton's name; ``skeleton_def`` its full description (file format).
+        variant, seed, device: how it was found.
+        genome: (G,) the best individual: root position [m], quaternion (x, y, z, w), link
+            parameters in [0, 1].
+        params: (G - 7,) the link parameters alone.
+        link_names: (L,) names, depth-first order.
+        link_origin: (L, 3) each link's start (its joint) in the world [m].
+        link_rotation: (L, 4) each link's world orientation (x, y, z, w); its axis is local +Z.
+        link_length, link_radius: (L,) [m].
+        joint_names, joint_positions: (L + 1,) names and (L + 1, 3) positions [m]: the root,
+            then the far end of each link.
+        fitness: Eq. 1 on the full cloud.
+        evals: pose-point fitness evaluations spent.
+        history: [(evals, best full-cloud fitness), ...] checkpoints.
+        generations, seconds: generations run and wall-clock [s] (for a batch: of the batch).
+        n_points, sigma: cloud size and the sigma of Eq. 1 [m].
+    """
+
+    skeleton: str
+    variant: str
+    seed: int
+    device: str
+    genome: np.ndarray
+    link_names: list
+    link_origin: np.ndarray
+    link_rotation: np.ndarray
+    link_length: np.ndarray
+    link_radius: np.ndarray
+    joint_names: list
+    joint_positions: np.ndarray
+    fitness: float
+    evals: int
+    history: list
+    generations: int
+    seconds: float
+    n_points: int
+    sigma: float
+    budget: float = 0.0
+    skeleton_def: dict = field(default_factory=dict, repr=False)
+    source: str | None = None
+
+    @property
+    def params(self) -> np.ndarray:
+        return self.genome[7:]
+
+    @property
+    def root_position(self) -> np.ndarray:
+        return self.genome[0:3]
+
+    @property
+    def root_quaternion(self) -> np.ndarray:
+        return self.genome[3:7]
+
+    def to_dict(self) -> dict:
+        d = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            d[f.name] = v.tolist() if isinstance(v, np.ndarray) else v
+        d["history"] = [[int(e), float(x)] for e, x in self.history]
+        d["format"] = "warpose-result/1"
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict, *, source: str = "result") -> "InferResult":
+        if not isinstance(d, dict) or d.get("format") != "warpose-result/1":
+            raise InputError(f"{source}: not a warpose result (expected \"format\": \"warpose-result/1\")")
+        optional = {"budget", "skeleton_def", "source"}
+        kw = {}
+        try:
+            for f in fields(cls):
+                if f.name not in d:
+                    if f.name in optional:
+                        continue
+                    raise InputError(f"{source}: result is missing {f.name!r}")
+                v = d[f.name]
+                if f.name in ("genome", "link_origin", "link_rotation", "link_length", "link_radius", "joint_positions"):
+                    v = np.asarray(v, dtype=np.float64)
+                kw[f.name] = v
+            kw["history"] = [(int(e), float(x)) for e, x in kw["history"]]
+        except (TypeError, ValueError) as e:
+            raise InputError(f"{source}: malformed result ({e})") from None
+        return cls(**kw)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the result as JSON (atomically: a temporary name, then renamed)."""
+        return write_atomic(path, json.dumps(self.to_dict(), indent=1))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "InferResult":
+        p = Path(path)
+        try:
+            d = json.loads(p.read_text())
+        except FileNotFoundError:
+            raise InputError(f"{p}: result file not found") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise InputError(f"{p}: cannot read result JSON ({e})") from None
+        return cls.from_dict(d, source=str(p))
+
+    def skeleton_object(self) -> Skeleton:
+        from .skeleton import skeleton_from_dict
+
+        return skeleton_from_dict(self.skeleton_def, source=self.skeleton)
+
+
+def write_atomic(path: str | Path, data: str | bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename,
+    so a reader never sees a half-written file."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return p
+
+
+def validate_cloud(points, *, min_points: int = 1, source: str = "points") -> np.ndarray:
+    """Check a cloud: an (N, 3) array of finite numbers with at least ``min_points`` points."""
+    try:
+        p = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{source}: not an array of numbers") from None
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InputError(f"{source}: points must have shape (N, 3), got {p.shape}")
+    bad = ~np.isfinite(p).all(axis=1)
+    if bad.any():
+        raise InputError(f"{source}: {int(bad.sum())} of {len(p)} points are NaN or infinite")
+    if len(p) < min_points:
+        raise InputError(f"{source}: {len(p)} points, fewer than the {min_points} a predictor needs")
+    return p
+
+
+def _config(config: SearchConfig | None, **overrides) -> SearchConfig:
+    cfg = config or SearchConfig()
+    kw = {k: v for k, v in overrides.items() if v is not None}
+    return replace(cfg, **kw).validate()
+
+
+def infer_batch(clouds, skeleton="humanoid", *, variant: str | None = None, budget: float | None = None,
+                time_limit: float | None = None, population: int | None = None, seed: int | None = None,
+                device: str | None = None, config: SearchConfig | None = None, initial=None,
+                progress=None, sources: list | None = None) -> list[InferResult]:
+    """Infer one pose per cloud, all clouds searched together along the kernels' batch axis.
+
+    Args:
+        clouds: a list of (N_b, 3) world point arrays [m] (Z up).
+        skeleton: a :class:`Skeleton`, a preset name or a skeleton file.
+        variant, budget, time_limit, population, seed: override fields of ``config``
+            (see :class:`SearchConfig`); budget is in pose-point evaluations per image.
+        device: ``cpu``, ``cuda`` or ``cuda:N``; default Warp's preferred device.
+        initial: optional (B, P, G) initial populations.
+        progress: optional callable(evals (B,), budget).
+
+    Returns:
+        One :class:`InferResult` per cloud, in order.
+
+    Raises:
+        WarposeError: bad points, skeleton, option or device.
+    """
+    from .state import resolve_device
+
+    cfg = _config(config, variant=variant, budget=budget, time_limit=time_limit, population=population, seed=seed)
+    skel = load_skeleton(skeleton)
+    if not isinstance(clouds, (list, tuple)) or len(clouds) == 0:
+        raise InputError("clouds: give a non-empty list of (N, 3) point arrays")
+    names = sources or [f"cloud {i}" for i in range(len(clouds))]
+    pts = [validate_cloud(c, min_points=cfg.predictor_size, source=names[i]) for i, c in enumerate(clouds)]
+    dev = resolve_device(device)
+    _check_budget(cfg, skel, pts)
+    out = run_search(skel, pts, cfg, dev, initial=initial, progress=progress)
+    results = []
+    used = out.skeleton or skel
+    for b, p in enumerate(pts):
+        pose = used.pose(out.genome[b])
+        results.append(
+            InferResult(
+                skeleton=skel.name,
+                variant=cfg.variant,
+                seed=int(cfg.seed),
+                device=str(dev),
+                genome=out.genome[b],
+                link_names=used.link_names,
+                link_origin=pose.origin,
+                link_rotation=pose.rotation,
+                link_length=pose.length,
+                link_radius=pose.radius,
+                joint_names=used.joint_names,
+                joint_positions=pose.joints(),
+                fitness=float(out.fitness[b]),
+                evals=int(out.evals[b]),
+                history=out.history[b],
+                generations=int(out.generations),
+                seconds=float(out.seconds),
+                n_points=int(len(p)),
+                sigma=float(np.sqrt(np.mean(np.sum((p - p.mean(0)) ** 2, axis=1)))),
+                budget=float(cfg.budget),
+                skeleton_def=used.to_dict(),
+                source=names[b] if sources else None,
+            )
+        )
+        results[-1]._predictor_usage = out.predictor_usage[b] if out.predictor_usage else None
+    return results
+
+
+def _check_budget(cfg: SearchConfig, skel: Skeleton, clouds: list) -> None:
+    """Refuse a budget below what the first generation and the final scoring need."""
+    if cfg.variant == "Static":
+        return
+    P, K, Q, T = cfg.population, cfg.predictor_size, cfg.n_predictors, cfg.n_trainers
+    N = max(len(c) for c in clouds)
+    m = 2 * P + 1 if cfg.variant in ("CEV", "REV", "CEL") else P
+    need = m * (cfg.hill_climb_steps + 1) * K + (cfg.final_candidates + 1) * N
+    if cfg.variant != "REV":
+        need += P * Q * K + T * N + cfg.predictor_rounds * T * Q * K
+    if cfg.budget < need:
+        raise OptionError(
+            f"budget {cfg.budget:.3g} evaluations is below the {need:.3g} that one generation and the final "
+            f"scoring need for {N} points and a population of {P}; raise the budget or down-sample the cloud"
+        )
+
+
+def infer(points, skeleton="humanoid", **kwargs) -> InferResult:
+    """Infer the pose of ``skeleton`` that best explains ``points`` (N, 3) [m, Z up].
+
+    Keyword arguments are those of :func:`infer_batch`. Same seed, inputs and device give
+    the same result.
+    """
+    return infer_batch([points], skeleton, **kwargs)[0]

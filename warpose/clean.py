@@ -1,0 +1,348 @@
+"""Background removal and clean-up of a world-frame point cloud of one person in a room.
+
+The cloud is in warpose's world frame (Z up, meters, camera at the origin looking along +Y).
+:func:`clean_cloud` runs these steps in order, each one optional (see :class:`CleanConfig`):
+
+1. ``range``: keep points whose distance from the camera is within ``[min_range, max_range]``.
+2. ``voxel``: average the points in each cube of side ``voxel_size`` (a grid aligned with the
+   world origin) into one point, so later steps see an even density.
+3. ``floor`` / ``walls``: up to ``max_planes`` dominant planes are found one after the other by
+   RANSAC (open3d ``segment_plane``, seeded so results repeat) among the points not yet
+   removed. A plane whose normal is within ``floor_max_tilt_deg`` of world Z, that holds at
+   least ``min_floor_fraction`` of the step's input points, spreads at least
+   ``min_plane_extent`` and has almost nothing below it is the floor: its inliers and every
+   point below it are removed. A plane whose normal is within ``wall_max_tilt_deg`` of
+   horizontal, holds at least ``min_plane_fraction`` of the step's input and spreads at least
+   ``min_plane_extent`` along the wall is a wall: its inliers (and, with
+   ``remove_behind_walls``, the points on its far side from the camera) are removed. Any other
+   plane is kept and left out of later searches. The search stops at the first plane holding
+   less than the smaller of the two fractions.
+4. ``outliers``: statistical outlier removal (open3d ``remove_statistical_outlier``).
+5. ``cluster``: DBSCAN (open3d ``cluster_dbscan``); only the largest cluster is kept.
+
+open3d is imported lazily inside :func:`clean_cloud`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .errors import InputError, OptionError
+from .io import validate_points
+
+__all__ = ["CleanConfig", "clean_cloud", "voxel_downsample"]
+
+
+@dataclass(frozen=True)
+class CleanConfig:
+    """Settings of :func:`clean_cloud`; the defaults suit one person standing 1.5-4 m from the camera.
+
+    Attributes:
+        min_range: nearest distance from the camera kept [m]; ``None`` disables.
+        max_range: farthest distance from the camera kept [m]; ``None`` disables.
+        voxel_size: voxel edge for down-sampling [m]; 0 disables.
+        remove_floor: remove the floor plane (normal near world Z) and all points below it.
+        remove_walls: remove large planes with a near-horizontal normal (walls).
+        remove_behind_walls: also remove the points on a wall's far side from the camera (off by
+            default: a camera cannot see through a wall, so these are few and the outlier and
+            cluster steps drop them anyway).
+        max_planes: most RANSAC plane searches (floor, walls and planes found but kept).
+        plane_threshold: RANSAC inlier distance to a plane [m].
+        plane_iterations: RANSAC iterations per plane.
+        min_floor_fraction: smallest share of the points entering the plane step (after range
+            clip and voxel down-sampling) a floor plane must hold.
+        min_plane_fraction: smallest share of the points entering the plane step a wall must hold.
+            Shares are of the step's input, not of what earlier planes left: once floor and walls
+            are gone the person is most of what remains and the front of the body would pass.
+        floor_max_tilt_deg: largest angle between a floor's normal and world Z [degrees].
+        wall_max_tilt_deg: largest angle between a wall's normal and the horizontal plane [degrees].
+        min_plane_extent: smallest spread of a floor's or wall's inliers [m] (floor: along x or
+            y; wall: horizontally along the wall; 2nd-98th percentile), so a flat patch of the
+            body (about 0.5 m wide) is never taken for floor or wall.
+        floor_max_below_fraction: a floor candidate with more than this share of the points
+            more than ``plane_threshold`` below it is no floor (e.g. a table top) and is kept.
+        outlier_neighbors: neighbours used by statistical outlier removal; 0 disables (the step
+            is also skipped for a cloud of no more points than this).
+        outlier_std: points farther than mean + ``outlier_std`` standard deviations of the
+            mean neighbour distance are removed.
+        keep_largest_cluster: keep only the largest DBSCAN cluster.
+        cluster_eps: DBSCAN neighbourhood radius [m].
+        cluster_min_points: DBSCAN core-point neighbour count.
+        seed: seed of open3d's random generator (RANSAC), so results repeat.
+    """
+
+    min_range: float | None = 0.3
+    max_range: float | None = 5.0
+    voxel_size: float = 0.01
+    remove_floor: bool = True
+    remove_walls: bool = True
+    remove_behind_walls: bool = False
+    max_planes: int = 3
+    plane_threshold: float = 0.02
+    plane_iterations: int = 1000
+    min_floor_fraction: float = 0.05
+    min_plane_fraction: float = 0.15
+    floor_max_tilt_deg: float = 30.0
+    wall_max_tilt_deg: float = 30.0
+    min_plane_extent: float = 1.0
+    floor_max_below_fraction: float = 0.02
+    outlier_neighbors: int = 20
+    outlier_std: float = 2.0
+    keep_largest_cluster: bool = True
+    cluster_eps: float = 0.05
+    cluster_min_points: int = 10
+    seed: int = 0
+
+    def __post_init__(self):
+        def num(name, *, allow_none=False, positive=False, nonneg=False, upper=None):
+            v = getattr(self, name)
+            if v is None and allow_none:
+                return
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+                raise OptionError(f"CleanConfig.{name} must be a finite number, got {v!r}")
+            if positive and not v > 0:
+                raise OptionError(f"CleanConfig.{name} must be > 0, got {v!r}")
+            if nonneg and not v >= 0:
+                raise OptionError(f"CleanConfig.{name} must be >= 0, got {v!r}")
+            if upper is not None and v > upper:
+                raise OptionError(f"CleanConfig.{name} must be <= {upper}, got {v!r}")
+
+        def integer(name, lo):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise OptionError(f"CleanConfig.{name} must be an integer >= {lo}, got {v!r}")
+
+        num("min_range", allow_none=True, nonneg=True)
+        num("max_range", allow_none=True, positive=True)
+        if self.min_range is not None and self.max_range is not None and self.max_range <= self.min_range:
+            raise OptionError(
+                f"CleanConfig: max_range ({self.max_range}) must be greater than min_range ({self.min_range})"
+            )
+        num("voxel_size", nonneg=True)
+        num("plane_threshold", positive=True)
+        num("min_floor_fraction", nonneg=True, upper=1.0)
+        num("min_plane_fraction", nonneg=True, upper=1.0)
+        num("floor_max_tilt_deg", nonneg=True, upper=90.0)
+        num("wall_max_tilt_deg", nonneg=True, upper=90.0)
+        num("min_plane_extent", nonneg=True)
+        num("floor_max_below_fraction", nonneg=True, upper=1.0)
+        num("outlier_std", positive=True)
+        num("cluster_eps", positive=True)
+        integer("max_planes", 0)
+        integer("plane_iterations", 1)
+        integer("outlier_neighbors", 0)
+        integer("cluster_min_points", 1)
+        integer("seed", 0)
+        for f in fields(self):
+            if f.name.startswith(("remove_", "keep_")) and not isinstance(getattr(self, f.name), (bool, np.bool_)):
+                raise OptionError(f"CleanConfig.{f.name} must be True or False, got {getattr(self, f.name)!r}")
+
+
+def voxel_downsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
+    """Average the points in each occupied voxel into one point.
+
+    The grid is aligned with the world origin: a point ``p`` lies in voxel ``floor(p / voxel_size)``.
+
+    Args:
+        points: (N, 3) points [m].
+        voxel_size: voxel edge [m], > 0.
+
+    Returns:
+        (M, 3) float64 centroids, one per occupied voxel, sorted by voxel index.
+    """
+    if not (math.isfinite(voxel_size) and voxel_size > 0):
+        raise OptionError(f"voxel_size must be > 0 [m], got {voxel_size!r}")
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.shape[0] == 0:
+        return pts.reshape(0, 3)
+    keys = np.floor(pts / voxel_size).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    out = np.empty((counts.shape[0], 3), dtype=np.float64)
+    for k in range(3):
+        out[:, k] = np.bincount(inverse, weights=pts[:, k], minlength=counts.shape[0]) / counts
+    return out
+
+
+def _tilt_from_z_deg(normal: np.ndarray) -> float:
+    """Angle between a plane normal (either sign) and world Z [degrees]."""
+    n = normal / np.linalg.norm(normal)
+    return math.degrees(math.acos(min(1.0, abs(float(n[2])))))
+
+
+def _extent(values: np.ndarray) -> float:
+    """Robust spread of 1-D values: 2nd to 98th percentile [m]."""
+    if values.size < 2:
+        return 0.0
+    lo, hi = np.percentile(values, [2.0, 98.0])
+    return float(hi - lo)
+
+
+def _remove_planes(pts: np.ndarray, cfg: CleanConfig, o3d, planes_log: list) -> tuple[np.ndarray, np.ndarray]:
+    """Boolean masks (floor, wall) of the points removed as floor and as walls."""
+    n = pts.shape[0]
+    floor_mask = np.zeros(n, dtype=bool)
+    wall_mask = np.zeros(n, dtype=bool)
+    excluded = np.zeros(n, dtype=bool)  # inliers of planes found but kept: not searched again
+    smallest = min(cfg.min_floor_fraction if cfg.remove_floor else 1.0,
+                   cfg.min_plane_fraction if cfg.remove_walls else 1.0)
+    for _ in range(cfg.max_planes):
+        search = np.nonzero(~(floor_mask | wall_mask | excluded))[0]
+        if search.size < max(3, int(math.ceil(smallest * n))):
+            break
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts[search]))
+        if hasattr(o3d.utility, "random"):  # open3d >= 0.16: seeded RANSAC repeats exactly
+            o3d.utility.random.seed(cfg.seed)
+        model, inliers = pc.segment_plane(
+            distance_threshold=cfg.plane_threshold, ransac_n=3, num_iterations=cfg.plane_iterations
+        )
+        model = np.asarray(model, dtype=np.float64)
+        inliers = np.asarray(inliers, dtype=np.int64)
+        norm = float(np.linalg.norm(model[:3]))
+        if norm == 0.0 or inliers.size == 0:
+            break
+        normal, d = model[:3] / norm, float(model[3]) / norm
+        if normal[2] < 0:  # orient the normal up: for a floor, signed distance < 0 is below it
+            normal, d = -normal, -d
+        frac = inliers.size / n
+        if frac < smallest:
+            break  # the largest plane left is too small to be a floor or a wall: stop searching
+        idx = search[inliers]
+        tilt = _tilt_from_z_deg(normal)
+        entry = {"normal": normal.tolist(), "offset": d, "inliers": int(inliers.size), "fraction": frac,
+                 "tilt_deg": tilt, "kind": "kept"}
+        signed = pts @ normal + d
+        if cfg.remove_floor and tilt <= cfg.floor_max_tilt_deg and frac >= cfg.min_floor_fraction:
+            q = pts[idx]
+            extent = max(_extent(q[:, 0]), _extent(q[:, 1]))
+            below = signed < -cfg.plane_threshold
+            below_frac = float(np.count_nonzero(below & ~(floor_mask | wall_mask))) / n
+            entry.update(extent=extent, below_fraction=below_frac)
+            if extent >= cfg.min_plane_extent and below_frac <= cfg.floor_max_below_fraction:
+                floor_mask[idx] = True
+                floor_mask |= below & ~wall_mask
+                entry.update(kind="floor", removed_below=int(np.count_nonzero(below)))
+        elif cfg.remove_walls and (90.0 - tilt) <= cfg.wall_max_tilt_deg and frac >= cfg.min_plane_fraction:
+            # horizontal direction within the wall: perpendicular to its normal and to Z
+            along = np.cross(normal, [0.0, 0.0, 1.0])
+            along /= max(np.linalg.norm(along), 1e-12)
+            extent = _extent(pts[idx] @ along)
+            entry["extent"] = extent
+            if extent >= cfg.min_plane_extent:
+                wall_mask[idx] = True
+                entry["kind"] = "wall"
+                if cfg.remove_behind_walls:
+                    # the camera (origin) has signed distance d: the far side has the other sign
+                    behind = (signed * math.copysign(1.0, d) < -cfg.plane_threshold) if d != 0.0 \
+                        else np.zeros(n, dtype=bool)
+                    wall_mask |= behind & ~floor_mask
+                    entry["removed_behind"] = int(np.count_nonzero(behind))
+        if entry["kind"] == "kept":
+            excluded[idx] = True
+        planes_log.append(entry)
+    return floor_mask, wall_mask
+
+
+def clean_cloud(points, config: CleanConfig | None = None, *, report: dict | None = None) -> np.ndarray:
+    """Remove the background (floor, walls, clutter, outliers) around one person.
+
+    Args:
+        points: (N, 3) world-frame points [m] (Z up, camera at the origin looking along +Y).
+        config: the steps to run and their settings; ``CleanConfig()`` when None.
+        report: if a dict, it is filled with ``input`` (points in), ``range``, ``voxel``,
+            ``floor``, ``walls``, ``outliers``, ``cluster`` (points each step removed; 0 for a
+            step that did not run), ``kept`` (points out) and ``planes`` (one dict per plane
+            RANSAC found: unit ``normal`` (z >= 0) and ``offset`` d of the plane
+            ``normal . p + d = 0``, ``inliers``, ``fraction`` of the step's input, ``tilt_deg``
+            from world Z, ``extent`` [m], and ``kind``: "floor", "wall" or "kept").
+
+    Returns:
+        (M, 3) float64 kept points [m]; voxel centroids when ``voxel_size`` > 0.
+
+    Raises:
+        InputError: bad points, or a step left no point (the message names the step).
+        OptionError: ``config`` is not a :class:`CleanConfig`.
+    """
+    cfg = CleanConfig() if config is None else config
+    if not isinstance(cfg, CleanConfig):
+        raise OptionError(f"config must be a CleanConfig, got {type(cfg).__name__}")
+    pts = validate_points(points, source="points to clean")
+    rep: dict = {"input": int(pts.shape[0])}
+    for step in ("range", "voxel", "floor", "walls", "outliers", "cluster"):
+        rep[step] = 0
+    rep["planes"] = []
+
+    def done(step: str, new: np.ndarray, removed: int) -> np.ndarray:
+        rep[step] = int(removed)
+        if new.shape[0] == 0:
+            if isinstance(report, dict):
+                report.update(rep, kept=0)
+            raise InputError(
+                f"points to clean: background removal left no points after step '{step}' "
+                f"({removed} removed); check the input or relax CleanConfig"
+            )
+        return new
+
+    # 1. range clip
+    if cfg.min_range is not None or cfg.max_range is not None:
+        r = np.linalg.norm(pts, axis=1)
+        keep = np.ones(pts.shape[0], dtype=bool)
+        if cfg.min_range is not None:
+            keep &= r >= cfg.min_range
+        if cfg.max_range is not None:
+            keep &= r <= cfg.max_range
+        pts = done("range", pts[keep], int(np.count_nonzero(~keep)))
+
+    # 2. voxel down-sampling
+    if cfg.voxel_size > 0:
+        new = voxel_downsample(pts, cfg.voxel_size)
+        pts = done("voxel", new, pts.shape[0] - new.shape[0])
+
+    need_o3d = (cfg.max_planes > 0 and (cfg.remove_floor or cfg.remove_walls)) or cfg.outlier_neighbors > 0 \
+        or cfg.keep_largest_cluster
+    o3d = None
+    if need_o3d:
+        import open3d as o3d  # lazy: optional dependency
+
+    # 3. floor and walls
+    if o3d is not None and cfg.max_planes > 0 and (cfg.remove_floor or cfg.remove_walls):
+        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+            floor_mask, wall_mask = _remove_planes(pts, cfg, o3d, rep["planes"])
+        n_floor = int(np.count_nonzero(floor_mask))
+        n_wall = int(np.count_nonzero(wall_mask & ~floor_mask))
+        rep["floor"] = n_floor
+        if n_floor == pts.shape[0]:
+            pts = done("floor", pts[:0], n_floor)
+        pts = done("walls", pts[~(floor_mask | wall_mask)], n_wall)
+
+    # 4. statistical outliers
+    if o3d is not None and cfg.outlier_neighbors > 0 and pts.shape[0] > cfg.outlier_neighbors:
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+            _, ind = pc.remove_statistical_outlier(
+                nb_neighbors=int(cfg.outlier_neighbors), std_ratio=float(cfg.outlier_std)
+            )
+        ind = np.asarray(ind, dtype=np.int64)
+        pts = done("outliers", pts[ind], pts.shape[0] - ind.size)
+
+    # 5. largest cluster
+    if o3d is not None and cfg.keep_largest_cluster:
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+            labels = np.asarray(
+                pc.cluster_dbscan(eps=float(cfg.cluster_eps), min_points=int(cfg.cluster_min_points)), dtype=np.int64
+            )
+        if labels.size and labels.max() >= 0:
+            biggest = int(np.argmax(np.bincount(labels[labels >= 0])))
+            keep = labels == biggest
+        else:
+            keep = np.zeros(pts.shape[0], dtype=bool)
+        pts = done("cluster", pts[keep], int(np.count_nonzero(~keep)))
+
+    rep["kept"] = int(pts.shape[0])
+    if isinstance(report, dict):
+        report.update(rep)
+    return pts

@@ -1,0 +1,387 @@
+"""The host-side scheduler of Algorithm 1 and its variants (Table 1).
+
+Every generation (one "iteration"): random pairs recombine (subgraph swap, Fig. 4b) and
+mutate (node-local, Fig. 4a) into offspring; one random immigrant joins; the device
+hill-climbs every individual on the current predictor; age-fitness Pareto selection cuts
+the population back. Every ``predictor_interval`` generations the predictors co-evolve
+against trainers whose exact fitness is computed on the full cloud.
+
+Variants: ``CEV`` (the method), ``REV`` (one predictor, a fresh uniform sample each
+generation), ``CHV`` (parallel hill-climbing of random models, co-evolved predictors, no
+genetic operators), ``CEL`` (CEV with every radius held at zero), ``Static`` (the best of
+the initial population on the full cloud).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from .errors import OptionError
+from .predictors import PredictorPool
+from .skeleton import ROOT_SLOTS, Skeleton, quat_normalize
+from .state import CloudBatch, Population, model_arrays
+
+__all__ = ["SearchConfig", "SearchOutcome", "VARIANTS", "run_search", "afp_select", "recombine", "mutate"]
+
+VARIANTS = ("CEV", "REV", "CHV", "CEL", "Static")
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Settings of one search (defaults from Section 4.2).
+
+    Attributes:
+        variant: one of CEV, REV, CHV, CEL, Static.
+        budget: pose-point fitness evaluations per image (the paper: 1e9).
+        time_limit: optional wall-clock limit [s].
+        population: individuals kept after selection (256).
+        mutation: probability that a node of an offspring is redrawn (0.01).
+        recombination: probability that a pair swaps a subgraph (0.5).
+        hill_climb_steps: random steps per individual and generation, in one launch.
+        n_predictors, predictor_size, n_trainers: 8, 64, 8.
+        predictor_interval: generations between predictor updates (100).
+        predictor_rounds: generations of predictor evolution per update.
+        final_candidates: best individuals (by predictor) re-scored on the full cloud at the end.
+        history_per_decade: checkpoints of the best exact fitness per decade of evaluations.
+        seed: the seed of everything random.
+    """
+
+    variant: str = "CEV"
+    budget: float = 1e8
+    time_limit: float | None = None
+    population: int = 256
+    mutation: float = 0.01
+    recombination: float = 0.5
+    hill_climb_steps: int = 4
+    n_predictors: int = 8
+    predictor_size: int = 64
+    n_trainers: int = 8
+    predictor_interval: int = 100
+    predictor_rounds: int = 4
+    final_candidates: int = 8
+    history_per_decade: int = 10
+    seed: int = 0
+
+    def validate(self) -> "SearchConfig":
+        v = _canonical_variant(self.variant)
+        checks = [
+            (math.isfinite(float(self.budget)) and self.budget > 0, f"budget must be a positive number of evaluations, got {self.budget!r}"),
+            (self.time_limit is None or (math.isfinite(float(self.time_limit)) and self.time_limit > 0), f"time limit must be positive seconds, got {self.time_limit!r}"),
+            (isinstance(self.population, (int, np.integer)) and self.population >= 2, f"population must be an integer of at least 2, got {self.population!r}"),
+            (0.0 <= self.mutation <= 1.0, f"mutation probability must be in [0, 1], got {self.mutation!r}"),
+            (0.0 <= self.recombination <= 1.0, f"recombination probability must be in [0, 1], got {self.recombination!r}"),
+            (isinstance(self.hill_climb_steps, (int, np.integer)) and self.hill_climb_steps >= 0, f"hill-climb steps must be an integer >= 0, got {self.hill_climb_steps!r}"),
+            (isinstance(self.n_predictors, (int, np.integer)) and self.n_predictors >= 2, f"predictors must be an integer of at least 2, got {self.n_predictors!r}"),
+            (isinstance(self.predictor_size, (int, np.integer)) and self.predictor_size >= 1, f"predictor size must be an integer of at least 1, got {self.predictor_size!r}"),
+            (isinstance(self.n_trainers, (int, np.integer)) and self.n_trainers >= 2, f"trainers must be an integer of at least 2, got {self.n_trainers!r}"),
+            (isinstance(self.predictor_interval, (int, np.integer)) and self.predictor_interval >= 1, f"predictor interval must be an integer >= 1, got {self.predictor_interval!r}"),
+            (isinstance(self.predictor_rounds, (int, np.integer)) and self.predictor_rounds >= 1, f"predictor rounds must be an integer >= 1, got {self.predictor_rounds!r}"),
+            (isinstance(self.final_candidates, (int, np.integer)) and self.final_candidates >= 1, f"final candidates must be an integer >= 1, got {self.final_candidates!r}"),
+            (isinstance(self.seed, (int, np.integer)) and self.seed >= 0, f"seed must be a non-negative integer, got {self.seed!r}"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise OptionError(msg)
+        return self if v == self.variant else _replace(self, variant=v)
+
+
+def _replace(cfg, **kw):
+    from dataclasses import replace
+
+    return replace(cfg, **kw)
+
+
+def _canonical_variant(v: str) -> str:
+    for name in VARIANTS:
+        if str(v).lower() == name.lower():
+            return name
+    raise OptionError(f"unknown variant {v!r}: choose one of {', '.join(VARIANTS)}")
+
+
+@dataclass
+class SearchOutcome:
+    """What a search returns per image (B images).
+
+    Attributes:
+        genome: (B, G) float64 best genome per image.
+        fitness: (B,) exact full-cloud fitness of the best (Eq. 1).
+        evals: (B,) int64 pose-point evaluations spent.
+        history: list of B lists of (evals, best exact fitness) checkpoints.
+        generations: generations run.
+        seconds: wall-clock of the search [s].
+        predictor_usage: list of B (N_b,) counts of each point's use in the scoring predictor.
+    """
+
+    genome: np.ndarray
+    fitness: np.ndarray
+    evals: np.ndarray
+    history: list
+    generations: int
+    seconds: float
+    predictor_usage: list = field(default_factory=list)
+    skeleton: Skeleton | None = None
+
+
+# ----------------------------------------------------------------------- genetic operators
+
+
+def node_masks(skel: Skeleton) -> tuple[np.ndarray, np.ndarray]:
+    """(node_mask (L + 1, G), subtree_mask (L, G)) boolean slot masks of each node and each
+    link's subtree (links are stored depth first, so a subtree is a contiguous slot range)."""
+    t = skel.table
+    G, L = skel.n_genome, skel.n_links
+    node = np.zeros((L + 1, G), dtype=bool)
+    for n in range(L + 1):
+        node[n, t.node_start[n]: t.node_start[n + 1]] = True
+    sub = np.zeros((L, G), dtype=bool)
+    for k in range(L):
+        sub[k, t.node_start[k + 1]: t.node_start[t.subtree_end[k] + 1]] = True
+    return node, sub
+
+
+def recombine(parents_a: np.ndarray, parents_b: np.ndarray, subtree_mask: np.ndarray, p: float, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Fig. 4b: with probability p a pair swaps the subgraph under a random crossover link.
+    Shapes (n, G) -> two (n, G) offspring arrays."""
+    n = parents_a.shape[0]
+    L = subtree_mask.shape[0]
+    node = rng.integers(0, L, size=n)
+    do = rng.random(n) < p
+    mask = subtree_mask[node] & do[:, None]
+    return np.where(mask, parents_b, parents_a), np.where(mask, parents_a, parents_b)
+
+
+def mutate(genome: np.ndarray, node_mask: np.ndarray, p: float, rng, points: np.ndarray) -> np.ndarray:
+    """Fig. 4a: every node of every genome is redrawn with probability p, as at initialisation
+    (links: uniform parameters; root: a random cloud point and a normalised Gaussian quaternion)."""
+    g = genome.copy()
+    n, G = g.shape
+    hit = rng.random((n, node_mask.shape[0])) < p
+    if not hit.any():
+        return g
+    slots = (hit[:, :, None] & node_mask[None]).any(axis=1)  # (n, G)
+    slots[:, :ROOT_SLOTS] = False
+    g[slots] = rng.random(int(slots.sum()))
+    root = np.nonzero(hit[:, 0])[0]
+    if len(root):
+        g[root, 0:3] = points[rng.integers(0, len(points), size=len(root))]
+        g[root, 3:7] = quat_normalize(rng.normal(size=(len(root), 4)))
+    return g
+
+
+def dominated(age: np.ndarray, fit: np.ndarray) -> np.ndarray:
+    """Boolean (n,): individuals some other one dominates (no older and no less fit, better in one)."""
+    a_le = age[:, None] <= age[None, :]
+    f_ge = fit[:, None] >= fit[None, :]
+    strict = (age[:, None] < age[None, :]) | (fit[:, None] > fit[None, :])
+    dom = a_le & f_ge & strict  # dom[i, j]: i dominates j
+    return dom.any(axis=0)
+
+
+def afp_select(age: np.ndarray, fit: np.ndarray, target: int, rng) -> np.ndarray:
+    """Age-fitness Pareto selection (Alg. 1 lines 16-19): random pairs meet and a dominated
+    member leaves (of two identical ones, one leaves) until ``target`` remain. A dominated
+    individual is never kept over the non-dominated set; where the non-dominated set alone
+    is larger than ``target``, its fittest are kept. Returns the sorted indices kept."""
+    n = len(fit)
+    alive = np.arange(n)
+    stalls = 0
+    while len(alive) > target and stalls < 8:
+        perm = rng.permutation(len(alive))
+        m = (len(perm) // 2) * 2
+        i, j = alive[perm[0:m:2]], alive[perm[1:m:2]]
+        i_dom = (age[i] <= age[j]) & (fit[i] >= fit[j]) & ((age[i] < age[j]) | (fit[i] > fit[j]))
+        j_dom = (age[j] <= age[i]) & (fit[j] >= fit[i]) & ((age[j] < age[i]) | (fit[j] > fit[i]))
+        same = (age[i] == age[j]) & (fit[i] == fit[j])
+        losers = np.concatenate([j[i_dom | same], i[j_dom]])
+        if len(losers) == 0:
+            stalls += 1
+            continue
+        stalls = 0
+        losers = losers[: len(alive) - target]
+        alive = np.setdiff1d(alive, losers, assume_unique=True)
+    if len(alive) > target:
+        # fall back: fronts in order, the last one cut by fitness
+        keep = []
+        rest = alive
+        while len(keep) < target:
+            d = dominated(age[rest], fit[rest])
+            front = rest[~d]
+            room = target - len(keep)
+            if len(front) > room:
+                front = front[np.argsort(-fit[front], kind="stable")[:room]]
+            keep.extend(front.tolist())
+            rest = rest[d]
+        alive = np.array(sorted(keep))
+    return alive
+
+
+# ----------------------------------------------------------------------- the search
+
+
+def _checkpoints(budget: float, per_decade: int) -> list[float]:
+    out, e = [], 1e3
+    while e < budget:
+        out.append(e)
+        e *= 10 ** (1.0 / per_decade)
+    return out
+
+
+def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initial: np.ndarray | None = None,
+               progress=None) -> SearchOutcome:
+    """Run one search per cloud, all images at once along the batch axis.
+
+    Args:
+        skel: the skeleton (CEL uses its linear version).
+        clouds: B arrays (N_b, 3) of world points [m].
+        cfg: the settings.
+        device: a Warp device.
+        initial: optional (B, P, G) initial populations (defaults: drawn from the seed, the
+            same for every variant).
+        progress: optional callable(evals_done (B,), budget) called every generation.
+    """
+    cfg = cfg.validate()
+    t0 = time.perf_counter()
+    if cfg.variant == "CEL":
+        skel = skel.linear()
+    B = len(clouds)
+    P = cfg.population
+    rng_init = np.random.default_rng([cfg.seed, 0])
+    rng = np.random.default_rng([cfg.seed, 1])
+    if initial is None:
+        initial = np.stack([skel.random_genomes(rng_init, P, c) for c in clouds])
+    initial = np.asarray(initial, dtype=np.float64)
+    genetic = cfg.variant in ("CEV", "REV", "CEL")
+    capacity = 2 * P + 1 if genetic else P
+    cloud = CloudBatch.from_numpy(clouds, device)
+    pop = Population(skel, model_arrays(skel, device), cloud, capacity, device)
+    history = [[] for _ in range(B)]
+
+    if cfg.variant == "Static":
+        pop.upload(initial)
+        f = pop.score_full(np.tile(np.arange(P, dtype=np.int32), (B, 1)))
+        best = np.argmax(f, axis=1)
+        for b in range(B):
+            history[b].append((int(pop.evals[b]), float(f[b, best[b]])))
+        return SearchOutcome(initial[np.arange(B), best], f[np.arange(B), best], pop.evals.copy(), history, 0,
+                             time.perf_counter() - t0, [], skel)
+
+    node_mask, subtree_mask = node_masks(skel)
+    root_step = wp.array(cloud.sigma.astype(np.float32), dtype=float, device=device)
+    preds = PredictorPool(pop, rng, n_predictors=1 if cfg.variant == "REV" else cfg.n_predictors,
+                          size=cfg.predictor_size, n_trainers=cfg.n_trainers)
+    coevolve = cfg.variant != "REV"
+    genome = initial.copy()  # (B, n, G) host mirror of the live rows
+    age = np.zeros((B, P))
+    fitness = np.zeros((B, P))
+    valid = np.zeros((B, P), dtype=np.int32)
+    n = P
+    pop.upload(genome)
+    if coevolve:
+        preds.set_trainers(genome, np.zeros((B, P)), P)  # exact fitness of 8 random trainers
+        preds.evolve(cfg.predictor_rounds)
+    else:
+        preds.use_random()
+    checkpoints = _checkpoints(cfg.budget, cfg.history_per_decade)
+    K = cfg.predictor_size
+    N = cloud.counts
+    final_cost = int(np.max((cfg.final_candidates + 1) * N))
+    gen = 0
+
+    def record(gen_fitness, gen_genome):
+        """Exact fitness of each image's current best, appended to the history."""
+        best = np.argmax(gen_fitness, axis=1)
+        tmp = wp.array(gen_genome[np.arange(B), best][:, None, :].astype(np.float32), dtype=float, device=device)
+        f = pop.score_full(np.zeros((B, 1), dtype=np.int32), genome=tmp, scratch=_small_scratch())
+        for b in range(B):
+            history[b].append((int(pop.evals[b]), float(f[b, 0])))
+
+    small = {}
+
+    def _small_scratch():
+        if not small:
+            from .state import new_scratch
+
+            small.update(new_scratch(B, 1, skel.n_genome, skel.n_links, device))
+        return small
+
+    while True:
+        # cost of the next generation, to stay within the budget
+        m = 2 * P + 1 if genetic else P
+        cost = m * (cfg.hill_climb_steps + 1) * K
+        if (gen + 1) % cfg.predictor_interval == 0 and coevolve:
+            cost += P * preds.Q * K + cfg.n_trainers * int(N.max()) + 4 * cfg.n_trainers * preds.Q * K * cfg.predictor_rounds
+        if np.any(pop.evals + cost + final_cost + 2 * N > cfg.budget) and gen > 0:
+            break
+        if cfg.time_limit is not None and time.perf_counter() - t0 > cfg.time_limit and gen > 0:
+            break
+        if genetic:
+            perm = np.stack([rng.permutation(P) for _ in range(B)])
+            pa = np.take_along_axis(genome, perm[:, 0::2, None], axis=1)
+            pb = np.take_along_axis(genome, perm[:, 1::2, None], axis=1)
+            npair = pa.shape[1]
+            c1, c2 = recombine(pa.reshape(-1, pa.shape[-1]), pb.reshape(-1, pb.shape[-1]), subtree_mask, cfg.recombination, rng)
+            off = np.concatenate([c1.reshape(B, npair, -1), c2.reshape(B, npair, -1)], axis=1)
+            off = np.stack([mutate(off[b], node_mask, cfg.mutation, rng, clouds[b]) for b in range(B)])
+            age_a = np.take_along_axis(age, perm[:, 0::2], axis=1)
+            age_b = np.take_along_axis(age, perm[:, 1::2], axis=1)
+            off_age = np.concatenate([np.maximum(age_a, age_b)] * 2, axis=1)
+            imm = np.stack([skel.random_genomes(rng, 1, clouds[b]) for b in range(B)])
+            n_off = off.shape[1]
+            genome = np.concatenate([genome, off, imm], axis=1)
+            age = np.concatenate([age, off_age, np.zeros((B, 1))], axis=1)
+            valid = np.concatenate([valid, np.zeros((B, n_off + 1), dtype=np.int32)], axis=1)
+            fitness = np.concatenate([fitness, np.zeros((B, n_off + 1))], axis=1)
+        if cfg.variant == "REV":
+            preds.use_random()
+            valid[:] = 0
+        n = genome.shape[1]
+        pop.upload(genome, fitness, valid)
+        pop.hill_climb(n, preds.current, cfg.hill_climb_steps, seed=int(rng.integers(0, 2**31 - 1)), root_step=root_step)
+        genome, fitness = pop.download(n)
+        valid = np.ones((B, n), dtype=np.int32)
+        age = age + 1.0
+        if genetic:
+            age[:, -1] = 0.0  # the immigrant is new
+            keep = [afp_select(age[b], fitness[b], P, rng) for b in range(B)]
+            genome = np.stack([genome[b, keep[b]] for b in range(B)])
+            age = np.stack([age[b, keep[b]] for b in range(B)])
+            fitness = np.stack([fitness[b, keep[b]] for b in range(B)])
+            valid = np.ones((B, P), dtype=np.int32)
+        gen += 1
+        if coevolve and gen % cfg.predictor_interval == 0:
+            pop.upload(genome, fitness, valid)
+            preds.set_trainers(genome, fitness, genome.shape[1])
+            preds.evolve(cfg.predictor_rounds)
+            valid[:] = 0  # scores on the old predictor are stale
+            for b in range(B):
+                history[b].append((int(pop.evals[b]), float(preds.trainer_fitness[b, 0])))
+        while checkpoints and pop.evals.min() >= checkpoints[0]:
+            checkpoints.pop(0)
+            if valid.all():
+                record(fitness, genome)
+        if progress is not None:
+            progress(pop.evals.copy(), cfg.budget)
+
+    # final: re-score the best candidates on the full cloud
+    n = genome.shape[1]
+    if not valid.all():
+        pop.upload(genome, fitness, valid)
+        pop.hill_climb(n, preds.current, 0, seed=0, root_step=root_step)
+        genome, fitness = pop.download(n)
+    C = min(cfg.final_candidates, n)
+    cand = np.argsort(-fitness, axis=1, kind="stable")[:, :C]
+    pop.upload(genome)
+    exact = pop.score_full(cand.astype(np.int32))
+    pick = np.argmax(exact, axis=1)
+    best_idx = cand[np.arange(B), pick]
+    best_genome = genome[np.arange(B), best_idx]
+    best_fit = exact[np.arange(B), pick]
+    for b in range(B):
+        history[b].append((int(pop.evals[b]), float(best_fit[b])))
+    return SearchOutcome(best_genome, best_fit, pop.evals.copy(), history, gen, time.perf_counter() - t0,
+                         preds.usage, skel)
