@@ -1,0 +1,560 @@
+"""The ``warpose`` command line.
+
+Subcommands: ``demo`` (the built-in default job), ``infer``, ``synth``, ``eval``, ``paper``,
+``skeleton``, ``export``, ``bench``. Every failure the user can fix is one line on stderr,
+``warpose: error: ...``, and a non-zero exit code (2 bad input or option, 1 some inputs of a
+batch failed, 130 interrupted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import InputError, OptionError, WarposeError
+
+__all__ = ["main", "build_parser"]
+
+EXIT_OK, EXIT_FAILED_INPUTS, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 130
+_CLOUD_EXT = (".ply", ".pcd", ".xyz", ".npy")
+_INPUT_EXT = (".png",) + _CLOUD_EXT
+
+
+# ----------------------------------------------------------------------- output helpers
+
+
+class Reporter:
+    """Progress bars and messages on stderr (none with --quiet); results on stdout."""
+
+    def __init__(self, quiet: bool = False, json_mode: bool = False):
+        self.quiet = quiet
+        self.json_mode = json_mode
+        self._last = 0.0
+        self.tty = sys.stderr.isatty()
+
+    def info(self, msg: str) -> None:
+        if not self.quiet:
+            self._clear()
+            print(msg, file=sys.stderr, flush=True)
+
+    def out(self, msg: str) -> None:
+        if not self.json_mode:
+            print(msg, flush=True)
+
+    def _clear(self):
+        if self.tty and self._last:
+            print("\r\033[K", end="", file=sys.stderr)
+
+    def bar(self, label: str, done: float, total: float, *, force: bool = False) -> None:
+        if self.quiet:
+            return
+        now = time.monotonic()
+        if not force and now - self._last < (0.2 if self.tty else 5.0):
+            return
+        self._last = now
+        frac = min(1.0, done / total) if total > 0 else 1.0
+        width = 30
+        fill = int(round(frac * width))
+        line = f"{label} [{'#' * fill}{'.' * (width - fill)}] {100 * frac:5.1f}%"
+        if self.tty:
+            print("\r" + line, end="", file=sys.stderr, flush=True)
+        else:
+            print(line, file=sys.stderr, flush=True)
+
+    def end_bar(self):
+        if not self.quiet and self.tty:
+            print(file=sys.stderr, flush=True)
+        self._last = 0.0
+
+
+def _fmt_evals(x: float) -> str:
+    return f"{x:.3g}"
+
+
+# ----------------------------------------------------------------------- arguments
+
+
+def _budget(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"budget must be a number of evaluations (e.g. 1e8), got {s!r}") from None
+    if not np.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"budget must be a positive number of evaluations, got {s!r}")
+    return v
+
+
+def _positive_int(minimum: int = 1):
+    def parse(s: str) -> int:
+        try:
+            v = int(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {s!r}") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {v}")
+        return v
+
+    return parse
+
+
+def _nonneg_int(s: str) -> int:
+    return _positive_int(0)(s)
+
+
+def _positive_float(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
+    if not np.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {s!r}")
+    return v
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        self.print_usage(sys.stderr)
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_ERROR)
+
+
+def _common(p: argparse.ArgumentParser, *, search: bool = True) -> None:
+    g = p.add_argument_group("device and output")
+    g.add_argument("--device", default=None, help="Warp device: cpu, cuda or cuda:N (default: Warp's preferred device)")
+    g.add_argument("--quiet", action="store_true", help="no progress bars or messages on stderr")
+    g.add_argument("--json", action="store_true", help="print a machine-readable JSON summary on stdout")
+    if search:
+        s = p.add_argument_group("search")
+        s.add_argument("--skeleton", default="humanoid", help="skeleton preset (humanoid, spider) or a JSON/TOML skeleton file")
+        s.add_argument("--variant", default="CEV", help="CEV, REV, CHV, CEL or Static (Table 1 of the paper)")
+        s.add_argument("--budget", type=_budget, default=1e8, help="fitness evaluations per image (one pose against one point counts one)")
+        s.add_argument("--time-limit", type=_positive_float, default=None, help="optional wall-clock limit per batch [s]")
+        s.add_argument("--population", type=_positive_int(2), default=256, help="population size after selection")
+        s.add_argument("--hill-climb-steps", type=_nonneg_int, default=None, help="hill-climbing steps per individual and generation (default: the engine's)")
+        s.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (same seed, inputs and device give the same result)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    p = _Parser(prog="warpose", description="Training-free pose inference of any kinematic skeleton from one depth image "
+                "(co-evolutionary predictors, NVIDIA Warp on CPU or GPU).", formatter_class=fmt)
+    p.add_argument("--version", action="version", version=f"warpose {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    d = sub.add_parser("demo", help="make a cloud of a random pose, infer it, print the joint error (needs no input)",
+                       description="The built-in default job: ray-trace a random pose of a skeleton in front of a "
+                       "virtual Kinect, infer its pose from the cloud alone, print the mean joint error against the truth.",
+                       formatter_class=fmt)
+    _common(d)
+    d.set_defaults(budget=3e7)
+    d.add_argument("--out", type=Path, default=None, help="folder for the result JSON, the picture and a USD file (optional)")
+
+    i = sub.add_parser("infer", help="infer poses from depth images or point clouds", formatter_class=fmt,
+                       description="Infer the pose of a skeleton for each input: 16-bit depth PNG, PLY, PCD, XYZ or NPY "
+                       "point clouds, folders or glob patterns of them. Writes per input NAME_result.json, NAME.png "
+                       "(picture) and NAME.usda (when usd-core is installed).")
+    i.add_argument("inputs", nargs="+", help="input files, folders or glob patterns")
+    _common(i)
+    i.add_argument("--out", type=Path, default=Path("warpose-out"), help="output folder")
+    i.add_argument("--intrinsics", default="kinect", help="camera intrinsics for depth PNGs: a preset (kinect, primesense, tum, paper) or a JSON file")
+    i.add_argument("--depth-scale", type=_positive_float, default=1000.0, help="depth PNG units per meter (1000 Kinect/RealSense, 5000 TUM)")
+    i.add_argument("--color", default=None, help="optional colour image for the picture (single input)")
+    i.add_argument("--clean", choices=("auto", "on", "off"), default="auto", help="background removal and clean-up; auto: on for depth images, off for point clouds")
+    i.add_argument("--min-range", type=float, default=0.3, help="clean-up: nearest distance kept [m]")
+    i.add_argument("--max-range", type=float, default=5.0, help="clean-up: farthest distance kept [m]")
+    i.add_argument("--voxel", type=float, default=0.01, help="clean-up: voxel down-sampling size [m], 0 off")
+    i.add_argument("--no-floor", action="store_true", help="clean-up: keep the floor plane")
+    i.add_argument("--no-walls", action="store_true", help="clean-up: keep wall planes")
+    i.add_argument("--no-outliers", action="store_true", help="clean-up: skip statistical outlier removal")
+    i.add_argument("--no-cluster", action="store_true", help="clean-up: keep all clusters, not just the largest")
+    i.add_argument("--batch-size", type=_positive_int(1), default=None, help="images searched at once along the kernels' batch axis (default: 16 on CUDA, 1 on CPU)")
+    i.add_argument("--usd", action="store_true", help="also write one USD stage of all inputs as time samples (out/poses.usda)")
+    i.add_argument("--no-picture", action="store_true", help="do not draw NAME.png")
+    i.add_argument("--histogram", action="store_true", help="also draw the predictor point-selection histogram (Fig. 8)")
+    i.add_argument("--force", action="store_true", help="redo inputs whose result already exists")
+
+    s = sub.add_parser("synth", help="write a synthetic data set (Section 4.3)", formatter_class=fmt,
+                       description="Sample random poses, ray-trace them with a virtual Kinect (640 x 480 rays, 57 x 48 "
+                       "degrees) and write NNNN_depth.png, NNNN_cloud.ply and NNNN_truth.json per image.")
+    s.add_argument("--skeleton", default="humanoid", help="skeleton preset or file")
+    s.add_argument("-n", "--images", type=_positive_int(1), default=128, help="number of images")
+    s.add_argument("--out", type=Path, default=Path("warpose-synth"), help="output folder")
+    s.add_argument("--seed", type=_nonneg_int, default=0, help="random seed")
+    s.add_argument("--noise", action="store_true", help="add sensor noise (depth-dependent Gaussian, 1 mm quantisation)")
+    _common(s, search=False)
+
+    e = sub.add_parser("eval", help="the four metrics of Section 4.3 for results against ground truth", formatter_class=fmt)
+    e.add_argument("results", nargs="+", help="result JSON files or folders of *_result.json")
+    e.add_argument("--data", type=Path, required=True, help="folder of the synthetic data (NNNN_truth.json, NNNN_cloud.ply)")
+    _common(e, search=False)
+
+    pa = sub.add_parser("paper", help="reproduce Table 2 and Fig. 6 (all variants, both skeletons)", formatter_class=fmt)
+    pa.add_argument("--out", type=Path, default=Path("warpose-paper"), help="output folder (resumable)")
+    pa.add_argument("--budget", type=_budget, default=1e9, help="fitness evaluations per image")
+    pa.add_argument("--images", type=_positive_int(1), default=128, help="images per skeleton")
+    pa.add_argument("--skeletons", default="spider,humanoid", help="comma-separated skeletons")
+    pa.add_argument("--variants", default="CEV,REV,CHV,CEL,Static", help="comma-separated variants")
+    pa.add_argument("--population", type=_positive_int(2), default=256, help="population size")
+    pa.add_argument("--seed", type=_nonneg_int, default=0, help="random seed")
+    _common(pa, search=False)
+
+    k = sub.add_parser("skeleton", help="list a skeleton's links, bounds and DOF table; validate a file; draw it", formatter_class=fmt)
+    k.add_argument("skeleton", help="preset name or JSON/TOML file")
+    k.add_argument("--draw", type=Path, default=None, help="draw the rest pose to this PNG")
+    k.add_argument("--json", action="store_true", help="print the skeleton in the file format")
+
+    x = sub.add_parser("export", help="export result JSON files to one USD stage (one frame each)", formatter_class=fmt)
+    x.add_argument("results", nargs="+", help="result JSON files, in frame order")
+    x.add_argument("--out", type=Path, required=True, help="FILE.usda, .usdc, .usd or .usdz")
+    x.add_argument("--points", nargs="*", default=None, help="optional point-cloud files, one per result")
+    x.add_argument("--fps", type=_positive_float, default=24.0, help="frames per second of the time samples")
+
+    b = sub.add_parser("bench", help="throughput benchmark (fitness kernel, end to end, NumPy/PyTorch baselines)", formatter_class=fmt)
+    b.add_argument("--size", choices=("tiny", "small", "full"), default="small", help="how much to measure")
+    b.add_argument("--out", type=Path, default=None, help="write the JSON report here")
+    _common(b, search=False)
+    return p
+
+
+# ----------------------------------------------------------------------- commands
+
+
+def cmd_demo(args, rep: Reporter) -> int:
+    from . import synth
+    from .api import infer
+    from .skeleton import load_skeleton
+    from .state import resolve_device
+
+    skel = load_skeleton(args.skeleton)
+    dev = resolve_device(args.device)
+    rng = np.random.default_rng(args.seed)
+    rep.info(f"warpose {__version__}: ray-tracing a random {skel.name} pose ({skel.dof_count} degrees of freedom) on {dev}")
+    scene = synth.random_scene(skel, rng, device=str(dev))
+    rep.info(f"cloud of {len(scene.points)} points; searching with {args.variant}, budget {_fmt_evals(args.budget)} evaluations")
+    t0 = time.perf_counter()
+    res = infer(scene.points, skel, variant=args.variant, budget=args.budget, time_limit=args.time_limit,
+                population=args.population, seed=args.seed, device=str(dev), config=_search_config(args),
+                progress=lambda e, total: rep.bar("search", float(e.min()), total))
+    rep.end_bar()
+    truth = scene.pose.joints()
+    err = float(np.mean(np.linalg.norm(res.joint_positions - truth, axis=1)))
+    summary = {"skeleton": skel.name, "variant": res.variant, "device": res.device, "points": res.n_points,
+               "evals": res.evals, "generations": res.generations, "seconds": round(time.perf_counter() - t0, 3),
+               "fitness": res.fitness, "joint_error_m": err}
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        res.save(args.out / "demo_result.json")
+        from .io import write_depth_png, write_point_cloud
+
+        write_depth_png(args.out / "demo_depth.png", scene.depth)
+        write_point_cloud(args.out / "demo_cloud.ply", scene.points)
+        summary["outputs"] = [str(args.out / "demo_result.json")]
+        try:
+            from .plot import result_picture
+
+            result_picture(args.out / "demo.png", res, scene.points, depth=scene.depth, intrinsics=scene.intrinsics,
+                           title=f"demo: joint error {err:.3f} m")
+            summary["outputs"].append(str(args.out / "demo.png"))
+        except ImportError as e:
+            rep.info(f"no picture ({e})")
+        try:
+            from .usd import export_usd
+
+            export_usd([res], args.out / "demo.usda", points=scene.points)
+            summary["outputs"].append(str(args.out / "demo.usda"))
+        except ImportError as e:
+            rep.info(f"no USD file ({e})")
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    else:
+        rep.out(f"{skel.name}: {res.evals:.3g} evaluations in {summary['seconds']:.1f} s on {res.device}, "
+                f"fitness {res.fitness:.4f}, mean joint error {err:.3f} m over {len(truth)} joints")
+    return EXIT_OK
+
+
+def _search_config(args):
+    from .scheduler import SearchConfig
+
+    kw = {}
+    if getattr(args, "hill_climb_steps", None) is not None:
+        kw["hill_climb_steps"] = args.hill_climb_steps
+    return SearchConfig(**kw)
+
+
+def expand_inputs(patterns: list[str]) -> tuple[list[Path], list[tuple[str, str]]]:
+    """Files from file names, folders and glob patterns; and (pattern, reason) for those that match nothing."""
+    files, missing = [], []
+    for pat in patterns:
+        p = Path(pat)
+        if p.is_dir():
+            found = sorted(q for q in p.iterdir() if q.suffix.lower() in _INPUT_EXT and q.is_file())
+            if not found:
+                missing.append((pat, "folder holds no depth PNG or point cloud"))
+            files.extend(found)
+        elif any(ch in pat for ch in "*?["):
+            found = sorted(Path(q) for q in glob.glob(pat) if Path(q).is_file())
+            if not found:
+                missing.append((pat, "pattern matches no file"))
+            files.extend(found)
+        else:
+            files.append(p)
+    seen, out = set(), []
+    for f in files:
+        if f.resolve() not in seen:
+            seen.add(f.resolve())
+            out.append(f)
+    return out, missing
+
+
+def _load_input(path: Path, args):
+    """(points, depth or None, intrinsics or None, pixels or None) of one input, cleaned as asked."""
+    from .camera import load_intrinsics
+    from .io import depth_to_points, read_depth_png, read_point_cloud
+
+    if not path.exists():
+        raise InputError(f"{path}: file not found")
+    suffix = path.suffix.lower()
+    depth = intr = pixels = None
+    if suffix == ".png":
+        intr = load_intrinsics(args.intrinsics)
+        depth = read_depth_png(path, depth_scale=args.depth_scale)
+        points, pixels = depth_to_points(depth, intr, return_pixels=True, source=str(path))
+    elif suffix in _CLOUD_EXT:
+        points = read_point_cloud(path)
+    else:
+        raise InputError(f"{path}: unknown input type {suffix!r} (expected .png, {', '.join(_CLOUD_EXT)})")
+    clean = args.clean == "on" or (args.clean == "auto" and suffix == ".png")
+    if clean:
+        from .clean import CleanConfig, clean_cloud
+
+        cfg = CleanConfig(min_range=args.min_range, max_range=args.max_range, voxel_size=args.voxel,
+                          remove_floor=not args.no_floor, remove_walls=not args.no_walls,
+                          outlier_std=2.0 if not args.no_outliers else CleanConfig().outlier_std,
+                          keep_largest_cluster=not args.no_cluster)
+        if args.no_outliers:
+            cfg = _replace_cfg(cfg, outlier_neighbors=0)
+        try:
+            points = clean_cloud(points, cfg)
+        except InputError as e:
+            raise InputError(f"{path}: {e}") from None
+        pixels = None
+    return points, depth, intr, pixels
+
+
+def _replace_cfg(cfg, **kw):
+    from dataclasses import replace
+
+    return replace(cfg, **kw)
+
+
+def cmd_infer(args, rep: Reporter) -> int:
+    from .api import infer_batch
+    from .skeleton import load_skeleton
+    from .state import resolve_device
+
+    skel = load_skeleton(args.skeleton)
+    dev = resolve_device(args.device)
+    cfg = _search_config(args)
+    files, missing = expand_inputs(args.inputs)
+    failures = [{"input": m, "error": why} for m, why in missing]
+    for f in failures:
+        rep.info(f"warpose: {f['input']}: {f['error']}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    todo, done = [], []
+    for f in files:
+        target = args.out / f"{f.stem}_result.json"
+        if target.exists() and not args.force:
+            done.append({"input": str(f), "result": str(target), "skipped": True})
+            rep.info(f"{f}: already done ({target}); --force to redo")
+        else:
+            todo.append(f)
+    bs = args.batch_size or (16 if dev.is_cuda else 1)
+    results_meta = list(done)
+    for start in range(0, len(todo), bs):
+        chunk = todo[start:start + bs]
+        loaded = []
+        for f in chunk:
+            try:
+                loaded.append((f,) + _load_input(f, args))
+            except WarposeError as e:
+                msg = str(e) if str(f) in str(e) else f"{f}: {e}"
+                failures.append({"input": str(f), "error": msg})
+                rep.info(f"warpose: error: {msg}")
+        if not loaded:
+            continue
+        label = f"images {start + 1}-{start + len(chunk)} of {len(todo)}"
+        try:
+            res = infer_batch([x[1] for x in loaded], skel, variant=args.variant, budget=args.budget,
+                              time_limit=args.time_limit, population=args.population, seed=args.seed,
+                              device=str(dev), config=cfg, sources=[str(x[0]) for x in loaded],
+                              progress=lambda e, total: rep.bar(label, float(e.min()), total))
+        except WarposeError as e:
+            rep.end_bar()
+            for x in loaded:
+                failures.append({"input": str(x[0]), "error": f"{x[0]}: {e}"})
+                rep.info(f"warpose: error: {x[0]}: {e}")
+            continue
+        rep.end_bar()
+        for (f, points, depth, intr, pixels), r in zip(loaded, res):
+            outputs = [str(r.save(args.out / f"{f.stem}_result.json"))]
+            if not args.no_picture:
+                try:
+                    from .plot import result_picture
+
+                    outputs.append(str(result_picture(args.out / f"{f.stem}.png", r, points, depth=depth, intrinsics=intr,
+                                                      title=f.name)))
+                    if args.histogram and getattr(r, "_predictor_usage", None) is not None:
+                        from .plot import predictor_histogram
+
+                        outputs.append(str(predictor_histogram(args.out / f"{f.stem}_predictors.png", points, r._predictor_usage,
+                                                               depth_shape=None if depth is None else depth.shape,
+                                                               pixels=pixels, intrinsics=intr)))
+                except ImportError as e:
+                    rep.info(f"{f}: no picture ({e})")
+            meta = {"input": str(f), "result": outputs[0], "outputs": outputs, "fitness": r.fitness, "evals": r.evals,
+                    "points": r.n_points, "seconds": r.seconds}
+            results_meta.append(meta)
+            rep.out(f"{f}: fitness {r.fitness:.4f}, {r.evals:.3g} evaluations, {r.n_points} points -> {outputs[0]}")
+    if args.usd:
+        _export_all(args, rep, results_meta)
+    summary = {"results": results_meta, "failed": failures}
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    if failures:
+        rep.info(f"warpose: {len(failures)} input(s) failed, {len(results_meta)} done")
+        return EXIT_FAILED_INPUTS
+    return EXIT_OK
+
+
+def _export_all(args, rep, metas):
+    try:
+        from .usd import export_results
+    except ImportError as e:
+        rep.info(f"no USD export ({e})")
+        return
+    paths = [m["result"] for m in metas if "result" in m]
+    if paths:
+        out = export_results(paths, args.out / "poses.usda")
+        rep.info(f"USD stage of {len(paths)} frame(s): {out}")
+
+
+def cmd_synth(args, rep: Reporter) -> int:
+    from . import synth
+    from .skeleton import load_skeleton
+    from .state import resolve_device
+
+    skel = load_skeleton(args.skeleton)
+    dev = resolve_device(args.device)
+    paths = synth.write_dataset(skel, args.images, args.out, seed=args.seed, noise=args.noise, device=str(dev),
+                                progress=lambda i, n: rep.bar("synth", i, n))
+    rep.end_bar()
+    if args.json:
+        print(json.dumps({"images": len(paths), "out": str(args.out)}))
+    else:
+        rep.out(f"wrote {len(paths)} synthetic {skel.name} images to {args.out}")
+    return EXIT_OK
+
+
+def cmd_eval(args, rep: Reporter) -> int:
+    from . import metrics
+
+    rows = metrics.evaluate_paths([Path(r) for r in args.results], args.data)
+    summ = metrics.summarize(rows)
+    if args.json:
+        print(json.dumps({"n": len(rows), "metrics": {k: {"mean": m, "se": s} for k, (m, s) in summ.items()}}, indent=1))
+    else:
+        rep.out(f"{len(rows)} result(s)")
+        for k, (m, s) in summ.items():
+            rep.out(f"  {k:<6} {metrics.format_mean_se(m, s)}")
+    return EXIT_OK
+
+
+def cmd_paper(args, rep: Reporter) -> int:
+    from .paper import run_paper
+    from .state import resolve_device
+
+    dev = resolve_device(args.device)
+    skels = tuple(s.strip() for s in args.skeletons.split(",") if s.strip())
+    variants = tuple(v.strip() for v in args.variants.split(",") if v.strip())
+    out = run_paper(args.out, budget=args.budget, n_images=args.images, skeletons=skels, variants=variants,
+                    device=str(dev), seed=args.seed, population=args.population,
+                    progress=lambda done, total, label: rep.bar(f"paper {label}", done, total, force=True))
+    rep.end_bar()
+    if args.json:
+        print(json.dumps(out, indent=1, default=str))
+    else:
+        rep.out(f"Table 2: {args.out / 'table2.md'}; Fig. 6: {args.out / 'fig6.png'}")
+    return EXIT_OK
+
+
+def cmd_skeleton(args, rep: Reporter) -> int:
+    from .skeleton import load_skeleton
+
+    skel = load_skeleton(args.skeleton)
+    if args.json:
+        print(json.dumps(skel.to_dict(), indent=1))
+    else:
+        print(skel.describe())
+        if len(skel.table.pairs):
+            print(f"  self-collision pairs tested: {len(skel.table.pairs)}")
+    if args.draw is not None:
+        from .plot import skeleton_picture
+
+        skeleton_picture(args.draw, skel)
+        rep.info(f"drew {args.draw}")
+    return EXIT_OK
+
+
+def cmd_export(args, rep: Reporter) -> int:
+    from .usd import export_results
+
+    if args.points is not None and len(args.points) not in (0, len(args.results)):
+        raise OptionError(f"--points: give one cloud per result ({len(args.results)}), got {len(args.points)}")
+    out = export_results(args.results, args.out, points_paths=args.points or None, fps=args.fps)
+    rep.out(f"wrote {out} ({len(args.results)} frame(s))")
+    return EXIT_OK
+
+
+def cmd_bench(args, rep: Reporter) -> int:
+    from .bench import run_bench
+
+    report = run_bench(size=args.size, device=args.device, out=args.out, log=rep.info)
+    if args.json:
+        print(json.dumps(report, indent=1, default=str))
+    return EXIT_OK
+
+
+COMMANDS = {"demo": cmd_demo, "infer": cmd_infer, "synth": cmd_synth, "eval": cmd_eval, "paper": cmd_paper,
+            "skeleton": cmd_skeleton, "export": cmd_export, "bench": cmd_bench}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_ERROR
+    rep = Reporter(quiet=getattr(args, "quiet", False), json_mode=getattr(args, "json", False))
+    try:
+        return COMMANDS[args.command](args, rep)
+    except WarposeError as e:
+        rep.end_bar()
+        print(f"warpose: error: {e}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("\nwarpose: interrupted; finished outputs are complete, rerun to do the rest", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())
