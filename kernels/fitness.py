@@ -174,3 +174,32 @@ def point_distances(
 ):
     b, n = wp.tid()
     dist_out[b, n] = nearest_surface_distance(model, points[b, n], seg_a, seg_b, radius, b, members[b])
+
+
+@wp.kernel
+def subset_fitness_tiled(
+    # Model:
+    model: SkeletonModel,
+    # Data in:
+    points: wp.array2d[wp.vec3],  # (B, N_max) [m]
+    inv_sigma: wp.array[float],  # (B,) [1/m]
+    subsets: wp.array3d[wp.int32],  # (B, Q, K)
+    seg_a: wp.array3d[wp.vec3],  # (B, M, L)
+    seg_b: wp.array3d[wp.vec3],
+    radius: wp.array3d[float],
+    collisions: wp.array2d[wp.int32],  # (B, M)
+    # Data out:
+    fitness_out: wp.array3d[float],  # (B, M, Q)
+):
+    """:func:`subset_fitness` with one block per (image, individual, predictor) and the
+    predictor's points shared out among its lanes (launch_tiled; for GPUs)."""
+    b, i, q, lane = wp.tid()
+    n_sub = subsets.shape[2]
+    acc = float(0.0)
+    for k in range(lane, n_sub, wp.block_dim()):
+        d = nearest_surface_distance(model, points[b, subsets[b, q, k]], seg_a, seg_b, radius, b, i)
+        acc += wp.log(1.0 + d * inv_sigma[b])
+    total = wp.tile_sum(wp.tile(acc))
+    if lane == 0:
+        c = float(collisions[b, i])
+        fitness_out[b, i, q] = -(1.0 + model.epsilon * c) * total[0] / float(n_sub)

@@ -25,6 +25,8 @@ from .skeleton import Skeleton
 __all__ = ["resolve_device", "model_arrays", "CloudBatch", "Population", "cloud_sigma"]
 
 _FULL_CHUNK = 256  # points per thread in the full-cloud fitness
+TILE_LANES = 64  # threads per individual in the tiled hill-climb (CUDA)
+TILED_BELOW = 16384  # individuals per launch under which CUDA uses the tiled hill-climb
 
 
 def resolve_device(device: str | None = None):
@@ -201,18 +203,31 @@ class Population:
 
     # -- launches ------------------------------------------------------------------------
     def hill_climb(self, n: int, subset: wp.array, n_steps: int, seed: int, root_step: wp.array) -> None:
-        """Hill-climb rows 0..n-1 on the current predictor ``subset`` (B, 1, K)."""
+        """Hill-climb rows 0..n-1 on the current predictor ``subset`` (B, 1, K).
+
+        On CUDA, small launches (fewer than ``TILED_BELOW`` individuals in all) use one block of
+        ``TILE_LANES`` threads per individual (:func:`kernels.search.hill_climb_tiled`), larger
+        ones a thread per individual (:func:`kernels.search.hill_climb`)."""
         K = subset.shape[2]
         n_invalid = self.valid.numpy()[:, :n] == 0
-        s = self.scratch
-        wp.launch(
-            ksearch.hill_climb,
-            dim=(self.cloud.batch, n),
+        B = self.cloud.batch
+        tiled = self.device.is_cuda and B * n < TILED_BELOW
+        if tiled:
+            if "tiled" not in self.scratch:
+                self.scratch["tiled"] = new_scratch(B, self.capacity * TILE_LANES, self.skel.n_genome, self.skel.n_links, self.device)
+            s = self.scratch["tiled"]
+        else:
+            s = self.scratch
+        args = dict(
             inputs=[self.model, self.cloud.points, self.cloud.inv_sigma, root_step, subset, int(n_steps), int(seed)],
             outputs=[self.genome, self.fitness, self.valid, s["trial"], s["origin"], s["rot"], s["length"],
                      s["seg_a"], s["seg_b"], s["radius"], self.accepted],
             device=self.device,
         )
+        if tiled:
+            wp.launch_tiled(ksearch.hill_climb_tiled, dim=(B, n), block_dim=TILE_LANES, **args)
+        else:
+            wp.launch(ksearch.hill_climb, dim=(B, n), **args)
         self.evals += (n_invalid.sum(axis=1) + n * n_steps) * K
 
     def pose(self, n: int, genome: wp.array | None = None, scratch: dict | None = None) -> dict:

@@ -1,0 +1,379 @@
+"""Throughput benchmark: the fitness kernel, end-to-end inference, and the same fitness written
+plainly in NumPy (CPU) and PyTorch (GPU, where installed), measured side by side.
+
+``warpose bench --size tiny|small|full`` (and ``benchmarks/bench.py``) prints tables and
+writes a JSON report with the device name, versions and date. Nothing here asserts a speed.
+
+Arithmetic per pose-point evaluation, counted from ``kernels/geometry.py`` and
+``kernels/fitness.py``: per link, the capsule surface distance is 3 + 3 subtractions,
+two dot products (5 each), a division, a clamp (2), a scale and subtract (6), a length
+(dot 5 + sqrt 1), a subtraction, an absolute value and the running minimum: 34 floating-point
+operations (a square root or division counted as one); per point, the log term adds 3.
+So ``flops(L) = 34 L + 3``. The device's bound is its peak FP32 rate (CUDA:
+SMs x 128 lanes x 2 (FMA) x clock; CPU: one core, since a Warp CPU launch runs on one
+core, x 32 flops/cycle for AVX2 FMA x clock) divided by that count.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["run_bench", "flops_per_eval", "peak_flops", "numpy_fitness", "torch_fitness"]
+
+
+def flops_per_eval(n_links: int) -> int:
+    return 34 * n_links + 3
+
+
+def _cpu_ghz() -> float:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("cpu mhz"):
+                return float(line.split(":")[1]) / 1000.0
+    except (OSError, ValueError):
+        pass
+    return 2.5
+
+
+def _cuda_clock_ghz(ordinal: int = 0) -> float | None:
+    try:
+        out = subprocess.run(["nvidia-smi", f"--id={ordinal}", "--query-gpu=clocks.max.sm", "--format=csv,noheader,nounits"],
+                             capture_output=True, text=True, timeout=20)
+        return float(out.stdout.strip().splitlines()[0]) / 1000.0
+    except (OSError, ValueError, IndexError, subprocess.SubprocessError):
+        return None
+
+
+def peak_flops(device) -> tuple[float, str]:
+    """(peak FP32 flop/s, how it was derived) of a Warp device."""
+    if device.is_cuda:
+        ghz = _cuda_clock_ghz(device.ordinal) or 1.98
+        sms = int(device.sm_count)
+        return sms * 128 * 2 * ghz * 1e9, f"{sms} SMs x 128 FP32 lanes x 2 (FMA) x {ghz:.3f} GHz"
+    ghz = _cpu_ghz()
+    return 32 * ghz * 1e9, f"1 core x 32 flop/cycle (AVX2 FMA) x {ghz:.2f} GHz"
+
+
+def _device_name(device) -> str:
+    if device.is_cuda:
+        return str(device.name)
+    return platform.processor() or platform.machine()
+
+
+# ----------------------------------------------------------------------- baselines
+
+
+def numpy_fitness(seg_a, seg_b, radius, points, sigma, chunk: int = 64) -> np.ndarray:
+    """The fitness's log term written plainly in NumPy: (M, L, 3) capsules, (K, 3) points -> (M,)."""
+    M = seg_a.shape[0]
+    out = np.empty(M)
+    for s in range(0, M, chunk):
+        a = seg_a[s:s + chunk, None]  # (m, 1, L, 3)
+        ab = seg_b[s:s + chunk, None] - a
+        d = points[None, :, None, :] - a  # (m, K, L, 3)
+        l2 = np.maximum(np.sum(ab * ab, axis=-1), 1e-30)
+        t = np.clip(np.sum(d * ab, axis=-1) / l2, 0.0, 1.0)
+        e = d - t[..., None] * ab
+        dist = np.abs(np.linalg.norm(e, axis=-1) - radius[s:s + chunk, None])
+        out[s:s + chunk] = -np.mean(np.log1p(dist.min(axis=-1) / sigma), axis=1)
+    return out
+
+
+def torch_fitness(seg_a, seg_b, radius, points, sigma):
+    """The same in PyTorch on the tensors' device: what a user would write without Warp."""
+    import torch
+
+    a = seg_a[:, None]
+    ab = seg_b[:, None] - a
+    d = points[None, :, None, :] - a
+    l2 = torch.clamp((ab * ab).sum(-1), min=1e-30)
+    t = torch.clamp((d * ab).sum(-1) / l2, 0.0, 1.0)
+    e = d - t[..., None] * ab
+    dist = torch.abs(torch.linalg.norm(e, dim=-1) - radius[:, None])
+    return -torch.log1p(dist.min(dim=-1).values / sigma).mean(dim=1)
+
+
+# ----------------------------------------------------------------------- helpers
+
+
+def _chain_skeleton(n_links: int):
+    """A synthetic skeleton of n_links links (a branching tree of 2-DOF links) for the link sweep."""
+    from .skeleton import skeleton_from_dict
+
+    links = []
+    for k in range(n_links):
+        parent = "root" if k < 4 else f"l{(k - 4) // 2}"
+        links.append({"name": f"l{k}", "parent": parent, "length": [0.08, 0.15], "radius": [0.2, 0.6],
+                      "direction": [float(np.cos(k)), float(np.sin(k)), 0.3],
+                      "rotation": [{"axis": [1, 0, 0], "range": [-60, 60]}, {"axis": [0, 1, 0], "range": [-60, 60]}]})
+    return skeleton_from_dict({"name": f"tree{n_links}", "links": links})
+
+
+def _skeleton(n_links: int):
+    from .skeleton import load_skeleton
+
+    if n_links == 8:
+        return load_skeleton("spider")
+    if n_links == 17:
+        return load_skeleton("humanoid")
+    return _chain_skeleton(n_links)
+
+
+def _scene_cloud(skel, n_points: int, rng):
+    """A cloud of n_points on the capsules of a random pose of skel (surface samples)."""
+    g = skel.random_genomes(rng, 1)[0]
+    g[0:3] = [0.0, 3.0, 0.0]
+    pose = skel.pose(g)
+    a, b = pose.segments()
+    j = rng.integers(0, skel.n_links, size=n_points)
+    u = rng.normal(size=(n_points, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    t = rng.random((n_points, 1))
+    return a[j] + t * (b[j] - a[j]) + u * pose.radius[j][:, None], g
+
+
+def _time(fn, device, *, min_time: float = 0.2, max_reps: int = 200) -> float:
+    """Median seconds of fn() after a warm-up, synchronising the device around each call."""
+    import warp as wp
+
+    fn()
+    wp.synchronize_device(device)
+    times = []
+    t_start = time.perf_counter()
+    while len(times) < 3 or (time.perf_counter() - t_start < min_time and len(times) < max_reps):
+        t0 = time.perf_counter()
+        fn()
+        wp.synchronize_device(device)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+# ----------------------------------------------------------------------- sections
+
+
+def bench_fitness(device, configs, rng, log) -> list[dict]:
+    """Population x predictor fitness (and full-cloud fitness) throughput for each config
+    (n_links, population M, predictors Q, predictor size K, cloud N)."""
+    import warp as wp
+
+    from .kernels import fitness as kfit
+    from .state import CloudBatch, Population, model_arrays
+
+    rows = []
+    peak, _ = peak_flops(device)
+    for n_links, M, Q, K, N in configs:
+        skel = _skeleton(n_links)
+        pts, _ = _scene_cloud(skel, N, rng)
+        cloud = CloudBatch.from_numpy([pts], device)
+        pop = Population(skel, model_arrays(skel, device), cloud, M, device)
+        pop.upload(np.stack([skel.random_genomes(rng, M, pts)]))
+        s = pop.pose(M)
+        subsets = wp.array(rng.integers(0, N, size=(1, Q, K)).astype(np.int32), dtype=wp.int32, device=device)
+        out = wp.empty((1, M, Q), dtype=float, device=device)
+        common = [pop.model, cloud.points, cloud.inv_sigma, subsets, s["seg_a"], s["seg_b"], s["radius"], s["collisions"]]
+        kernels = [("thread", lambda: wp.launch(kfit.subset_fitness, dim=(1, M, Q), inputs=common, outputs=[out], device=device))]
+        if device.is_cuda:
+            bd = 64 if K >= 64 else 32
+            kernels.append(("tiled", lambda: wp.launch_tiled(kfit.subset_fitness_tiled, dim=(1, M, Q), inputs=common,
+                                                            outputs=[out], block_dim=bd, device=device)))
+        fpe = flops_per_eval(skel.n_links)
+        for name, fn in kernels:
+            t = _time(fn, device)
+            evals = M * Q * K / t
+            rows.append({"kernel": f"subset/{name}", "links": skel.n_links, "population": M, "predictors": Q, "size": K,
+                         "cloud": N, "seconds": t, "evals_per_s": evals, "flops_per_eval": fpe,
+                         "fraction_of_bound": evals * fpe / peak})
+            log(f"  fitness {name:<6} L={skel.n_links:<3} M={M:<5} Q={Q} K={K:<4} N={N:<7} {evals:10.3e} evals/s "
+                f"({100 * evals * fpe / peak:5.1f}% of bound)")
+    return rows
+
+
+def bench_full(device, configs, rng, log) -> list[dict]:
+    """Exact full-cloud fitness (trainers' path) across cloud sizes: configs (n_links, T, N)."""
+    from .state import CloudBatch, Population, model_arrays
+
+    rows = []
+    peak, _ = peak_flops(device)
+    for n_links, T, N in configs:
+        skel = _skeleton(n_links)
+        pts, _ = _scene_cloud(skel, N, rng)
+        cloud = CloudBatch.from_numpy([pts], device)
+        pop = Population(skel, model_arrays(skel, device), cloud, T, device)
+        pop.upload(np.stack([skel.random_genomes(rng, T, pts)]))
+        members = np.arange(T, dtype=np.int32)[None]
+        t = _time(lambda: pop.score_full(members), device, min_time=0.1, max_reps=20)
+        evals = T * N / t
+        fpe = flops_per_eval(skel.n_links)
+        rows.append({"kernel": "full", "links": skel.n_links, "population": T, "cloud": N, "seconds": t,
+                     "evals_per_s": evals, "flops_per_eval": fpe, "fraction_of_bound": evals * fpe / peak})
+        log(f"  full cloud    L={skel.n_links:<3} T={T:<5} N={N:<7} {evals:10.3e} evals/s ({100 * evals * fpe / peak:5.1f}% of bound)")
+    return rows
+
+
+def bench_baselines(device, configs, rng, log) -> list[dict]:
+    """Warp's subset fitness against NumPy (CPU) and PyTorch (the device's GPU), side by side:
+    configs (n_links, M, K)."""
+    import warp as wp
+
+    from .kernels import fitness as kfit
+    from .state import CloudBatch, Population, model_arrays
+
+    rows = []
+    for n_links, M, K in configs:
+        skel = _skeleton(n_links)
+        pts, _ = _scene_cloud(skel, max(K, 1024), rng)
+        cloud = CloudBatch.from_numpy([pts], device)
+        pop = Population(skel, model_arrays(skel, device), cloud, M, device)
+        pop.upload(np.stack([skel.random_genomes(rng, M, pts)]))
+        s = pop.pose(M)
+        idx = rng.integers(0, len(pts), size=(1, 1, K)).astype(np.int32)
+        subsets = wp.array(idx, dtype=wp.int32, device=device)
+        out = wp.empty((1, M, 1), dtype=float, device=device)
+        common = [pop.model, cloud.points, cloud.inv_sigma, subsets, s["seg_a"], s["seg_b"], s["radius"], s["collisions"]]
+        t_warp = _time(lambda: wp.launch(kfit.subset_fitness, dim=(1, M, 1), inputs=common, outputs=[out], device=device), device)
+        row = {"links": skel.n_links, "population": M, "size": K, "warp_evals_per_s": M * K / t_warp}
+        a = s["seg_a"].numpy()[0, :M].astype(np.float64)
+        b = s["seg_b"].numpy()[0, :M].astype(np.float64)
+        r = s["radius"].numpy()[0, :M].astype(np.float64)
+        p = pts[idx[0, 0]]
+        sigma = float(cloud.sigma[0])
+        t0 = time.perf_counter()
+        ref = numpy_fitness(a, b, r, p, sigma)
+        t_np = time.perf_counter() - t0
+        row["numpy_evals_per_s"] = M * K / t_np
+        row["warp_over_numpy"] = row["warp_evals_per_s"] / row["numpy_evals_per_s"]
+        # the two agree (no collisions counted in the baselines)
+        got = out.numpy()[0, :, 0] / (1.0 + skel.epsilon * s["collisions"].numpy()[0, :M])
+        row["max_abs_diff_numpy"] = float(np.max(np.abs(got - ref)))
+        msg = (f"  baseline L={skel.n_links:<3} M={M:<5} K={K:<4} warp {row['warp_evals_per_s']:9.3e}/s  "
+               f"numpy {row['numpy_evals_per_s']:9.3e}/s  ratio {row['warp_over_numpy']:6.1f}x")
+        try:
+            import torch
+        except ImportError:
+            torch = None
+        if torch is not None and device.is_cuda and torch.cuda.is_available():
+            dev = f"cuda:{device.ordinal}"
+            ta, tb, tr, tp = (torch.tensor(x, dtype=torch.float32, device=dev) for x in (a, b, r, p))
+            torch_fitness(ta, tb, tr, tp, sigma)
+            torch.cuda.synchronize()
+            times = []
+            for _ in range(20):
+                t0 = time.perf_counter()
+                torch_fitness(ta, tb, tr, tp, sigma)
+                torch.cuda.synchronize()
+                times.append(time.perf_counter() - t0)
+            t_torch = float(np.median(times))
+            row["torch_evals_per_s"] = M * K / t_torch
+            row["warp_over_torch"] = row["warp_evals_per_s"] / row["torch_evals_per_s"]
+            msg += f"  torch {row['torch_evals_per_s']:9.3e}/s  ratio {row['warp_over_torch']:6.1f}x"
+        rows.append(row)
+        log(msg)
+    return rows
+
+
+def bench_end_to_end(device, budgets, batches, batch_budget, rng, log, *, population: int = 256) -> list[dict]:
+    """Wall-clock per image: one humanoid image at each budget, then batches of images."""
+    from .api import infer_batch
+    from .skeleton import load_skeleton
+    from .synth import random_scene
+
+    skel = load_skeleton("humanoid")
+    rows = []
+    scenes = []
+
+    def clouds(n):
+        while len(scenes) < n:
+            scenes.append(random_scene(skel, rng, device=str(device)))
+        return [s.points for s in scenes[:n]], [s.pose.joints() for s in scenes[:n]]
+
+    # warm-up: compile every kernel the search launches
+    c, _ = clouds(1)
+    infer_batch(c, skel, budget=2e6, population=population, device=str(device), seed=0)
+    for budget in budgets:
+        c, truth = clouds(1)
+        t0 = time.perf_counter()
+        r = infer_batch(c, skel, budget=budget, population=population, device=str(device), seed=0)[0]
+        t = time.perf_counter() - t0
+        err = float(np.mean(np.linalg.norm(r.joint_positions - truth[0], axis=1)))
+        rows.append({"images": 1, "budget": budget, "seconds": t, "images_per_s": 1.0 / t, "evals": r.evals,
+                     "evals_per_s": r.evals / t, "joint_error_m": err, "points": r.n_points})
+        log(f"  end to end  1 image  budget {budget:8.1e}: {t:8.2f} s  {r.evals / t:9.3e} evals/s  joint error {err:.3f} m")
+    for B in batches:
+        c, truth = clouds(B)
+        t0 = time.perf_counter()
+        res = infer_batch(c, skel, budget=batch_budget, population=population, device=str(device), seed=0)
+        t = time.perf_counter() - t0
+        err = float(np.mean([np.mean(np.linalg.norm(r.joint_positions - tr, axis=1)) for r, tr in zip(res, truth)]))
+        ev = sum(r.evals for r in res)
+        rows.append({"images": B, "budget": batch_budget, "seconds": t, "images_per_s": B / t, "evals": ev,
+                     "evals_per_s": ev / t, "joint_error_m": err})
+        log(f"  end to end {B:3d} images budget {batch_budget:8.1e}: {t:8.2f} s  {B / t:8.2f} images/s  "
+            f"{ev / t:9.3e} evals/s  joint error {err:.3f} m")
+    return rows
+
+
+SIZES = {
+    # (fitness configs (L, M, Q, K, N)), (full configs (L, T, N)), (baseline configs (L, M, K)),
+    # end-to-end budgets, batch sizes, batch budget
+    "tiny": dict(fitness=[(17, 32, 2, 16, 256)], full=[(17, 4, 512)], baselines=[(17, 16, 16)],
+                 budgets=[], batches=[], batch_budget=2e6, population=16),
+    "small": dict(fitness=[(8, 256, 8, 64, 20000), (17, 256, 8, 64, 20000), (64, 256, 8, 64, 20000),
+                           (17, 1024, 8, 64, 20000), (17, 256, 8, 256, 20000)],
+                  full=[(17, 8, 64), (17, 8, 4096), (17, 8, 40000), (17, 2, 300000)],
+                  baselines=[(17, 256, 64), (17, 512, 64)],
+                  budgets=[1e7, 1e8], batches=[1, 2, 4], batch_budget=1e7, population=256),
+    "full": dict(fitness=[(8, 256, 8, 64, 40000), (17, 256, 8, 64, 40000), (64, 256, 8, 64, 40000),
+                          (17, 513, 8, 64, 40000), (17, 1024, 8, 64, 40000), (17, 4096, 8, 64, 40000),
+                          (17, 256, 8, 256, 40000), (17, 16384, 8, 64, 40000)],
+                 full=[(17, 8, 64), (17, 8, 4096), (17, 8, 40000), (17, 8, 300000), (17, 256, 300000)],
+                 baselines=[(17, 256, 64), (17, 4096, 64)],
+                 budgets=[1e7, 1e8, 1e9], batches=[1, 4, 16, 64, 256], batch_budget=1e8, population=256),
+}
+
+
+def run_bench(*, size: str = "small", device: str | None = None, out: str | Path | None = None, log=print,
+              sections: tuple[str, ...] = ("fitness", "full", "baselines", "end_to_end"), seed: int = 0) -> dict:
+    """Run the benchmark and return (and optionally write) the report."""
+    import warp as wp
+
+    from . import __version__
+    from .api import write_atomic
+    from .state import resolve_device
+
+    if size not in SIZES:
+        from .errors import OptionError
+
+        raise OptionError(f"unknown benchmark size {size!r}: choose one of {', '.join(SIZES)}")
+    dev = resolve_device(device)
+    cfg = SIZES[size]
+    rng = np.random.default_rng(seed)
+    peak, how = peak_flops(dev)
+    report = {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "device": str(dev),
+              "device_name": _device_name(dev), "size": size, "warpose": __version__, "warp": wp.config.version,
+              "numpy": np.__version__, "python": platform.python_version(), "peak_flops": peak, "peak_how": how}
+    try:
+        import torch
+
+        report["torch"] = torch.__version__
+    except ImportError:
+        report["torch"] = None
+    log(f"warpose bench ({size}) on {dev} ({report['device_name']}); bound: {how} = {peak:.3e} flop/s")
+    if "fitness" in sections:
+        report["fitness"] = bench_fitness(dev, cfg["fitness"], rng, log)
+    if "full" in sections:
+        report["full"] = bench_full(dev, cfg["full"], rng, log)
+    if "baselines" in sections:
+        report["baselines"] = bench_baselines(dev, cfg["baselines"], rng, log)
+    if "end_to_end" in sections:
+        report["end_to_end"] = bench_end_to_end(dev, cfg["budgets"], cfg["batches"], cfg["batch_budget"], rng, log,
+                                                population=cfg["population"])
+    if out is not None:
+        write_atomic(out, json.dumps(report, indent=1))
+    return report
