@@ -36,3 +36,20 @@ def rng(request):
     """A fresh, per-test seeded NumPy generator (seed from the test's name, so failures repeat)."""
     seed = zlib.crc32(request.node.nodeid.encode())
     return np.random.default_rng(seed)
+
+
+# Optional dependencies: a test file that needs one is not collected where it is missing
+# (the bare GPU machine has only Warp, NumPy and pytest). CI installs them all (.[test]).
+_NEEDS = {
+    "open3d": ["test_io.py", "test_clean.py", "test_cli.py", "test_faults.py"],
+    "PIL": ["test_io.py", "test_synth.py", "test_paper.py", "test_cli.py"],
+    "pxr": ["test_usd.py", "test_blender.py"],
+    "matplotlib": ["test_plot.py", "test_paper.py", "test_cli.py"],
+    "hypothesis": ["test_properties.py", "test_operators.py"],
+}
+collect_ignore = []
+for _mod, _files in _NEEDS.items():
+    try:
+        __import__(_mod)
+    except ImportError:
+        collect_ignore.extend(_files)

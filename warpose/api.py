@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError, OptionError
+from .io import _atomic_write, validate_points
 from .scheduler import VARIANTS, SearchConfig, run_search
 from .skeleton import Skeleton, load_skeleton
 
@@ -62,6 +61,7 @@ class InferResult:
     budget: float = 0.0
     skeleton_def: dict = field(default_factory=dict, repr=False)
     source: str | None = None
+    predictor_usage: np.ndarray | None = field(default=None, repr=False)  # (N,) not saved
 
     @property
     def params(self) -> np.ndarray:
@@ -78,6 +78,8 @@ class InferResult:
     def to_dict(self) -> dict:
         d = {}
         for f in fields(self):
+            if f.name == "predictor_usage":
+                continue
             v = getattr(self, f.name)
             d[f.name] = v.tolist() if isinstance(v, np.ndarray) else v
         d["history"] = [[int(e), float(x)] for e, x in self.history]
@@ -88,7 +90,7 @@ class InferResult:
     def from_dict(cls, d: dict, *, source: str = "result") -> "InferResult":
         if not isinstance(d, dict) or d.get("format") != "warpose-result/1":
             raise InputError(f"{source}: not a warpose result (expected \"format\": \"warpose-result/1\")")
-        optional = {"budget", "skeleton_def", "source"}
+        optional = {"budget", "skeleton_def", "source", "predictor_usage"}
         kw = {}
         try:
             for f in fields(cls):
@@ -127,35 +129,22 @@ class InferResult:
 
 
 def write_atomic(path: str | Path, data: str | bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename,
-    so a reader never sees a half-written file."""
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename
+    (:func:`warpose.io._atomic_write`), so a reader never sees a half-written file."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data.encode() if isinstance(data, str) else data)
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    return p
+    blob = data.encode() if isinstance(data, str) else data
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            f.write(blob)
+
+    return _atomic_write(p, write, "file")
 
 
 def validate_cloud(points, *, min_points: int = 1, source: str = "points") -> np.ndarray:
     """Check a cloud: an (N, 3) array of finite numbers with at least ``min_points`` points."""
-    try:
-        p = np.asarray(points, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"{source}: not an array of numbers") from None
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise InputError(f"{source}: points must have shape (N, 3), got {p.shape}")
-    bad = ~np.isfinite(p).all(axis=1)
-    if bad.any():
-        raise InputError(f"{source}: {int(bad.sum())} of {len(p)} points are NaN or infinite")
+    p = validate_points(points, source=source)
     if len(p) < min_points:
         raise InputError(f"{source}: {len(p)} points, fewer than the {min_points} a predictor needs")
     return p
@@ -227,9 +216,9 @@ def infer_batch(clouds, skeleton="humanoid", *, variant: str | None = None, budg
                 budget=float(cfg.budget),
                 skeleton_def=used.to_dict(),
                 source=names[b] if sources else None,
+                predictor_usage=out.predictor_usage[b] if out.predictor_usage else None,
             )
         )
-        results[-1]._predictor_usage = out.predictor_usage[b] if out.predictor_usage else None
     return results
 
 

@@ -411,10 +411,10 @@ def cmd_infer(args, rep: Reporter) -> int:
 
                     outputs.append(str(result_picture(args.out / f"{f.stem}.png", r, points, depth=depth, intrinsics=intr,
                                                       title=f.name)))
-                    if args.histogram and getattr(r, "_predictor_usage", None) is not None:
+                    if args.histogram and r.predictor_usage is not None:
                         from .plot import predictor_histogram
 
-                        outputs.append(str(predictor_histogram(args.out / f"{f.stem}_predictors.png", points, r._predictor_usage,
+                        outputs.append(str(predictor_histogram(args.out / f"{f.stem}_predictors.png", points, r.predictor_usage,
                                                                depth_shape=None if depth is None else depth.shape,
                                                                pixels=pixels, intrinsics=intr)))
                 except ImportError as e:

@@ -332,9 +332,13 @@ class Skeleton:
 
     # -- variants -----------------------------------------------------------------------
     def linear(self) -> "Skeleton":
-        """The same skeleton with every radius held at zero (the CEL variant's linear model)."""
+        """The same skeleton with every radius held at zero (the CEL variant's linear model).
+
+        The genome layout is kept (radius slots stay, unused), so a population of the
+        volumetric skeleton is a population of its linear model too."""
         links = tuple(replace(l, radius=(0.0, 0.0)) for l in self.links)
-        return _build(self.name + "-linear", self.root, links, self.epsilon)
+        keep = [l.radius[1] > l.radius[0] for l in self.links]
+        return _build(self.name + "-linear", self.root, links, self.epsilon, radius_slots=keep)
 
     def to_dict(self) -> dict:
         """The skeleton in the file format (round-trips through :func:`skeleton_from_dict`)."""
@@ -613,8 +617,9 @@ def skeleton_from_dict(data: dict, *, source: str = "skeleton") -> Skeleton:
     return _build(str(name), root, tuple(links), float(eps))
 
 
-def _build(name: str, root: str, links: tuple[Link, ...], epsilon: float) -> Skeleton:
-    """Compute the DofTable of already validated links in depth-first order."""
+def _build(name: str, root: str, links: tuple[Link, ...], epsilon: float, radius_slots=None) -> Skeleton:
+    """Compute the DofTable of already validated links in depth-first order
+    (``radius_slots``: per link, keep a genome slot for the radius even when it is fixed)."""
     L = len(links)
     index = {l.name: k for k, l in enumerate(links)}
     parent = np.array([index.get(l.parent, -1) for l in links], dtype=np.int32)
@@ -636,7 +641,7 @@ def _build(name: str, root: str, links: tuple[Link, ...], epsilon: float) -> Ske
             return slot - 1
 
         len_slot.append(take() if l.length[1] > l.length[0] else -1)
-        rad_slot.append(take() if l.radius[1] > l.radius[0] else -1)
+        rad_slot.append(take() if l.radius[1] > l.radius[0] or (radius_slots is not None and radius_slots[k]) else -1)
         qp = rest[parent[k]] if parent[k] >= 0 else np.array([0.0, 0.0, 0.0, 1.0])
         qp_inv = quat_conj(qp)
         for dof in l.rotation:

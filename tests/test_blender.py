@@ -1,0 +1,85 @@
+"""Blender reads the exported USD as warpose meant it: an armature whose posed bone heads are
+the result's joints at every frame, bones that run along the links, and the capsule meshes.
+
+Blender runs in a separate process (``tests/blender_check.py``) so that importing ``bpy`` cannot
+disturb this one. The interpreter is ``$WARPOSE_BPY_PYTHON`` when set (for example a virtual
+environment holding ``pip install bpy``, whose wheel pins numpy < 2), else this Python. The
+test is skipped (blender_check.py exits with 77) when that interpreter cannot import ``bpy``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pxr", reason="usd-core (pxr) is not installed: pip install 'warpose[usd]'")
+
+from warpose import usd  # noqa: E402
+from warpose.skeleton import quat_rotate  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from test_usd import humanoid_sequence  # noqa: E402
+
+ATOL = 1e-4  # [m]
+FRAMES = 3
+
+
+NO_BPY = 77  # blender_check.py's exit status when bpy cannot be imported
+
+
+def run_blender(usd_path: Path, frames: list[int], tmp_path: Path) -> dict:
+    """Run blender_check.py on ``usd_path`` and return its report; skip when bpy is missing."""
+    py = os.environ.get("WARPOSE_BPY_PYTHON") or sys.executable
+    report = tmp_path / "blender_report.json"
+    cmd = [py, str(HERE / "blender_check.py"), str(usd_path), str(report), *map(str, frames)]
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    except OSError as e:
+        pytest.fail(f"cannot run {py} (WARPOSE_BPY_PYTHON?): {e}")
+    if p.returncode == NO_BPY:
+        tail = (p.stderr.strip().splitlines() or ["?"])[-1]
+        pytest.skip(f"{tail}; pip install bpy (Blender as a Python module), or set WARPOSE_BPY_PYTHON "
+                    "to a Python that has it")
+    assert p.returncode == 0, f"blender_check.py failed ({p.returncode}):\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    return json.loads(report.read_text())
+
+
+def test_blender_imports_the_skeleton_animation_and_capsules(tmp_path, rng):
+    rs = humanoid_sequence(FRAMES, seed=3)
+    clouds = [rng.normal(size=(100 + 20 * i, 3)) * 0.3 + rs[i].genome[0:3] for i in range(FRAMES)]
+    out = usd.export_usd(rs, tmp_path / "seq.usda", points=clouds)
+    rep = run_blender(out, list(range(FRAMES)), tmp_path)
+    assert rep["result"] == ["FINISHED"]
+
+    paths = usd.joint_paths_for(rs[0])
+    names = [p.rsplit("/", 1)[-1] for p in paths]
+    assert len(rep["armatures"]) == 1, rep["objects"]
+    (arm_name, arm), = rep["armatures"].items()
+    assert arm["bones"] == names  # one bone per skeleton joint, in joint order
+    assert arm["action"], "the animation was not imported as an action"
+    assert (rep["scene"]["frame_start"], rep["scene"]["frame_end"]) == (0, FRAMES - 1)
+    assert rep["scene"]["fps"] == 24
+
+    idx = usd.result_joint_indices(rs[0])
+    lay = usd._layout(rs[0])
+    for f, r in enumerate(rs):
+        heads = rep["heads"][str(f)][arm_name]
+        got = np.array([heads[n] for n in names])
+        np.testing.assert_allclose(got[idx], r.joint_positions, atol=ATOL, err_msg=f"posed heads, frame {f}")
+        np.testing.assert_allclose(got[lay.link_joint], r.link_origin, atol=ATOL, err_msg=f"link starts, frame {f}")
+
+    # bones run along the links: at rest (frame 0) from each link's start to its far end
+    r0 = rs[0]
+    ends = r0.link_origin + quat_rotate(r0.link_rotation, [0.0, 0.0, 1.0]) * r0.link_length[:, None]
+    tails = np.array(arm["rest_tails"])[lay.link_joint]
+    np.testing.assert_allclose(tails, ends, atol=ATOL)
+
+    for k, name in enumerate(r0.link_names):
+        assert f"{name}_capsule" in rep["meshes"], (name, rep["meshes"])

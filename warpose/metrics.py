@@ -1,0 +1,318 @@
+"""The four metrics of Section 4.3, in float64 NumPy (independent of the Warp kernels).
+
+For a posed skeleton against a cloud of N points ``p_n`` [m]:
+
+* ``d_n`` = distance of ``p_n`` to the nearest capsule surface (Eq. 2-3): the minimum over
+  links whose maximum length is non-zero of ``|dist(p_n, core segment) - r|`` (a point inside
+  a capsule counts its distance to the surface, as in the kernels);
+* **Fit** (Eq. 1): ``-(1 + epsilon c) mean_n ln(1 + d_n / sigma)``, ``c`` the number of
+  intersecting collision pairs (``skel.table.pairs``: core-segment distance < r_i + r_j),
+  ``sigma`` = :func:`warpose.state.cloud_sigma` (RMS distance of the points to their centroid);
+  dimensionless, higher is better (0 is a perfect fit);
+* **Abs** = ``mean_n d_n`` [m];
+* **RMS** = ``sqrt(mean_n d_n^2)`` [m];
+* **Joint** = mean over the L + 1 joints (root, then each link's far end) of the distance
+  between the inferred and the true joint positions [m].
+
+:func:`summarize` gives each metric's mean and standard error (sample standard deviation
+over sqrt(n)) across images; :func:`format_mean_se` writes "mean ± se".
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .skeleton import Skeleton, load_skeleton, quat_rotate
+
+__all__ = [
+    "METRICS",
+    "UNITS",
+    "point_segment_distance",
+    "surface_distances",
+    "collision_count",
+    "fitness_from_distances",
+    "capsules_of",
+    "pose_metrics",
+    "joint_error",
+    "evaluate",
+    "evaluate_folder",
+    "evaluate_paths",
+    "summarize",
+    "format_mean_se",
+    "display_exponent",
+]
+
+METRICS = ("Fit", "Abs", "RMS", "Joint")
+UNITS = {"Fit": "", "Abs": "m", "RMS": "m", "Joint": "m"}
+_CHUNK = 8192  # points per NumPy block
+
+
+def point_segment_distance(points, a, b) -> np.ndarray:
+    """(N, L) distances of points (N, 3) to the L segments a-b (L, 3), float64."""
+    p = np.asarray(points, dtype=np.float64)[:, None, :]
+    a = np.asarray(a, dtype=np.float64)[None]
+    b = np.asarray(b, dtype=np.float64)[None]
+    ab = b - a
+    l2 = np.sum(ab * ab, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(l2 > 0.0, np.sum((p - a) * ab, axis=-1) / l2, 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    return np.linalg.norm(p - a - t[..., None] * ab, axis=-1)
+
+
+def surface_distances(points, a, b, radius, mask=None) -> np.ndarray:
+    """(N,) distance of every point to the nearest capsule surface, ``min_j |dist(p, a_j b_j) - r_j|``
+    over the links where ``mask`` (L,) is true (default all), float64 [m]."""
+    p = np.asarray(points, dtype=np.float64)
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    r = np.asarray(radius, dtype=np.float64)
+    if mask is not None:
+        m = np.asarray(mask, dtype=bool)
+        a, b, r = a[m], b[m], r[m]
+    if len(a) == 0:
+        raise InputError("metrics: the pose has no link with a non-zero maximum length")
+    out = np.empty(len(p))
+    for s in range(0, len(p), _CHUNK):
+        d = point_segment_distance(p[s:s + _CHUNK], a, b)
+        out[s:s + _CHUNK] = np.min(np.abs(d - r[None]), axis=1)
+    return out
+
+
+def collision_count(a, b, radius, pairs) -> int:
+    """Intersecting pairs among ``pairs`` (C, 2): core-segment distance < r_i + r_j (float64)."""
+    from .synth import segment_distance
+
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if len(pairs) == 0:
+        return 0
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    r = np.asarray(radius, dtype=np.float64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = segment_distance(a[i], b[i], a[j], b[j])
+    return int(np.sum(d < r[i] + r[j]))
+
+
+def fitness_from_distances(d, sigma: float, epsilon: float = 0.0, collisions: int = 0) -> float:
+    """Eq. 1 from the surface distances ``d`` (N,) [m]: ``-(1 + epsilon c) mean ln(1 + d / sigma)``."""
+    d = np.asarray(d, dtype=np.float64)
+    if not (sigma > 0.0):
+        raise InputError(f"metrics: sigma must be positive, got {sigma!r} (a cloud of one repeated point?)")
+    return float(-(1.0 + float(epsilon) * collisions) * np.mean(np.log1p(d / float(sigma))))
+
+
+def capsules_of(origin, rotation, length, radius) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Core segments (A, B) (L, 3) and radii (L,) from link origins (L, 3) [m], world rotations
+    (L, 4) (x, y, z, w), lengths and radii (L,) [m]: ``A = o + r z``, ``B = o + (l - r) z``."""
+    o = np.asarray(origin, dtype=np.float64)
+    z = quat_rotate(np.asarray(rotation, dtype=np.float64), np.array([0.0, 0.0, 1.0]))
+    l = np.asarray(length, dtype=np.float64)
+    r = np.asarray(radius, dtype=np.float64)
+    return o + z * r[:, None], o + z * (l - r)[:, None], r
+
+
+def joint_error(joints, truth_joints) -> float:
+    """Mean distance [m] between two (J, 3) joint sets, joint by joint."""
+    j = np.asarray(joints, dtype=np.float64)
+    t = np.asarray(truth_joints, dtype=np.float64)
+    if j.shape != t.shape or j.ndim != 2 or j.shape[1] != 3:
+        raise InputError(f"metrics: joint sets differ in shape ({j.shape} against the truth's {t.shape})")
+    return float(np.mean(np.linalg.norm(j - t, axis=1)))
+
+
+def pose_metrics(points, skel: Skeleton, a, b, radius, *, joints=None, truth_joints=None, sigma=None) -> dict:
+    """All four metrics of one posed skeleton (core segments a, b (L, 3), radii (L,)) against
+    ``points`` (N, 3). Joint is NaN without both joint sets. Also returns ``collisions``,
+    ``sigma`` and ``n_points``."""
+    from .state import cloud_sigma
+
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
+        raise InputError(f"metrics: points must be a non-empty (N, 3) array, got shape {p.shape}")
+    s = cloud_sigma(p) if sigma is None else float(sigma)
+    d = surface_distances(p, a, b, radius, skel.table.geometric)
+    c = collision_count(a, b, radius, skel.table.pairs)
+    out = {
+        "Fit": fitness_from_distances(d, s, skel.epsilon, c),
+        "Abs": float(np.mean(d)),
+        "RMS": float(np.sqrt(np.mean(d * d))),
+        "Joint": joint_error(joints, truth_joints) if joints is not None and truth_joints is not None else math.nan,
+        "collisions": c,
+        "sigma": s,
+        "n_points": int(len(p)),
+    }
+    return out
+
+
+def _result_skeleton(result) -> Skeleton:
+    if getattr(result, "skeleton_def", None):
+        return result.skeleton_object()
+    return load_skeleton(result.skeleton)
+
+
+def evaluate(result, points, truth_joints) -> dict:
+    """The four metrics of an :class:`~warpose.api.InferResult` (or a result file path) against
+    the cloud it was inferred from and the true joint positions.
+
+    Args:
+        result: the result (its own skeleton definition is used: CEL's is the linear one).
+        points: (N, 3) world points [m].
+        truth_joints: (L + 1, 3) true joint positions [m], or a :class:`~warpose.synth.Truth`.
+
+    Returns:
+        ``{"Fit", "Abs", "RMS", "Joint", "collisions", "sigma", "n_points", "kernel_fitness",
+        "evals"}``; ``kernel_fitness`` is the result's own Eq. 1 value from the Warp kernels.
+    """
+    from .api import InferResult
+
+    if isinstance(result, (str, Path)):
+        result = InferResult.load(result)
+    if hasattr(truth_joints, "joint_positions"):
+        truth_joints = truth_joints.joint_positions
+    skel = _result_skeleton(result)
+    a, b, r = capsules_of(result.link_origin, result.link_rotation, result.link_length, result.link_radius)
+    if len(r) != skel.n_links:
+        raise InputError(f"metrics: result has {len(r)} links but its skeleton {skel.name!r} has {skel.n_links}")
+    out = pose_metrics(points, skel, a, b, r, joints=result.joint_positions, truth_joints=truth_joints)
+    out["kernel_fitness"] = float(result.fitness)
+    out["evals"] = int(result.evals)
+    return out
+
+
+_INDEX_RE = re.compile(r"^(\d+)_")
+
+
+def _evaluate_pair(rpath: Path, tpath: Path, idx, cache: dict) -> dict:
+    from .api import InferResult
+    from .synth import load_truth
+
+    if tpath not in cache:
+        truth = load_truth(tpath)
+        cache[tpath] = (truth, truth.load_points())
+    truth, points = cache[tpath]
+    m = evaluate(InferResult.load(rpath), points, truth.joint_positions)
+    m.update(image=idx, result=str(rpath), truth=str(tpath))
+    return m
+
+
+def _truth_of(rpath: Path, ddir: Path) -> tuple[int, Path]:
+    """(image number, truth path) of a result file: the number its name starts with
+    (``NNNN_result.json``, ``NNNN_cloud_result.json``), else the one its ``source`` starts with."""
+    from .api import InferResult
+
+    m = _INDEX_RE.match(rpath.name)
+    if m is None:
+        src = InferResult.load(rpath).source
+        m = _INDEX_RE.match(Path(src).name) if src else None
+    if m is None:
+        raise InputError(f"{rpath}: cannot tell its image: name it NNNN_result.json after its NNNN_truth.json")
+    tpath = ddir / f"{m.group(1)}_truth.json"
+    if not tpath.is_file():
+        raise InputError(f"{rpath}: no truth file {tpath.name} in {ddir}")
+    return int(m.group(1)), tpath
+
+
+def evaluate_folder(results_dir, data_dir) -> list[dict]:
+    """Evaluate every ``*_result.json`` of ``results_dir`` against the ``NNNN_truth.json`` (and
+    the cloud file it names) in ``data_dir`` of its image: the number the result's name starts
+    with (``NNNN_result.json`` as :mod:`warpose.paper` writes, ``NNNN_cloud_result.json`` as
+    ``warpose infer`` writes for ``NNNN_cloud.ply``), else the one its ``source`` starts with.
+
+    Returns:
+        One metrics dict per result (see :func:`evaluate`), in image order, each with
+        ``image`` (the number NNNN), ``result`` and ``truth`` (paths as strings).
+
+    Raises:
+        InputError: a folder is missing, or a result has no truth file.
+    """
+    rdir, ddir = Path(results_dir), Path(data_dir)
+    for d, what in ((rdir, "results"), (ddir, "data")):
+        if not d.is_dir():
+            raise InputError(f"{d}: {what} folder not found")
+    pairs = sorted(((*_truth_of(f, ddir), f) for f in rdir.glob("*_result.json") if f.is_file()),
+                   key=lambda x: (x[0], x[2].name))
+    cache = {}
+    return [_evaluate_pair(f, t, i, cache) for i, t, f in pairs]
+
+
+def evaluate_paths(paths, data_dir) -> list[dict]:
+    """Evaluate result files and folders of ``*_result.json`` (see :func:`evaluate_folder`)
+    against the truth in ``data_dir``, in the order given.
+
+    Raises:
+        InputError: a path or the data folder is missing, or a result cannot be paired.
+    """
+    ddir = Path(data_dir)
+    if not ddir.is_dir():
+        raise InputError(f"{ddir}: data folder not found")
+    out, cache = [], {}
+    for p in (Path(x) for x in ([paths] if isinstance(paths, (str, Path)) else paths)):
+        if p.is_dir():
+            out.extend(evaluate_folder(p, ddir))
+            continue
+        if not p.is_file():
+            raise InputError(f"{p}: result file not found")
+        i, t = _truth_of(p, ddir)
+        out.append(_evaluate_pair(p, t, i, cache))
+    return out
+
+
+def summarize(rows, keys=METRICS) -> dict:
+    """``{metric: (mean, standard error)}`` over a list of metric dicts; the standard error
+    is the sample standard deviation (n - 1) over sqrt(n), NaN for a single value. Metrics
+    missing from some rows are averaged over the rows that have them (NaN values skipped);
+    a metric no row has is left out."""
+    out = {}
+    for k in keys:
+        v = np.array([float(r[k]) for r in rows if k in r and r[k] is not None], dtype=np.float64)
+        v = v[np.isfinite(v)]
+        if len(v) == 0:
+            if any(k in r for r in rows):
+                out[k] = (math.nan, math.nan)
+            continue
+        se = float(np.std(v, ddof=1) / math.sqrt(len(v))) if len(v) > 1 else math.nan
+        out[k] = (float(np.mean(v)), se)
+    return out
+
+
+def display_exponent(values) -> int:
+    """The power of ten to show a column in, as Table 2 does ("Fit [x10^-2]"): that of the
+    smallest non-zero magnitude among ``values``, so every entry shows at least one digit
+    before the point. 0 when there is none."""
+    v = np.abs(np.asarray([x for x in values if x is not None], dtype=np.float64))
+    v = v[np.isfinite(v) & (v > 0)]
+    if len(v) == 0:
+        return 0
+    return int(math.floor(math.log10(float(v.min()))))
+
+
+def format_mean_se(mean: float, se: float, *, exponent: int = 0) -> str:
+    """"mean ± se" with both divided by ``10**exponent``: the standard error to one
+    significant digit and the mean to the same decimal place (e.g. ``-1.07 ± 0.03``).
+    A missing (NaN) standard error gives ``mean ± n/a`` (three significant digits)."""
+    scale = 10.0 ** exponent
+    if mean is None or not math.isfinite(mean):
+        return "n/a"
+    m = mean / scale
+    if se is None or not math.isfinite(se):
+        return f"{m:.3g} ± n/a"
+    s = se / scale
+    if s == 0.0:
+        return f"{m:.3g} ± 0"
+    dec = -int(math.floor(math.log10(s)))
+    s_r = round(s, dec)
+    if s_r >= 10.0 ** (-dec + 1):  # 0.096 rounds to 0.1: one digit fewer
+        dec -= 1
+        s_r = round(s, dec)
+    if m != 0.0:  # never more than 4 significant digits of the mean
+        dec = min(dec, 3 - int(math.floor(math.log10(abs(m)))))
+    if dec > 0:
+        return f"{m:.{dec}f} ± {s_r:.{dec}f}"
+    q = 10.0 ** (-dec)
+    return f"{round(m / q) * q:.0f} ± {round(s / q) * q:.0f}"

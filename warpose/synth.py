@@ -1,0 +1,596 @@
+"""Synthetic depth images of randomly posed skeletons (paper Section 4.3).
+
+A scene is one pose drawn with the initialisation protocol of Section 3.3 (a normalised
+Gaussian root quaternion, every link parameter uniform in [0, 1]) whose root is placed on
+the optical axis of the virtual camera, at a distance that fits the skeleton's size in the
+field of view. Poses whose links intersect (the collision pairs of Eq. 1) or whose capsules
+leave the image are rejected and drawn again; self-occlusion is kept. The depth image is
+ray-traced analytically (:func:`warpose.render.render_depth`, a Warp kernel) and
+back-projected into world points (:func:`warpose.io.depth_to_points`).
+
+World frame: Z up, meters, the camera at the origin looking along +Y (:mod:`warpose.camera`).
+
+Data-set folder written by :func:`write_dataset`::
+
+    intrinsics.json          the camera (width, height, fx, fy, cx, cy)
+    NNNN_depth.png           16-bit depth, millimetres (depth_scale 1000), 0 = no hit
+    NNNN_cloud.ply           the scene's world points [m], float64 (from the unquantised depth)
+    NNNN_truth.json          the true pose ("format": "warpose-truth/1", see :class:`Truth`)
+
+Image ``i`` of a data set is drawn from ``np.random.default_rng([seed, i, DATA_STREAM])`` alone,
+so a data set can be extended or partly regenerated and gives the same images (the extra
+word keeps it apart from the ``default_rng([seed, i])`` stream that :mod:`warpose.paper`
+draws the initial populations from).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .camera import CAMERA_TO_WORLD, Intrinsics, load_intrinsics
+from .errors import InputError, OptionError
+from .skeleton import Pose, Skeleton, load_skeleton
+
+__all__ = [
+    "Scene",
+    "Truth",
+    "random_scene",
+    "render_scene",
+    "write_dataset",
+    "load_truth",
+    "max_reach",
+    "scene_distance",
+    "collision_pairs_hit",
+    "in_frame",
+    "segment_distance",
+    "add_depth_noise",
+    "TRUTH_FORMAT",
+    "DEPTH_SCALE",
+    "KINECT_NOISE",
+    "DATA_STREAM",
+    "image_names",
+    "scene_truth",
+]
+
+TRUTH_FORMAT = "warpose-truth/1"
+DEPTH_SCALE = 1000.0  # raw PNG units per meter (millimetres)
+KINECT_NOISE = 1.425e-3  # sigma(z) = KINECT_NOISE * z^2 [m], z in m
+DATA_STREAM = 0x5CE4E  # third word of every data-set image's seed sequence
+_MIN_POINTS = 64  # a scene must give at least a predictor's worth of points
+_NEAR = 0.05  # [m] nothing may come closer to the camera plane than this
+
+
+# --------------------------------------------------------------------------- geometry
+
+
+def segment_distance(p1, q1, p2, q2) -> np.ndarray:
+    """Shortest distance between segments p1-q1 and p2-q2, float64, broadcasting over
+    leading axes of (..., 3) arrays (Ericson, Real-Time Collision Detection 5.1.9; points,
+    i.e. zero-length segments, included)."""
+    p1, q1, p2, q2 = (np.asarray(x, dtype=np.float64) for x in (p1, q1, p2, q2))
+    d1 = q1 - p1
+    d2 = q2 - p2
+    r = p1 - p2
+    a = np.sum(d1 * d1, axis=-1)
+    e = np.sum(d2 * d2, axis=-1)
+    f = np.sum(d2 * r, axis=-1)
+    c = np.sum(d1 * r, axis=-1)
+    b = np.sum(d1 * d2, axis=-1)
+    eps = 1e-15
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = a * e - b * b
+        s = np.where(denom > eps * np.maximum(a * e, eps), np.clip((b * f - c * e) / denom, 0.0, 1.0), 0.0)
+        t = np.where(e > eps, (b * s + f) / e, 0.0)
+        s_lo = np.where(a > eps, np.clip(-c / a, 0.0, 1.0), 0.0)
+        s_hi = np.where(a > eps, np.clip((b - c) / a, 0.0, 1.0), 0.0)
+        s = np.where(t < 0.0, s_lo, np.where(t > 1.0, s_hi, s))
+        t = np.clip(t, 0.0, 1.0)
+        # degenerate first segment: t from the projection of p1 on the second
+        t = np.where(a <= eps, np.where(e > eps, np.clip(f / e, 0.0, 1.0), 0.0), t)
+        s = np.where(a <= eps, 0.0, s)
+        # degenerate second segment: s from the projection of p2 on the first
+        s = np.where((e <= eps) & (a > eps), s_lo, s)
+        t = np.where(e <= eps, 0.0, t)
+    c1 = p1 + d1 * s[..., None]
+    c2 = p2 + d2 * t[..., None]
+    return np.linalg.norm(c1 - c2, axis=-1)
+
+
+def _capsules(skel: Skeleton, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Core segments (A, B) and radii of a pose's links, float64."""
+    a, b = pose.segments()
+    return a, b, np.asarray(pose.radius, dtype=np.float64)
+
+
+def collision_pairs_hit(skel: Skeleton, pose: Pose) -> np.ndarray:
+    """(C,) boolean: which of the skeleton's collision pairs (``skel.table.pairs``) intersect,
+    i.e. have core-segment distance < r_i + r_j (float64; the rule of Eq. 1's ``c``)."""
+    pairs = skel.table.pairs
+    if len(pairs) == 0:
+        return np.zeros(0, dtype=bool)
+    a, b, r = _capsules(skel, pose)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = segment_distance(a[..., i, :], b[..., i, :], a[..., j, :], b[..., j, :])
+    return d < r[..., i] + r[..., j]
+
+
+def in_frame(skel: Skeleton, pose: Pose, intrinsics, *, margin: float = 1.0) -> bool:
+    """Whether every capsule of the pose lies inside the camera's field of view.
+
+    The view is the pyramid through the camera centre and the image rectangle shrunk by
+    ``margin`` pixels (pixel centres are at integer coordinates, so the image spans
+    ``[-0.5, W - 0.5]``). A capsule is the Minkowski sum of its core segment and a ball, so
+    it lies inside that convex pyramid exactly when both end balls do: each end's signed
+    distance to the four side planes must be at least its radius, and it must be in front
+    of the camera by more than its radius plus 5 cm. Links that can never have a length
+    (zero upper bound) are skipped.
+    """
+    intr = load_intrinsics(intrinsics)
+    a, b, r = _capsules(skel, pose)
+    geo = skel.table.geometric
+    ends = np.concatenate([a[geo], b[geo]], axis=0)  # (2L', 3) world
+    rad = np.concatenate([r[geo], r[geo]])
+    if len(ends) == 0:
+        return True
+    cam = ends @ CAMERA_TO_WORLD  # world -> camera (x right, y down, z forward)
+    x, y, z = cam[:, 0], cam[:, 1], cam[:, 2]
+    m = float(margin)
+    u0, u1 = -0.5 + m, intr.width - 0.5 - m
+    v0, v1 = -0.5 + m, intr.height - 0.5 - m
+    if u1 <= u0 or v1 <= v0:
+        raise OptionError(f"frame margin {margin} px leaves no image of {intr.width}x{intr.height}")
+    ku0, ku1 = (u0 - intr.cx) / intr.fx, (u1 - intr.cx) / intr.fx
+    kv0, kv1 = (v0 - intr.cy) / intr.fy, (v1 - intr.cy) / intr.fy
+    ok = z - rad > _NEAR
+    ok &= (x - ku0 * z) / math.hypot(1.0, ku0) >= rad
+    ok &= (ku1 * z - x) / math.hypot(1.0, ku1) >= rad
+    ok &= (y - kv0 * z) / math.hypot(1.0, kv0) >= rad
+    ok &= (kv1 * z - y) / math.hypot(1.0, kv1) >= rad
+    return bool(np.all(ok))
+
+
+def max_reach(skel: Skeleton) -> float:
+    """The farthest any capsule point can be from the root [m]: the largest sum of the
+    links' maximum lengths along a chain from the root (a capsule spans [0, l] along its
+    axis and never reaches farther than l from its start)."""
+    t = skel.table
+    reach = np.zeros(skel.n_links)
+    for k in range(skel.n_links):  # parents come first
+        p = t.parent[k]
+        reach[k] = float(t.len_hi[k]) + (reach[p] if p >= 0 else 0.0)
+    return float(reach.max()) if len(reach) else 0.0
+
+
+def scene_distance(skel: Skeleton, intrinsics="paper", *, quantile: float = 0.9, samples: int = 512) -> float:
+    """Distance [m] from the camera to the root of a synthetic pose, fitted to the skeleton's
+    size: the ball about the root that holds the whole pose just fits the narrower half
+    field of view for a ``quantile`` of random poses.
+
+    The ball's radius is the pose's extent, the farthest capsule point from the root, never
+    more than :func:`max_reach`. Random poses (Section 3.3) seldom stretch a chain fully, so
+    the extent's ``quantile`` over ``samples`` poses of a fixed generator is used (the
+    humanoid: about 0.66 of its 1.94 m reach, 3.1 m away with the paper's camera; the
+    spider: 0.85 of 0.34 m, 0.7 m away). The rest that leave the image are rejected by
+    :func:`random_scene`. Deterministic: it depends on the skeleton and camera alone.
+    """
+    intr = load_intrinsics(intrinsics)
+    if not (0.0 < quantile <= 1.0):
+        raise OptionError(f"quantile must be in (0, 1], got {quantile!r}")
+    half_x = math.atan2(min(intr.cx + 0.5, intr.width - 0.5 - intr.cx), intr.fx)
+    half_y = math.atan2(min(intr.cy + 0.5, intr.height - 0.5 - intr.cy), intr.fy)
+    half = min(half_x, half_y)
+    if half <= 0.0:
+        raise OptionError("the camera's principal point is outside its image")
+    reach = max_reach(skel)
+    rho = reach
+    if skel.table.geometric.any() and samples > 0:
+        g = skel.random_genomes(np.random.default_rng(0x5EED), int(samples))
+        g[:, 0:3] = 0.0
+        pose = skel.pose(g)
+        a, b = pose.segments()
+        geo = skel.table.geometric
+        r = pose.radius[:, geo]
+        ext = np.maximum(np.linalg.norm(a[:, geo], axis=-1), np.linalg.norm(b[:, geo], axis=-1)) + r
+        rho = min(float(np.quantile(ext.max(axis=1), quantile)), reach)
+    rho = max(rho, 1e-3)
+    return max(rho / math.sin(half), rho + 2 * _NEAR)
+
+
+# --------------------------------------------------------------------------- scenes
+
+
+@dataclass
+class Scene:
+    """One synthetic depth image and the pose that made it.
+
+    Attributes:
+        genome: (G,) the true genome (root position [m], quaternion (x, y, z, w), link
+            parameters in [0, 1]).
+        pose: the skeleton :class:`~warpose.skeleton.Pose` of ``genome`` (float64).
+        depth: (H, W) float64 camera-frame z of the nearest surface [m], 0 = no hit (noisy
+            and quantised to 1 mm when ``noise``).
+        points: (N, 3) float64 world points [m], the back-projected valid pixels, row-major.
+        intrinsics: the camera.
+        link: (H, W) int32 index of the link each pixel sees, -1 = no hit.
+        noise: whether depth noise was added.
+        tries: poses drawn until one was accepted.
+        distance: camera-to-root distance [m].
+        skeleton: the skeleton's name.
+    """
+
+    genome: np.ndarray
+    pose: Pose
+    depth: np.ndarray
+    points: np.ndarray
+    intrinsics: Intrinsics
+    link: np.ndarray
+    noise: bool = False
+    tries: int = 1
+    distance: float = 0.0
+    skeleton: str = ""
+    pixels: tuple = field(default=None, repr=False)
+
+
+def add_depth_noise(depth: np.ndarray, rng: np.random.Generator, *, coefficient: float = KINECT_NOISE,
+                    quantum: float = 1e-3) -> np.ndarray:
+    """Kinect-like depth noise: Gaussian with sigma = coefficient * z^2 [m] on every valid
+    pixel, then quantisation to ``quantum`` [m] (1 mm). Invalid pixels (0) stay 0; a noisy
+    value that would fall to or below 0 is clipped to one quantum."""
+    d = np.asarray(depth, dtype=np.float64).copy()
+    hit = d > 0.0
+    z = d[hit]
+    z = z + rng.normal(size=z.shape) * coefficient * z * z
+    z = np.maximum(np.rint(z / quantum), 1.0) * quantum
+    d[hit] = z
+    return d
+
+
+def render_scene(skel: Skeleton, genome, intrinsics="paper", *, device=None):
+    """Ray-trace one genome: (depth float64 (H, W) [m], link int32 (H, W), pose)."""
+    from . import state  # noqa: F401  (quiets Warp's start-up and module-load messages)
+    from .render import render_depth
+
+    pose = skel.pose(np.asarray(genome, dtype=np.float64))
+    a, b, r = _capsules(skel, pose)
+    r = np.where(skel.table.geometric, r, 0.0)  # never-long links are invisible
+    depth, link = render_depth(a, b, r, load_intrinsics(intrinsics), device=device)
+    return depth.astype(np.float64), link, pose
+
+
+def random_scene(skel, rng: np.random.Generator, *, intrinsics="paper", device=None, noise: bool = False,
+                 max_tries: int = 1000, distance: float | None = None, margin: float = 1.0) -> Scene:
+    """Draw a random pose in front of the camera and ray-trace its depth image.
+
+    The pose follows the initialisation protocol of Section 3.3 (normalised Gaussian root
+    quaternion, link parameters uniform in [0, 1]); its root sits on the optical axis at
+    ``distance`` (default :func:`scene_distance`). A pose is drawn again when two links of a
+    collision pair intersect (float64 segment distance < r_i + r_j), when a capsule leaves
+    the image (see :func:`in_frame`; also any hit on the border pixels) or when fewer than
+    64 pixels see it.
+
+    Args:
+        skel: a :class:`~warpose.skeleton.Skeleton` or anything ``load_skeleton`` takes.
+        rng: the NumPy generator everything random is drawn from.
+        intrinsics: the camera (preset name, dict, JSON file or Intrinsics).
+        device: Warp device of the ray tracer.
+        noise: add Kinect-like depth noise (sigma = 1.425e-3 z^2 m) then 1 mm quantisation.
+        max_tries: poses to draw before giving up.
+        distance: camera-to-root distance [m]; default from the skeleton's reach.
+        margin: pixels kept free at the image border.
+
+    Raises:
+        InputError: no acceptable pose within ``max_tries`` draws.
+    """
+    skel = load_skeleton(skel)
+    intr = load_intrinsics(intrinsics)
+    if not (isinstance(max_tries, (int, np.integer)) and max_tries >= 1):
+        raise OptionError(f"max_tries must be an integer >= 1, got {max_tries!r}")
+    dist = scene_distance(skel, intr) if distance is None else float(distance)
+    if not (math.isfinite(dist) and dist > 0):
+        raise OptionError(f"distance must be a positive number of meters, got {distance!r}")
+    root = np.array([0.0, dist, 0.0])  # world: on the optical axis (+Y)
+    reasons = {"collision": 0, "frame": 0, "points": 0}
+    for tries in range(1, int(max_tries) + 1):
+        g = skel.random_genomes(rng, 1)[0]
+        g[0:3] = root
+        pose = skel.pose(g)
+        if collision_pairs_hit(skel, pose).any():
+            reasons["collision"] += 1
+            continue
+        if not in_frame(skel, pose, intr, margin=margin):
+            reasons["frame"] += 1
+            continue
+        depth, link, pose = render_scene(skel, g, intr, device=device)
+        hit = link >= 0
+        if hit[0].any() or hit[-1].any() or hit[:, 0].any() or hit[:, -1].any():
+            reasons["frame"] += 1
+            continue
+        if int(hit.sum()) < _MIN_POINTS:
+            reasons["points"] += 1
+            continue
+        if noise:
+            depth = add_depth_noise(depth, rng)
+        from .io import depth_to_points
+
+        points, pixels = depth_to_points(depth, intr, return_pixels=True, source=f"synthetic {skel.name}")
+        return Scene(genome=g, pose=pose, depth=depth, points=points, intrinsics=intr, link=link, noise=bool(noise),
+                     tries=tries, distance=dist, skeleton=skel.name, pixels=pixels)
+    raise InputError(
+        f"random_scene: no acceptable {skel.name!r} pose in {max_tries} draws at {dist:.3g} m "
+        f"(rejected: {reasons['collision']} intersecting, {reasons['frame']} leaving the image, "
+        f"{reasons['points']} too small); raise max_tries or the distance"
+    )
+
+
+# --------------------------------------------------------------------------- data sets
+
+
+@dataclass
+class Truth:
+    """The true pose of one synthetic image, as stored in ``NNNN_truth.json``.
+
+    Attributes:
+        skeleton: skeleton name; ``skeleton_def`` its full definition (skeleton file format).
+        genome: (G,) the true genome.
+        link_names, link_origin (L, 3), link_rotation (L, 4, x y z w), link_length (L,),
+            link_radius (L,): the posed capsules [m], world frame.
+        joint_names, joint_positions (L + 1, 3): root then each link's far end [m].
+        intrinsics: the camera; depth_scale: raw PNG units per meter (1000).
+        noise: whether depth noise was added; seed, index: the image was drawn from
+            ``default_rng([seed, index, DATA_STREAM])``; distance: camera-to-root [m].
+        depth_file, cloud_file: names of the image's files beside the truth file.
+        n_points: points in the cloud; path: where it was read from.
+    """
+
+    skeleton: str
+    skeleton_def: dict
+    genome: np.ndarray
+    link_names: list
+    link_origin: np.ndarray
+    link_rotation: np.ndarray
+    link_length: np.ndarray
+    link_radius: np.ndarray
+    joint_names: list
+    joint_positions: np.ndarray
+    intrinsics: Intrinsics
+    depth_scale: float = DEPTH_SCALE
+    noise: bool = False
+    seed: int = 0
+    index: int = 0
+    distance: float = 0.0
+    depth_file: str = ""
+    cloud_file: str = ""
+    n_points: int = 0
+    path: Path | None = None
+
+    def skeleton_object(self) -> Skeleton:
+        from .skeleton import skeleton_from_dict
+
+        return skeleton_from_dict(self.skeleton_def, source=self.skeleton)
+
+    def pose(self) -> Pose:
+        return self.skeleton_object().pose(self.genome)
+
+    def cloud_path(self) -> Path:
+        return Path(self.path).parent / self.cloud_file
+
+    def depth_path(self) -> Path:
+        return Path(self.path).parent / self.depth_file
+
+    def load_points(self) -> np.ndarray:
+        """The image's world points [m] from its PLY file (with :func:`warpose.io.read_point_cloud`;
+        where open3d is not installed, the binary float64 PLY that :func:`write_dataset` writes
+        is read with NumPy)."""
+        from .io import read_point_cloud
+
+        try:
+            return read_point_cloud(self.cloud_path())
+        except ImportError:
+            return _read_own_ply(self.cloud_path())
+
+    def to_dict(self) -> dict:
+        return {
+            "format": TRUTH_FORMAT,
+            "skeleton": self.skeleton,
+            "skeleton_def": self.skeleton_def,
+            "genome": np.asarray(self.genome).tolist(),
+            "link_names": list(self.link_names),
+            "link_origin": np.asarray(self.link_origin).tolist(),
+            "link_rotation": np.asarray(self.link_rotation).tolist(),
+            "link_length": np.asarray(self.link_length).tolist(),
+            "link_radius": np.asarray(self.link_radius).tolist(),
+            "joint_names": list(self.joint_names),
+            "joint_positions": np.asarray(self.joint_positions).tolist(),
+            "intrinsics": self.intrinsics.to_dict(),
+            "depth_scale": float(self.depth_scale),
+            "noise": bool(self.noise),
+            "seed": int(self.seed),
+            "index": int(self.index),
+            "distance": float(self.distance),
+            "depth_file": self.depth_file,
+            "cloud_file": self.cloud_file,
+            "n_points": int(self.n_points),
+            "units": "meters; world frame Z up, camera at the origin looking along +Y; quaternions (x, y, z, w)",
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict, *, source: str = "truth", path: Path | None = None) -> "Truth":
+        if not isinstance(d, dict) or d.get("format") != TRUTH_FORMAT:
+            raise InputError(f"{source}: not a warpose truth file (expected \"format\": \"{TRUTH_FORMAT}\")")
+        try:
+            arr = lambda k: np.asarray(d[k], dtype=np.float64)  # noqa: E731
+            return cls(
+                skeleton=str(d["skeleton"]),
+                skeleton_def=d["skeleton_def"],
+                genome=arr("genome"),
+                link_names=list(d["link_names"]),
+                link_origin=arr("link_origin"),
+                link_rotation=arr("link_rotation"),
+                link_length=arr("link_length"),
+                link_radius=arr("link_radius"),
+                joint_names=list(d["joint_names"]),
+                joint_positions=arr("joint_positions"),
+                intrinsics=Intrinsics.from_dict(d["intrinsics"], source=source),
+                depth_scale=float(d.get("depth_scale", DEPTH_SCALE)),
+                noise=bool(d.get("noise", False)),
+                seed=int(d.get("seed", 0)),
+                index=int(d.get("index", 0)),
+                distance=float(d.get("distance", 0.0)),
+                depth_file=str(d.get("depth_file", "")),
+                cloud_file=str(d.get("cloud_file", "")),
+                n_points=int(d.get("n_points", 0)),
+                path=path,
+            )
+        except KeyError as e:
+            raise InputError(f"{source}: truth file is missing {e.args[0]!r}") from None
+        except (TypeError, ValueError) as e:
+            raise InputError(f"{source}: malformed truth file ({e})") from None
+
+
+def _read_own_ply(path: Path) -> np.ndarray:
+    """The points of a binary little-endian PLY of float64 x, y, z vertices (warpose's writer)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise InputError(f"{p}: cannot read point cloud ({e})") from None
+    end = data.find(b"end_header\n")
+    if not data.startswith(b"ply\n") or end < 0:
+        raise InputError(f"{p}: not a PLY file")
+    lines = data[:end].decode("ascii", "replace").splitlines()
+    n = next((int(l.split()[2]) for l in lines if l.startswith("element vertex")), None)
+    props = [l.split()[1:] for l in lines if l.startswith("property")]
+    if ("format binary_little_endian 1.0" not in lines or n is None
+            or props != [["double", "x"], ["double", "y"], ["double", "z"]]):
+        raise InputError(f"{p}: not warpose's binary float64 PLY; install open3d to read other PLY files")
+    body = data[end + len(b"end_header\n"):]
+    if len(body) != n * 24:
+        raise InputError(f"{p}: PLY holds {len(body)} data bytes, {n} vertices need {n * 24}")
+    return np.frombuffer(body, dtype="<f8").reshape(n, 3).astype(np.float64)
+
+
+def load_truth(path) -> Truth:
+    """Read a ``NNNN_truth.json`` file.
+
+    Raises:
+        InputError: missing, unreadable or not a warpose truth file.
+    """
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{p}: truth file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"{p}: cannot read truth JSON ({e})") from None
+    return Truth.from_dict(d, source=str(p), path=p)
+
+
+def scene_truth(skel: Skeleton, scene: Scene, *, seed: int = 0, index: int = 0, depth_file: str = "",
+                cloud_file: str = "") -> Truth:
+    """The :class:`Truth` record of a scene."""
+    pose = scene.pose
+    return Truth(
+        skeleton=skel.name,
+        skeleton_def=skel.to_dict(),
+        genome=np.asarray(scene.genome, dtype=np.float64),
+        link_names=skel.link_names,
+        link_origin=pose.origin,
+        link_rotation=pose.rotation,
+        link_length=pose.length,
+        link_radius=pose.radius,
+        joint_names=skel.joint_names,
+        joint_positions=pose.joints(),
+        intrinsics=scene.intrinsics,
+        depth_scale=DEPTH_SCALE,
+        noise=scene.noise,
+        seed=int(seed),
+        index=int(index),
+        distance=float(scene.distance),
+        depth_file=depth_file,
+        cloud_file=cloud_file,
+        n_points=int(len(scene.points)),
+    )
+
+
+def image_names(index: int) -> tuple[str, str, str]:
+    """(depth PNG, cloud PLY, truth JSON) file names of image ``index``."""
+    stem = f"{index:04d}"
+    return f"{stem}_depth.png", f"{stem}_cloud.ply", f"{stem}_truth.json"
+
+
+def write_dataset(skel, n: int = 128, out_dir="synthetic", *, seed: int = 0, intrinsics="paper", noise: bool = False,
+                  device=None, progress=None, skip_existing: bool = False, max_tries: int = 1000) -> list[Path]:
+    """Write ``n`` synthetic images of ``skel`` to ``out_dir`` (see the module docstring).
+
+    Image ``i`` is :func:`random_scene` with ``np.random.default_rng([seed, i, DATA_STREAM])``. Every file
+    is written atomically (temporary file, then rename), the truth JSON last, so a truth file
+    only exists once its image is complete.
+
+    Args:
+        skel: a :class:`~warpose.skeleton.Skeleton`, a preset name or a skeleton file.
+        n: number of images.
+        out_dir: the folder (created).
+        seed: data-set seed.
+        intrinsics: the camera; noise: add depth noise; device: Warp device of the ray tracer.
+        progress: optional callable(done, total) after every image.
+        skip_existing: keep images whose three files exist already, with the same seed,
+            noise and camera (resume); otherwise every image is written anew.
+        max_tries: see :func:`random_scene`.
+
+    Returns:
+        The ``n`` truth-file paths, in image order.
+    """
+    from .api import write_atomic
+    from .io import write_depth_png, write_point_cloud
+
+    skel = load_skeleton(skel)
+    intr = load_intrinsics(intrinsics)
+    if not (isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 1):
+        raise OptionError(f"number of images must be an integer >= 1, got {n!r}")
+    if not (isinstance(seed, (int, np.integer)) and seed >= 0):
+        raise OptionError(f"seed must be a non-negative integer, got {seed!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "intrinsics.json", json.dumps(intr.to_dict(), indent=1))
+    paths = []
+    for i in range(int(n)):
+        dname, cname, tname = image_names(i)
+        tpath = out / tname
+        if skip_existing and _reusable(tpath, skel, intr, seed, noise, i):
+            paths.append(tpath)
+            if progress is not None:
+                progress(i + 1, int(n))
+            continue
+        rng = np.random.default_rng([int(seed), i, DATA_STREAM])
+        scene = random_scene(skel, rng, intrinsics=intr, device=device, noise=noise, max_tries=max_tries)
+        write_depth_png(out / dname, scene.depth, depth_scale=DEPTH_SCALE)
+        write_point_cloud(out / cname, scene.points)
+        truth = scene_truth(skel, scene, seed=seed, index=i, depth_file=dname, cloud_file=cname)
+        write_atomic(tpath, json.dumps(truth.to_dict(), indent=1))
+        paths.append(tpath)
+        if progress is not None:
+            progress(i + 1, int(n))
+    return paths
+
+
+def _reusable(tpath: Path, skel: Skeleton, intr: Intrinsics, seed: int, noise: bool, index: int) -> bool:
+    if not tpath.is_file():
+        return False
+    try:
+        t = load_truth(tpath)
+    except InputError:
+        return False
+    return (
+        t.skeleton_def == json.loads(json.dumps(skel.to_dict()))
+        and t.intrinsics == intr
+        and t.seed == int(seed)
+        and t.noise == bool(noise)
+        and t.index == index
+        and t.depth_path().is_file()
+        and t.cloud_path().is_file()
+    )
