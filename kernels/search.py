@@ -84,6 +84,8 @@ def hill_climb(
     subset: wp.array3d[wp.int32],  # (B, 1, K) the current predictor of each image
     n_steps: int,
     seed: int,
+    row0: int,  # first population row of this launch (launches over row ranges share streams)
+    rows_total: int,  # rows of the whole population
     # Data in/out:
     genome: wp.array3d[float],  # (B, M, G)
     fitness: wp.array2d[float],  # (B, M) fitness on the current predictor
@@ -102,7 +104,7 @@ def hill_climb(
     b, i = wp.tid()
     r = i
     G = genome.shape[2]
-    state = wp.rand_init(seed, b * genome.shape[1] + i)
+    state = wp.rand_init(seed, b * rows_total + row0 + i)
     for s in range(G):
         trial[b, r, s] = genome[b, i, s]
     f = fitness[b, i]
@@ -177,6 +179,8 @@ def hill_climb_tiled(
     subset: wp.array3d[wp.int32],
     n_steps: int,
     seed: int,
+    row0: int,  # first population row of this launch (launches over row ranges share streams)
+    rows_total: int,  # rows of the whole population
     # Data in/out:
     genome: wp.array3d[float],
     fitness: wp.array2d[float],
@@ -200,7 +204,7 @@ def hill_climb_tiled(
     b, i, lane = wp.tid()
     r = i * wp.block_dim() + lane  # this lane's own scratch row
     G = genome.shape[2]
-    state = wp.rand_init(seed, b * genome.shape[1] + i)
+    state = wp.rand_init(seed, b * rows_total + row0 + i)
     for s in range(G):
         trial[b, r, s] = genome[b, i, s]
     f = fitness[b, i]

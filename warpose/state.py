@@ -7,6 +7,7 @@ counter lives here, in :class:`Population`, and only the launching functions bel
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -168,6 +169,7 @@ class Population:
 
     def __post_init__(self):
         B, M, G, L = self.cloud.batch, self.capacity, self.skel.n_genome, self.skel.n_links
+        self.device = wp.get_device(self.device)  # a name ("cpu", "cuda:0") or a Device; launches need a Device
         d = self.device
         self.genome = wp.zeros((B, M, G), dtype=float, device=d)
         self.fitness = wp.zeros((B, M), dtype=float, device=d)
@@ -218,16 +220,31 @@ class Population:
             s = self.scratch["tiled"]
         else:
             s = self.scratch
-        args = dict(
-            inputs=[self.model, self.cloud.points, self.cloud.inv_sigma, root_step, subset, int(n_steps), int(seed)],
-            outputs=[self.genome, self.fitness, self.valid, s["trial"], s["origin"], s["rot"], s["length"],
-                     s["seg_a"], s["seg_b"], s["radius"], self.accepted],
-            device=self.device,
-        )
-        if tiled:
-            wp.launch_tiled(ksearch.hill_climb_tiled, dim=(B, n), block_dim=TILE_LANES, **args)
+        lanes = TILE_LANES if tiled else 1
+
+        def launch(r0: int, r1: int) -> None:
+            rows = slice(r0, r1)
+            srows = slice(r0 * lanes, r1 * lanes)  # the tiled kernel has block_dim scratch rows per individual
+            kw = dict(
+                inputs=[self.model, self.cloud.points, self.cloud.inv_sigma, root_step, subset, int(n_steps), int(seed),
+                        r0, self.capacity],
+                outputs=[self.genome[:, rows], self.fitness[:, rows], self.valid[:, rows], s["trial"][:, srows],
+                         s["origin"][:, srows], s["rot"][:, srows], s["length"][:, srows], s["seg_a"][:, srows],
+                         s["seg_b"][:, srows], s["radius"][:, srows], self.accepted[:, rows]],
+                device=self.device,
+            )
+            if tiled:
+                wp.launch_tiled(ksearch.hill_climb_tiled, dim=(B, r1 - r0), block_dim=TILE_LANES, **kw)
+            else:
+                wp.launch(ksearch.hill_climb, dim=(B, r1 - r0), **kw)
+
+        threads = cpu_threads() if self.device.is_cpu else 1
+        if threads > 1 and n >= 8 * threads:
+            # a Warp CPU launch runs on one core and releases the GIL: one launch per core
+            cuts = np.linspace(0, n, threads + 1).round().astype(int)
+            list(_pool(threads).map(lambda ab: launch(*ab), zip(cuts[:-1], cuts[1:])))
         else:
-            wp.launch(ksearch.hill_climb, dim=(B, n), **args)
+            launch(0, n)
         self.evals += (n_invalid.sum(axis=1) + n * n_steps) * K
 
     def pose(self, n: int, genome: wp.array | None = None, scratch: dict | None = None) -> dict:
@@ -294,6 +311,31 @@ class Population:
         )
         self.evals += T * self.cloud.counts
         return out.numpy().astype(np.float64)
+
+
+_POOLS: dict = {}
+
+
+def cpu_threads() -> int:
+    """Threads for CPU launches: ``WARPOSE_CPU_THREADS`` or the cores this process may use."""
+    env = os.environ.get("WARPOSE_CPU_THREADS")
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            pass
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(n: int):
+    from concurrent.futures import ThreadPoolExecutor
+
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="warpose-cpu")
+    return _POOLS[n]
 
 
 def new_scratch(B: int, M: int, G: int, L: int, device) -> dict:
