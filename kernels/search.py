@@ -83,7 +83,7 @@ def hill_climb(
     root_step: wp.array[float],  # (B,) root position step scale [m]
     subset: wp.array3d[wp.int32],  # (B, 1, K) the current predictor of each image
     n_steps: int,
-    seed: int,
+    seed: wp.array[wp.int32],  # (1,) in an array, so a captured CUDA graph replays with new seeds
     row0: int,  # first population row of this launch (launches over row ranges share streams)
     rows_total: int,  # rows of the whole population
     # Data in/out:
@@ -104,7 +104,7 @@ def hill_climb(
     b, i = wp.tid()
     r = i
     G = genome.shape[2]
-    state = wp.rand_init(seed, b * rows_total + row0 + i)
+    state = wp.rand_init(seed[0], b * rows_total + row0 + i)
     for s in range(G):
         trial[b, r, s] = genome[b, i, s]
     f = fitness[b, i]
@@ -178,7 +178,7 @@ def hill_climb_tiled(
     root_step: wp.array[float],
     subset: wp.array3d[wp.int32],
     n_steps: int,
-    seed: int,
+    seed: wp.array[wp.int32],  # (1,) in an array, so a captured CUDA graph replays with new seeds
     row0: int,  # first population row of this launch (launches over row ranges share streams)
     rows_total: int,  # rows of the whole population
     # Data in/out:
@@ -204,7 +204,7 @@ def hill_climb_tiled(
     b, i, lane = wp.tid()
     r = i * wp.block_dim() + lane  # this lane's own scratch row
     G = genome.shape[2]
-    state = wp.rand_init(seed, b * rows_total + row0 + i)
+    state = wp.rand_init(seed[0], b * rows_total + row0 + i)
     for s in range(G):
         trial[b, r, s] = genome[b, i, s]
     f = fitness[b, i]

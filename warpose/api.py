@@ -187,6 +187,14 @@ def infer_batch(clouds, skeleton="humanoid", *, variant: str | None = None, budg
     pts = [validate_cloud(c, min_points=cfg.predictor_size, source=names[i]) for i, c in enumerate(clouds)]
     dev = resolve_device(device)
     _check_budget(cfg, skel, pts)
+    chunks = plan_chunks(skel, cfg, [len(p) for p in pts], dev)
+    if len(chunks) > 1:
+        out = []
+        for a, b in chunks:
+            init = None if initial is None else np.asarray(initial)[a:b]
+            out.extend(infer_batch(pts[a:b], skel, config=cfg, device=str(dev), initial=init, progress=progress,
+                                   sources=names[a:b] if sources else None))
+        return out
     out = run_search(skel, pts, cfg, dev, initial=initial, progress=progress)
     results = []
     used = out.skeleton or skel
@@ -220,6 +228,59 @@ def infer_batch(clouds, skeleton="humanoid", *, variant: str | None = None, budg
             )
         )
     return results
+
+
+def search_bytes(skel: Skeleton, cfg: SearchConfig, n_points: int, device) -> int:
+    """Device memory one image's search needs [bytes]: its cloud, the population of 2P + 1
+    genomes with the kernels' scratch (x 64 rows on CUDA's tiled hill-climb), predictors."""
+    from .state import TILE_LANES
+
+    G, L, P = skel.n_genome, skel.n_links, cfg.population
+    M = 2 * P + 1
+    per_row = 4 * (2 * G + 15 * L + 6)
+    rows = M * (1 + (TILE_LANES if getattr(device, "is_cuda", False) else 0))
+    cloud = 12 * n_points + 4 * cfg.n_trainers * (n_points // 256 + 1)
+    predictors = 4 * (cfg.n_predictors * cfg.predictor_size * 3 + M * cfg.n_predictors) + cfg.n_trainers * per_row
+    return int(rows * per_row + cloud + predictors)
+
+
+def available_bytes(device) -> int:
+    """Free memory of a Warp device [bytes] (CUDA: the driver's count; CPU: MemAvailable)."""
+    if getattr(device, "is_cuda", False):
+        return int(device.free_memory)
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    import os
+
+    return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES"))
+
+
+def plan_chunks(skel: Skeleton, cfg: SearchConfig, counts: list, device, *, fraction: float = 0.7) -> list:
+    """Split a batch into consecutive (start, stop) chunks whose searches fit in ``fraction`` of
+    the device's free memory; refuse an image that alone does not fit.
+
+    Raises:
+        OptionError: naming the memory one image needs and what the device has free.
+    """
+    free = available_bytes(device) * fraction
+    need = [search_bytes(skel, cfg, n, device) for n in counts]
+    chunks, start, used = [], 0, 0
+    for i, b in enumerate(need):
+        if b > free:
+            raise OptionError(
+                f"image {i} ({counts[i]} points) needs {b / 2**20:.1f} MiB of device memory for its search, more than "
+                f"the {free / 2**20:.1f} MiB usable on {device}; down-sample the cloud or lower the population"
+            )
+        if used + b > free and i > start:
+            chunks.append((start, i))
+            start, used = i, 0
+        used += b
+    chunks.append((start, len(counts)))
+    return chunks
 
 
 def _check_budget(cfg: SearchConfig, skel: Skeleton, clouds: list) -> None:

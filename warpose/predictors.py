@@ -56,7 +56,8 @@ class PredictorPool:
         self._trainer_dev = wp.zeros((B, self.T, G), dtype=float, device=pop.device)
         self._trainer_scratch = new_scratch(B, self.T, G, pop.skel.n_links, pop.device)
         self.usage = [np.zeros(int(c), dtype=np.int64) for c in counts]
-        self.current = wp.array(self.subsets[np.arange(B), self.best][:, None, :], dtype=wp.int32, device=pop.device)
+        self.current = None
+        self._set_current(self.subsets[np.arange(B), self.best])
 
     def _random_subsets(self, n_points: int, n: int) -> np.ndarray:
         replace = n_points < self.K
@@ -65,7 +66,11 @@ class PredictorPool:
     # -- the current predictor ---------------------------------------------------------------
     def _set_current(self, subsets: np.ndarray) -> None:
         """subsets (B, K): the predictor the population is scored with."""
-        self.current = wp.array(subsets[:, None, :].astype(np.int32), dtype=wp.int32, device=self.pop.device)
+        data = np.ascontiguousarray(subsets[:, None, :], dtype=np.int32)
+        if getattr(self, "current", None) is not None and self.current.shape == data.shape:
+            self.current.assign(data)  # same array: a captured CUDA graph keeps reading it
+        else:
+            self.current = wp.array(data, dtype=wp.int32, device=self.pop.device)
         for b in range(len(self.usage)):
             np.add.at(self.usage[b], subsets[b], 1)
 
@@ -119,6 +124,7 @@ class PredictorPool:
         counts = self.pop.cloud.counts
         for _ in range(rounds):
             perm = np.stack([self.rng.permutation(Q) for _ in range(B)])  # (B, Q)
+            perm = perm[:, : 2 * (Q // 2)]  # pairs only: with Q odd, one predictor sits the round out
             pa, pb = perm[:, 0::2], perm[:, 1::2]
             npair = pa.shape[1]
             cut = self.rng.integers(1, K, size=(B, npair, 1)) if K > 1 else np.ones((B, npair, 1), int)

@@ -315,12 +315,14 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
         cost = m * (cfg.hill_climb_steps + 1) * K
         if (gen + 1) % cfg.predictor_interval == 0 and coevolve:
             cost += P * preds.Q * K + cfg.n_trainers * int(N.max()) + 4 * cfg.n_trainers * preds.Q * K * cfg.predictor_rounds
+            cost += P * K  # re-scoring on the new predictor at the end, should the search stop right after
         if np.any(pop.evals + cost + final_cost + 2 * N > cfg.budget) and gen > 0:
             break
         if cfg.time_limit is not None and time.perf_counter() - t0 > cfg.time_limit and gen > 0:
             break
         if genetic:
             perm = np.stack([rng.permutation(P) for _ in range(B)])
+            perm = perm[:, : 2 * (P // 2)]  # pairs only: an odd one out sits this generation out
             pa = np.take_along_axis(genome, perm[:, 0::2, None], axis=1)
             pb = np.take_along_axis(genome, perm[:, 1::2, None], axis=1)
             npair = pa.shape[1]
@@ -340,9 +342,8 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
             preds.use_random()
             valid[:] = 0
         n = genome.shape[1]
-        pop.upload(genome, fitness, valid)
-        pop.hill_climb(n, preds.current, cfg.hill_climb_steps, seed=int(rng.integers(0, 2**31 - 1)), root_step=root_step)
-        genome, fitness = pop.download(n)
+        genome, fitness = pop.generation(genome, fitness, valid, preds.current, cfg.hill_climb_steps,
+                                         int(rng.integers(0, 2**31 - 1)), root_step)
         valid = np.ones((B, n), dtype=np.int32)
         age = age + 1.0
         if genetic:
@@ -360,10 +361,12 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
             valid[:] = 0  # scores on the old predictor are stale
             for b in range(B):
                 history[b].append((int(pop.evals[b]), float(preds.trainer_fitness[b, 0])))
+        crossed = False
         while checkpoints and pop.evals.min() >= checkpoints[0]:
             checkpoints.pop(0)
-            if valid.all():
-                record(fitness, genome)
+            crossed = True
+        if crossed and valid.all():  # one record per generation, however many checkpoints it crossed
+            record(fitness, genome)
         if progress is not None:
             progress(pop.evals.copy(), cfg.budget)
 

@@ -166,6 +166,8 @@ class Population:
     collisions: wp.array = None
     scratch: dict = field(default_factory=dict)
     evals: np.ndarray = None
+    use_graph: bool = True
+    _graph: dict | None = None
 
     def __post_init__(self):
         B, M, G, L = self.cloud.batch, self.capacity, self.skel.n_genome, self.skel.n_links
@@ -204,14 +206,83 @@ class Population:
         )
 
     # -- launches ------------------------------------------------------------------------
-    def hill_climb(self, n: int, subset: wp.array, n_steps: int, seed: int, root_step: wp.array) -> None:
-        """Hill-climb rows 0..n-1 on the current predictor ``subset`` (B, 1, K).
+    def hill_climb(self, n: int, subset: wp.array, n_steps: int, seed, root_step: wp.array) -> None:
+        """Hill-climb rows 0..n-1 on the current predictor ``subset`` (B, 1, K); ``seed`` an int
+        or a (1,) int32 device array.
 
         On CUDA, small launches (fewer than ``TILED_BELOW`` individuals in all) use one block of
         ``TILE_LANES`` threads per individual (:func:`kernels.search.hill_climb_tiled`), larger
         ones a thread per individual (:func:`kernels.search.hill_climb`)."""
         K = subset.shape[2]
         n_invalid = self.valid.numpy()[:, :n] == 0
+        self._launch_hill_climb(n, subset, n_steps, self._seed_array(seed), root_step)
+        self.evals += (n_invalid.sum(axis=1) + n * n_steps) * K
+
+    def _seed_array(self, seed):
+        if isinstance(seed, wp.array):
+            return seed
+        if "seed" not in self.scratch:
+            self.scratch["seed"] = wp.zeros(1, dtype=wp.int32, device=self.device)
+        self.scratch["seed"].assign(np.array([int(seed) & 0x7FFFFFFF], dtype=np.int32))
+        return self.scratch["seed"]
+
+    def generation(self, genome: np.ndarray, fitness: np.ndarray, valid: np.ndarray, subset: wp.array, n_steps: int,
+                   seed: int, root_step: wp.array) -> tuple[np.ndarray, np.ndarray]:
+        """One generation's device work: upload rows 0..n-1, hill-climb them, download them.
+
+        On CUDA the copies and the launch are captured once as a CUDA graph (per row count,
+        steps, predictor and step arrays) and replayed, with the seed in a device array and
+        pinned host buffers, so a generation costs one graph launch and one synchronisation.
+        Returns (genome (B, n, G), fitness (B, n)) float64."""
+        n = genome.shape[1]
+        K = subset.shape[2]
+        if not (self.device.is_cuda and self.use_graph):
+            self.upload(genome, fitness, valid)
+            self.hill_climb(n, subset, n_steps, seed, root_step)
+            return self.download(n)
+        key = (n, int(n_steps), subset.ptr, root_step.ptr)
+        st = self._graph
+        if st is None or st["key"] != key:
+            B, M, G = self.genome.shape
+            pinned = dict(device="cpu", pinned=True)
+            st = {"key": key, "graph": None, "warm": False,
+                  "g": wp.zeros((B, M, G), dtype=float, **pinned), "f": wp.zeros((B, M), dtype=float, **pinned),
+                  "v": wp.zeros((B, M), dtype=wp.int32, **pinned), "s": wp.zeros(1, dtype=wp.int32, **pinned),
+                  "g_out": wp.zeros((B, M, G), dtype=float, **pinned), "f_out": wp.zeros((B, M), dtype=float, **pinned),
+                  "seed": wp.zeros(1, dtype=wp.int32, device=self.device)}
+            self._graph = st
+        st["g"].numpy()[:, :n] = genome
+        st["f"].numpy()[:, :n] = fitness
+        st["v"].numpy()[:, :n] = valid
+        st["s"].numpy()[0] = int(seed) & 0x7FFFFFFF
+
+        def work():
+            wp.copy(self.genome, st["g"])
+            wp.copy(self.fitness, st["f"])
+            wp.copy(self.valid, st["v"])
+            wp.copy(st["seed"], st["s"])
+            self._launch_hill_climb(n, subset, n_steps, st["seed"], root_step)
+            wp.copy(st["g_out"], self.genome)
+            wp.copy(st["f_out"], self.fitness)
+
+        if not st["warm"]:  # first time: run eagerly (loads the modules), then capture
+            work()
+            st["warm"] = True
+        else:
+            if st["graph"] is None:
+                try:
+                    with wp.ScopedCapture(device=self.device) as cap:
+                        work()
+                    st["graph"] = cap.graph
+                except Exception:  # capture unsupported here: stay with eager launches
+                    self.use_graph = False
+                    return self.generation(genome, fitness, valid, subset, n_steps, seed, root_step)
+            wp.capture_launch(st["graph"])
+        wp.synchronize_device(self.device)
+        self.evals += ((valid[:, :n] == 0).sum(axis=1) + n * n_steps) * K
+        return st["g_out"].numpy()[:, :n].astype(np.float64), st["f_out"].numpy()[:, :n].astype(np.float64)
+
+    def _launch_hill_climb(self, n: int, subset: wp.array, n_steps: int, seed_array: wp.array, root_step: wp.array) -> None:
         B = self.cloud.batch
         tiled = self.device.is_cuda and B * n < TILED_BELOW
         if tiled:
@@ -226,7 +297,7 @@ class Population:
             rows = slice(r0, r1)
             srows = slice(r0 * lanes, r1 * lanes)  # the tiled kernel has block_dim scratch rows per individual
             kw = dict(
-                inputs=[self.model, self.cloud.points, self.cloud.inv_sigma, root_step, subset, int(n_steps), int(seed),
+                inputs=[self.model, self.cloud.points, self.cloud.inv_sigma, root_step, subset, int(n_steps), seed_array,
                         r0, self.capacity],
                 outputs=[self.genome[:, rows], self.fitness[:, rows], self.valid[:, rows], s["trial"][:, srows],
                          s["origin"][:, srows], s["rot"][:, srows], s["length"][:, srows], s["seg_a"][:, srows],
@@ -245,7 +316,6 @@ class Population:
             list(_pool(threads).map(lambda ab: launch(*ab), zip(cuts[:-1], cuts[1:])))
         else:
             launch(0, n)
-        self.evals += (n_invalid.sum(axis=1) + n * n_steps) * K
 
     def pose(self, n: int, genome: wp.array | None = None, scratch: dict | None = None) -> dict:
         """Forward kinematics of rows 0..n-1 (of ``genome``, default the population) into scratch."""
