@@ -155,22 +155,29 @@ def recombine(parents_a: np.ndarray, parents_b: np.ndarray, subtree_mask: np.nda
     return np.where(mask, parents_b, parents_a), np.where(mask, parents_a, parents_b)
 
 
-def mutate(genome: np.ndarray, node_mask: np.ndarray, p: float, rng, points: np.ndarray) -> np.ndarray:
+def mutate(genome: np.ndarray, node_mask: np.ndarray, p: float, rng, points) -> np.ndarray:
     """Fig. 4a: every node of every genome is redrawn with probability p, as at initialisation
-    (links: uniform parameters; root: a random cloud point and a normalised Gaussian quaternion)."""
-    g = genome.copy()
-    n, G = g.shape
-    hit = rng.random((n, node_mask.shape[0])) < p
-    if not hit.any():
-        return g
-    slots = (hit[:, :, None] & node_mask[None]).any(axis=1)  # (n, G)
-    slots[:, :ROOT_SLOTS] = False
-    g[slots] = rng.random(int(slots.sum()))
-    root = np.nonzero(hit[:, 0])[0]
-    if len(root):
-        g[root, 0:3] = points[rng.integers(0, len(points), size=len(root))]
-        g[root, 3:7] = quat_normalize(rng.normal(size=(len(root), 4)))
-    return g
+    (links: uniform parameters; root: a random cloud point and a normalised Gaussian quaternion).
+
+    Args:
+        genome: (n, G) genomes of one image, or (B, n, G) of B images.
+        points: the image's (N, 3) cloud, or a list of B clouds.
+    """
+    g = np.array(genome, dtype=np.float64, copy=True)
+    batched = g.ndim == 3
+    if not batched:
+        g, points = g[None], [points]
+    hit = rng.random(g.shape[:2] + (node_mask.shape[0],)) < p  # (B, n, nodes)
+    if hit.any():
+        slots = hit[..., node_mask.argmax(axis=0)]  # (B, n, G): each slot follows its node
+        slots[..., :ROOT_SLOTS] = False
+        g[slots] = rng.random(int(slots.sum()))
+        bi, ri = np.nonzero(hit[..., 0])
+        for b, r in zip(bi, ri):
+            pts = points[b]
+            g[b, r, 0:3] = pts[rng.integers(0, len(pts))]
+            g[b, r, 3:7] = quat_normalize(rng.normal(size=4))
+    return g if batched else g[0]
 
 
 def dominated(age: np.ndarray, fit: np.ndarray) -> np.ndarray:
@@ -188,22 +195,24 @@ def afp_select(age: np.ndarray, fit: np.ndarray, target: int, rng) -> np.ndarray
     individual is never kept over the non-dominated set; where the non-dominated set alone
     is larger than ``target``, its fittest are kept. Returns the sorted indices kept."""
     n = len(fit)
+    keep = np.ones(n, dtype=bool)
     alive = np.arange(n)
     stalls = 0
     while len(alive) > target and stalls < 8:
-        perm = rng.permutation(len(alive))
+        perm = rng.permutation(alive)
         m = (len(perm) // 2) * 2
-        i, j = alive[perm[0:m:2]], alive[perm[1:m:2]]
-        i_dom = (age[i] <= age[j]) & (fit[i] >= fit[j]) & ((age[i] < age[j]) | (fit[i] > fit[j]))
-        j_dom = (age[j] <= age[i]) & (fit[j] >= fit[i]) & ((age[j] < age[i]) | (fit[j] > fit[i]))
-        same = (age[i] == age[j]) & (fit[i] == fit[j])
+        i, j = perm[0:m:2], perm[1:m:2]
+        ai, aj, fi, fj = age[i], age[j], fit[i], fit[j]
+        i_dom = (ai <= aj) & (fi >= fj) & ((ai < aj) | (fi > fj))
+        j_dom = (aj <= ai) & (fj >= fi) & ((aj < ai) | (fj > fi))
+        same = (ai == aj) & (fi == fj)
         losers = np.concatenate([j[i_dom | same], i[j_dom]])
         if len(losers) == 0:
             stalls += 1
             continue
         stalls = 0
-        losers = losers[: len(alive) - target]
-        alive = np.setdiff1d(alive, losers, assume_unique=True)
+        keep[losers[: len(alive) - target]] = False
+        alive = np.flatnonzero(keep)
     if len(alive) > target:
         # fall back: fronts in order, the last one cut by fitness
         keep = []
@@ -328,7 +337,7 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
             npair = pa.shape[1]
             c1, c2 = recombine(pa.reshape(-1, pa.shape[-1]), pb.reshape(-1, pb.shape[-1]), subtree_mask, cfg.recombination, rng)
             off = np.concatenate([c1.reshape(B, npair, -1), c2.reshape(B, npair, -1)], axis=1)
-            off = np.stack([mutate(off[b], node_mask, cfg.mutation, rng, clouds[b]) for b in range(B)])
+            off = mutate(off, node_mask, cfg.mutation, rng, clouds)
             age_a = np.take_along_axis(age, perm[:, 0::2], axis=1)
             age_b = np.take_along_axis(age, perm[:, 1::2], axis=1)
             off_age = np.concatenate([np.maximum(age_a, age_b)] * 2, axis=1)
