@@ -26,7 +26,7 @@ from .predictors import PredictorPool
 from .skeleton import ROOT_SLOTS, Skeleton, quat_normalize
 from .state import CloudBatch, Population, model_arrays
 
-__all__ = ["SearchConfig", "SearchOutcome", "VARIANTS", "run_search", "afp_select", "recombine", "mutate"]
+__all__ = ["SearchConfig", "SearchOutcome", "VARIANTS", "run_search", "afp_select", "afp_select_batch", "recombine", "mutate"]
 
 VARIANTS = ("CEV", "REV", "CHV", "CEL", "Static")
 
@@ -190,43 +190,69 @@ def dominated(age: np.ndarray, fit: np.ndarray) -> np.ndarray:
 
 
 def afp_select(age: np.ndarray, fit: np.ndarray, target: int, rng) -> np.ndarray:
-    """Age-fitness Pareto selection (Alg. 1 lines 16-19): random pairs meet and a dominated
-    member leaves (of two identical ones, one leaves) until ``target`` remain. A dominated
-    individual is never kept over the non-dominated set; where the non-dominated set alone
-    is larger than ``target``, its fittest are kept. Returns the sorted indices kept."""
-    n = len(fit)
-    keep = np.ones(n, dtype=bool)
-    alive = np.arange(n)
-    stalls = 0
-    while len(alive) > target and stalls < 8:
-        perm = rng.permutation(alive)
-        m = (len(perm) // 2) * 2
-        i, j = perm[0:m:2], perm[1:m:2]
-        ai, aj, fi, fj = age[i], age[j], fit[i], fit[j]
+    """Age-fitness Pareto selection of one population; see :func:`afp_select_batch`.
+    Returns the sorted indices kept."""
+    return afp_select_batch(np.asarray(age)[None], np.asarray(fit)[None], target, rng)[0]
+
+
+def afp_select_batch(age: np.ndarray, fit: np.ndarray, target: int, rng) -> np.ndarray:
+    """Age-fitness Pareto selection (Alg. 1 lines 16-19) of B populations at once: random
+    pairs meet and a dominated member leaves (no older and no less fit, better in one; of two
+    identical ones, one leaves) until ``target`` remain. A dominated individual is never kept
+    over the non-dominated set; where the non-dominated set alone is larger than ``target``,
+    its fittest are kept.
+
+    Args:
+        age, fit: (B, M).
+        target: individuals to keep per population.
+
+    Returns:
+        (B, target) sorted indices kept.
+    """
+    age = np.asarray(age, dtype=np.float64)
+    fit = np.asarray(fit, dtype=np.float64)
+    B, M = fit.shape
+    keep = np.ones((B, M), dtype=bool)
+    rows = np.arange(B)[:, None]
+    stalls = np.zeros(B, dtype=int)
+    while True:
+        need = keep.sum(axis=1) - target
+        active = (need > 0) & (stalls < 8)
+        if not active.any():
+            break
+        key = rng.random((B, M))
+        key[~keep] = 2.0  # the dead sort last
+        order = np.argsort(key, axis=1)
+        m = M // 2
+        i, j = order[:, 0:2 * m:2], order[:, 1:2 * m:2]
+        both = keep[rows, i] & keep[rows, j]
+        ai, aj, fi, fj = age[rows, i], age[rows, j], fit[rows, i], fit[rows, j]
         i_dom = (ai <= aj) & (fi >= fj) & ((ai < aj) | (fi > fj))
         j_dom = (aj <= ai) & (fj >= fi) & ((aj < ai) | (fj > fi))
         same = (ai == aj) & (fi == fj)
-        losers = np.concatenate([j[i_dom | same], i[j_dom]])
-        if len(losers) == 0:
-            stalls += 1
-            continue
-        stalls = 0
-        keep[losers[: len(alive) - target]] = False
-        alive = np.flatnonzero(keep)
-    if len(alive) > target:
-        # fall back: fronts in order, the last one cut by fitness
-        keep = []
-        rest = alive
-        while len(keep) < target:
-            d = dominated(age[rest], fit[rest])
-            front = rest[~d]
-            room = target - len(keep)
-            if len(front) > room:
-                front = front[np.argsort(-fit[front], kind="stable")[:room]]
-            keep.extend(front.tolist())
-            rest = rest[d]
-        alive = np.array(sorted(keep))
-    return alive
+        loser = np.where(j_dom, i, j)  # the member that leaves if the pair decides
+        decides = both & (i_dom | j_dom | same) & active[:, None]
+        allowed = decides & (np.cumsum(decides, axis=1) <= need[:, None])
+        keep[rows.repeat(m, axis=1)[allowed], loser[allowed]] = False
+        stalls = np.where(decides.any(axis=1), 0, stalls + 1)
+    out = np.empty((B, target), dtype=np.int64)
+    for b in range(B):
+        alive = np.flatnonzero(keep[b])
+        if len(alive) > target:
+            # fall back: fronts in order, the last one cut by fitness
+            chosen = []
+            rest = alive
+            while len(chosen) < target:
+                d = dominated(age[b, rest], fit[b, rest])
+                front = rest[~d]
+                room = target - len(chosen)
+                if len(front) > room:
+                    front = front[np.argsort(-fit[b, front], kind="stable")[:room]]
+                chosen.extend(front.tolist())
+                rest = rest[d]
+            alive = np.array(sorted(chosen))
+        out[b] = alive
+    return out
 
 
 # ----------------------------------------------------------------------- the search
@@ -357,10 +383,10 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
         age = age + 1.0
         if genetic:
             age[:, -1] = 0.0  # the immigrant is new
-            keep = [afp_select(age[b], fitness[b], P, rng) for b in range(B)]
-            genome = np.stack([genome[b, keep[b]] for b in range(B)])
-            age = np.stack([age[b, keep[b]] for b in range(B)])
-            fitness = np.stack([fitness[b, keep[b]] for b in range(B)])
+            keep = afp_select_batch(age, fitness, P, rng)
+            genome = np.take_along_axis(genome, keep[:, :, None], axis=1)
+            age = np.take_along_axis(age, keep, axis=1)
+            fitness = np.take_along_axis(fitness, keep, axis=1)
             valid = np.ones((B, P), dtype=np.int32)
         gen += 1
         if coevolve and gen % cfg.predictor_interval == 0:
