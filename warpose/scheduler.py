@@ -57,7 +57,7 @@ class SearchConfig:
     population: int = 256
     mutation: float = 0.01
     recombination: float = 0.5
-    hill_climb_steps: int = 4
+    hill_climb_steps: int = 16
     n_predictors: int = 8
     predictor_size: int = 64
     n_trainers: int = 8
