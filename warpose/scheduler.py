@@ -48,6 +48,8 @@ class SearchConfig:
         predictor_rounds: generations of predictor evolution per update.
         final_candidates: best individuals (by predictor) re-scored on the full cloud at the end.
         history_per_decade: checkpoints of the best exact fitness per decade of evaluations.
+        refine_fraction: share of the budget spent at the end hill-climbing the best pose with the
+            whole cloud as its predictor (0 turns it off; not part of the paper's algorithm).
         seed: the seed of everything random.
     """
 
@@ -65,6 +67,7 @@ class SearchConfig:
     predictor_rounds: int = 4
     final_candidates: int = 8
     history_per_decade: int = 10
+    refine_fraction: float = 0.02
     seed: int = 0
 
     def validate(self) -> "SearchConfig":
@@ -82,6 +85,7 @@ class SearchConfig:
             (isinstance(self.predictor_interval, (int, np.integer)) and self.predictor_interval >= 1, f"predictor interval must be an integer >= 1, got {self.predictor_interval!r}"),
             (isinstance(self.predictor_rounds, (int, np.integer)) and self.predictor_rounds >= 1, f"predictor rounds must be an integer >= 1, got {self.predictor_rounds!r}"),
             (isinstance(self.final_candidates, (int, np.integer)) and self.final_candidates >= 1, f"final candidates must be an integer >= 1, got {self.final_candidates!r}"),
+            (0.0 <= self.refine_fraction < 1.0, f"refine fraction must be in [0, 1), got {self.refine_fraction!r}"),
             (isinstance(self.seed, (int, np.integer)) and self.seed >= 0, f"seed must be a non-negative integer, got {self.seed!r}"),
         ]
         for ok, msg in checks:
@@ -266,6 +270,25 @@ def _checkpoints(budget: float, per_decade: int) -> list[float]:
     return out
 
 
+def _refine_steps(cfg: SearchConfig, counts: np.ndarray) -> int:
+    """Hill-climbing steps of the final refinement on the full cloud (``refine_fraction`` of the budget)."""
+    if cfg.refine_fraction <= 0:
+        return 0
+    return int(cfg.refine_fraction * cfg.budget // int(np.max(counts)))
+
+
+def _refine(pop: Population, genome: np.ndarray, fitness: np.ndarray, steps: int, root_step, rng):
+    """Hill-climb each image's best (B, G) genome with the whole cloud as the predictor."""
+    cloud = pop.cloud
+    B = genome.shape[0]
+    nmax = int(cloud.points.shape[1])
+    idx = np.stack([np.arange(nmax) % int(c) for c in cloud.counts]).astype(np.int32)[:, None, :]
+    full = wp.array(idx, dtype=wp.int32, device=pop.device)
+    g, f = pop.generation(genome[:, None, :], fitness[:, None], np.ones((B, 1), dtype=np.int32), full, steps,
+                          int(rng.integers(0, 2**31 - 1)), root_step)
+    return g[:, 0], f[:, 0]
+
+
 def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initial: np.ndarray | None = None,
                progress=None) -> SearchOutcome:
     """Run one search per cloud, all images at once along the batch axis.
@@ -324,7 +347,8 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
     checkpoints = _checkpoints(cfg.budget, cfg.history_per_decade)
     K = cfg.predictor_size
     N = cloud.counts
-    final_cost = int(np.max((cfg.final_candidates + 1) * N))
+    refine_steps = _refine_steps(cfg, N)
+    final_cost = int(np.max((cfg.final_candidates + 1) * N)) + refine_steps * int(N.max())
     gen = 0
 
     def record(gen_fitness, gen_genome):
@@ -419,6 +443,8 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
     best_idx = cand[np.arange(B), pick]
     best_genome = genome[np.arange(B), best_idx]
     best_fit = exact[np.arange(B), pick]
+    if refine_steps > 0:
+        best_genome, best_fit = _refine(pop, best_genome, best_fit, refine_steps, root_step, rng)
     for b in range(B):
         history[b].append((int(pop.evals[b]), float(best_fit[b])))
     return SearchOutcome(best_genome, best_fit, pop.evals.copy(), history, gen, time.perf_counter() - t0,
