@@ -42,10 +42,10 @@ def rng(request):
 # (the bare GPU machine has only Warp, NumPy and pytest). CI installs them all (.[test]).
 _NEEDS = {
     "open3d": ["test_io.py", "test_clean.py", "test_cli.py", "test_faults.py"],
-    "PIL": ["test_io.py", "test_synth.py", "test_paper.py", "test_cli.py"],
+    "PIL": ["test_io.py", "test_synth.py", "test_paper.py", "test_cli.py", "test_faults.py"],
     "pxr": ["test_usd.py", "test_blender.py"],
     "matplotlib": ["test_plot.py", "test_paper.py", "test_cli.py"],
-    "hypothesis": ["test_properties.py", "test_operators.py"],
+    "hypothesis": ["test_properties.py", "test_operators.py", "test_faults.py"],
 }
 collect_ignore = []
 for _mod, _files in _NEEDS.items():

@@ -73,8 +73,13 @@ class Intrinsics:
             raise InputError(f"{source}: intrinsics missing field(s) {', '.join(missing)}")
         try:
             return cls(int(d["width"]), int(d["height"]), float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]))
-        except (TypeError, ValueError) as e:
+        except (TypeError, ValueError, OverflowError) as e:
             raise InputError(f"{source}: intrinsics field is not a number ({e})") from None
+        except InputError as e:  # a rule of __post_init__: name the file, not just "intrinsics"
+            msg = str(e)
+            if source != "intrinsics" and msg.startswith("intrinsics: "):
+                raise InputError(f"{source}: intrinsics {msg[len('intrinsics: '):]}") from None
+            raise
 
 
 INTRINSICS_PRESETS: dict[str, Intrinsics] = {

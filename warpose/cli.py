@@ -121,8 +121,8 @@ def _positive_float(s: str) -> float:
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2
-        self.print_usage(sys.stderr)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        msg = " ".join(str(message).split())
+        print(f"warpose: error: {msg} (see '{self.prog} --help')", file=sys.stderr)
         raise SystemExit(EXIT_ERROR)
 
 
@@ -224,17 +224,72 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+# ----------------------------------------------------------------------- shared steps
+
+
+def _one_line(msg) -> str:
+    """An error message on one line (messages from parsers may hold newlines)."""
+    return " ".join(str(msg).split())
+
+
+def _load_skeleton(spec: str):
+    """``load_skeleton``, with a file's name in front of a rule error that names only the link."""
+    from .errors import SkeletonError
+    from .skeleton import load_skeleton
+
+    try:
+        return load_skeleton(spec)
+    except SkeletonError as e:
+        msg = str(e)
+        if not any(name in msg for name in {str(spec), str(Path(str(spec)))}):
+            raise SkeletonError(f"skeleton {spec}: {msg}") from None
+        raise
+
+
+_CUDA_DRIVER_NOTE = "Could not find or load the NVIDIA CUDA driver"
+
+
+def _resolve_device(name):
+    """``state.resolve_device`` without Warp's native "no CUDA driver" note on stderr.
+
+    Warp's library prints that note (from C++, on file descriptor 2) when it starts on a machine
+    without a GPU; the command line reports the device it runs on itself, and a ``--device cuda``
+    there fails with its own one-line error. Anything else Warp prints while starting is passed on.
+    """
+    import tempfile
+
+    from . import state  # sets Warp quiet before it starts
+
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no real stderr (embedded): let Warp print what it prints
+        return state.resolve_device(name)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            import warp as wp
+
+            wp.init()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            for line in tmp.read().decode("utf-8", "replace").splitlines():
+                if line.strip() and _CUDA_DRIVER_NOTE not in line:
+                    print(line, file=sys.stderr)
+    return state.resolve_device(name)
+
+
 # ----------------------------------------------------------------------- commands
 
 
 def cmd_demo(args, rep: Reporter) -> int:
     from . import synth
     from .api import infer
-    from .skeleton import load_skeleton
-    from .state import resolve_device
 
-    skel = load_skeleton(args.skeleton)
-    dev = resolve_device(args.device)
+    skel = _load_skeleton(args.skeleton)
+    dev = _resolve_device(args.device)
     rng = np.random.default_rng(args.seed)
     rep.info(f"warpose {__version__}: ray-tracing a random {skel.name} pose ({skel.dof_count} degrees of freedom) on {dev}")
     scene = synth.random_scene(skel, rng, device=str(dev))
@@ -314,39 +369,63 @@ def expand_inputs(patterns: list[str]) -> tuple[list[Path], list[tuple[str, str]
     return out, missing
 
 
-def _load_input(path: Path, args):
-    """(points, depth or None, intrinsics or None, pixels or None) of one input, cleaned as asked."""
+def _clean_config(args):
+    """The CleanConfig of ``warpose infer``'s clean-up options (OptionError if one is out of range)."""
+    from .clean import CleanConfig
+
+    try:
+        cfg = CleanConfig(min_range=args.min_range, max_range=args.max_range, voxel_size=args.voxel,
+                          remove_floor=not args.no_floor, remove_walls=not args.no_walls,
+                          keep_largest_cluster=not args.no_cluster)
+    except OptionError as e:  # name the options, not the fields
+        msg = str(e)
+        for field_name, flag in (("voxel_size", "--voxel"), ("min_range", "--min-range"), ("max_range", "--max-range")):
+            msg = msg.replace(f"CleanConfig.{field_name}", flag).replace(field_name, flag)
+        raise OptionError(msg.replace("CleanConfig: ", "clean-up: ")) from None
+    if args.no_outliers:
+        cfg = _replace_cfg(cfg, outlier_neighbors=0)
+    return cfg
+
+
+def output_names(files: list[Path]) -> dict:
+    """Output name of each input: its stem, or stem_extension where two inputs share a stem
+    (x.ply and x.png write x_ply_result.json and x_png_result.json)."""
+    stems: dict[str, int] = {}
+    for f in files:
+        stems[f.stem] = stems.get(f.stem, 0) + 1
+    return {f: (f.stem if stems[f.stem] == 1 else f"{f.stem}_{f.suffix.lstrip('.').lower()}") for f in files}
+
+
+def _load_input(path: Path, args, intr=None, clean_cfg=None):
+    """(points, depth or None, intrinsics or None, pixels or None, clean report or None) of one
+    input, cleaned as asked; ``intr`` and ``clean_cfg`` are the run's intrinsics and CleanConfig."""
     from .camera import load_intrinsics
     from .io import depth_to_points, read_depth_png, read_point_cloud
 
     if not path.exists():
         raise InputError(f"{path}: file not found")
     suffix = path.suffix.lower()
-    depth = intr = pixels = None
+    depth = pixels = report = None
     if suffix == ".png":
-        intr = load_intrinsics(args.intrinsics)
+        intr = load_intrinsics(args.intrinsics) if intr is None else intr
         depth = read_depth_png(path, depth_scale=args.depth_scale)
         points, pixels = depth_to_points(depth, intr, return_pixels=True, source=str(path))
     elif suffix in _CLOUD_EXT:
+        intr = None
         points = read_point_cloud(path)
     else:
         raise InputError(f"{path}: unknown input type {suffix!r} (expected .png, {', '.join(_CLOUD_EXT)})")
     clean = args.clean == "on" or (args.clean == "auto" and suffix == ".png")
     if clean:
-        from .clean import CleanConfig, clean_cloud
+        from .clean import clean_cloud
 
-        cfg = CleanConfig(min_range=args.min_range, max_range=args.max_range, voxel_size=args.voxel,
-                          remove_floor=not args.no_floor, remove_walls=not args.no_walls,
-                          outlier_std=2.0 if not args.no_outliers else CleanConfig().outlier_std,
-                          keep_largest_cluster=not args.no_cluster)
-        if args.no_outliers:
-            cfg = _replace_cfg(cfg, outlier_neighbors=0)
+        report = {}
         try:
-            points = clean_cloud(points, cfg)
+            points = clean_cloud(points, clean_cfg if clean_cfg is not None else _clean_config(args), report=report)
         except InputError as e:
             raise InputError(f"{path}: {e}") from None
         pixels = None
-    return points, depth, intr, pixels
+    return points, depth, intr, pixels, report
 
 
 def _replace_cfg(cfg, **kw):
@@ -355,22 +434,43 @@ def _replace_cfg(cfg, **kw):
     return replace(cfg, **kw)
 
 
-def cmd_infer(args, rep: Reporter) -> int:
-    from .api import infer_batch
-    from .skeleton import load_skeleton
-    from .state import resolve_device
+def _clean_summary(report: dict) -> str:
+    steps = ", ".join(f"{k} {report[k]}" for k in ("range", "voxel", "floor", "walls", "outliers", "cluster")
+                      if report.get(k))
+    return f"clean-up kept {report.get('kept')} of {report.get('input')} points" + (f" (removed: {steps})" if steps else "")
 
-    skel = load_skeleton(args.skeleton)
-    dev = resolve_device(args.device)
+
+def cmd_infer(args, rep: Reporter) -> int:
+    from dataclasses import replace
+
+    from .api import infer_batch
+    from .camera import load_intrinsics
+
+    skel = _load_skeleton(args.skeleton)
+    dev = _resolve_device(args.device)
     cfg = _search_config(args)
+    # options of the whole run are checked once, before any input: a bad one is one error, exit 2
+    replace(cfg, variant=args.variant, budget=args.budget, time_limit=args.time_limit, population=args.population,
+            seed=args.seed).validate()
+    clean_cfg = _clean_config(args)
     files, missing = expand_inputs(args.inputs)
-    failures = [{"input": m, "error": why} for m, why in missing]
-    for f in failures:
-        rep.info(f"warpose: {f['input']}: {f['error']}")
-    args.out.mkdir(parents=True, exist_ok=True)
+    intr = load_intrinsics(args.intrinsics) if any(f.suffix.lower() == ".png" for f in files) else None
+    n_inputs = len(files) + len(missing)
+    failures = []
+
+    def fail(name: str, msg: str) -> None:
+        msg = _one_line(msg if name in msg else f"{name}: {msg}")
+        failures.append({"input": name, "error": msg})
+        if n_inputs == 1:  # a single input: its error is the one line main prints
+            raise InputError(msg)
+        rep.info(f"warpose: error: {msg}")
+
+    for m, why in missing:
+        fail(m, why)
+    names = output_names(files)
     todo, done = [], []
     for f in files:
-        target = args.out / f"{f.stem}_result.json"
+        target = args.out / f"{names[f]}_result.json"
         if target.exists() and not args.force:
             done.append({"input": str(f), "result": str(target), "skipped": True})
             rep.info(f"{f}: already done ({target}); --force to redo")
@@ -383,11 +483,12 @@ def cmd_infer(args, rep: Reporter) -> int:
         loaded = []
         for f in chunk:
             try:
-                loaded.append((f,) + _load_input(f, args))
+                loaded.append((f,) + _load_input(f, args, intr, clean_cfg))
             except WarposeError as e:
-                msg = str(e) if str(f) in str(e) else f"{f}: {e}"
-                failures.append({"input": str(f), "error": msg})
-                rep.info(f"warpose: error: {msg}")
+                fail(str(f), str(e))
+                continue
+            if loaded[-1][-1] is not None:
+                rep.info(f"{f}: {_clean_summary(loaded[-1][-1])}")
         if not loaded:
             continue
         label = f"images {start + 1}-{start + len(chunk)} of {len(todo)}"
@@ -399,28 +500,30 @@ def cmd_infer(args, rep: Reporter) -> int:
         except WarposeError as e:
             rep.end_bar()
             for x in loaded:
-                failures.append({"input": str(x[0]), "error": f"{x[0]}: {e}"})
-                rep.info(f"warpose: error: {x[0]}: {e}")
+                fail(str(x[0]), str(e))
             continue
         rep.end_bar()
-        for (f, points, depth, intr, pixels), r in zip(loaded, res):
-            outputs = [str(r.save(args.out / f"{f.stem}_result.json"))]
+        args.out.mkdir(parents=True, exist_ok=True)  # only once there is something to write
+        for (f, points, depth, f_intr, pixels, report), r in zip(loaded, res):
+            outputs = [str(r.save(args.out / f"{names[f]}_result.json"))]
             if not args.no_picture:
                 try:
                     from .plot import result_picture
 
-                    outputs.append(str(result_picture(args.out / f"{f.stem}.png", r, points, depth=depth, intrinsics=intr,
-                                                      title=f.name)))
+                    outputs.append(str(result_picture(args.out / f"{names[f]}.png", r, points, depth=depth,
+                                                      intrinsics=f_intr, title=f.name)))
                     if args.histogram and r.predictor_usage is not None:
                         from .plot import predictor_histogram
 
-                        outputs.append(str(predictor_histogram(args.out / f"{f.stem}_predictors.png", points, r.predictor_usage,
+                        outputs.append(str(predictor_histogram(args.out / f"{names[f]}_predictors.png", points, r.predictor_usage,
                                                                depth_shape=None if depth is None else depth.shape,
-                                                               pixels=pixels, intrinsics=intr)))
+                                                               pixels=pixels, intrinsics=f_intr)))
                 except ImportError as e:
                     rep.info(f"{f}: no picture ({e})")
             meta = {"input": str(f), "result": outputs[0], "outputs": outputs, "fitness": r.fitness, "evals": r.evals,
                     "points": r.n_points, "seconds": r.seconds}
+            if report is not None:
+                meta["clean"] = report
             results_meta.append(meta)
             rep.out(f"{f}: fitness {r.fitness:.4f}, {r.evals:.3g} evaluations, {r.n_points} points -> {outputs[0]}")
     if args.usd:
@@ -448,11 +551,9 @@ def _export_all(args, rep, metas):
 
 def cmd_synth(args, rep: Reporter) -> int:
     from . import synth
-    from .skeleton import load_skeleton
-    from .state import resolve_device
 
-    skel = load_skeleton(args.skeleton)
-    dev = resolve_device(args.device)
+    skel = _load_skeleton(args.skeleton)
+    dev = _resolve_device(args.device)
     paths = synth.write_dataset(skel, args.images, args.out, seed=args.seed, noise=args.noise, device=str(dev),
                                 progress=lambda i, n: rep.bar("synth", i, n))
     rep.end_bar()
@@ -479,9 +580,8 @@ def cmd_eval(args, rep: Reporter) -> int:
 
 def cmd_paper(args, rep: Reporter) -> int:
     from .paper import run_paper
-    from .state import resolve_device
 
-    dev = resolve_device(args.device)
+    dev = _resolve_device(args.device)
     skels = tuple(s.strip() for s in args.skeletons.split(",") if s.strip())
     variants = tuple(v.strip() for v in args.variants.split(",") if v.strip())
     out = run_paper(args.out, budget=args.budget, n_images=args.images, skeletons=skels, variants=variants,
@@ -496,9 +596,7 @@ def cmd_paper(args, rep: Reporter) -> int:
 
 
 def cmd_skeleton(args, rep: Reporter) -> int:
-    from .skeleton import load_skeleton
-
-    skel = load_skeleton(args.skeleton)
+    skel = _load_skeleton(args.skeleton)
     if args.json:
         print(json.dumps(skel.to_dict(), indent=1))
     else:
@@ -547,7 +645,7 @@ def main(argv: list[str] | None = None) -> int:
         return COMMANDS[args.command](args, rep)
     except WarposeError as e:
         rep.end_bar()
-        print(f"warpose: error: {e}", file=sys.stderr)
+        print(f"warpose: error: {_one_line(e)}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         print("\nwarpose: interrupted; finished outputs are complete, rerun to do the rest", file=sys.stderr)

@@ -13,9 +13,7 @@ at integer coordinates (as :func:`warpose.io.depth_to_points` back-projects them
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -190,21 +188,17 @@ def _figure(figsize):
 
 
 def _save(fig, path) -> Path:
-    """Save ``fig`` as PNG to ``path`` atomically (temporary file in the same folder, then rename)."""
+    """Save ``fig`` as PNG to ``path`` atomically (:func:`warpose.io._atomic_write`)."""
+    from .io import _atomic_write
+
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp.png", dir=p.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
             fig.savefig(f, format="png", dpi=fig.dpi)
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    return p
+
+    return _atomic_write(p, write, "picture", suffix=".tmp.png")
 
 
 def _link_colors(n: int) -> np.ndarray:
