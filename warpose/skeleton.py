@@ -438,6 +438,23 @@ class Skeleton:
 # --------------------------------------------------------------------------- building
 
 
+def _float(x) -> float:
+    """float(x), with integers too large for a float (JSON allows any size) as infinity."""
+    try:
+        return float(x)
+    except OverflowError:
+        return math.inf if x > 0 else -math.inf
+
+
+def _unit(v: np.ndarray) -> np.ndarray | None:
+    """v normalised, None for the zero vector; scaled first so huge components do not overflow."""
+    m = float(np.max(np.abs(v)))
+    if m == 0.0:
+        return None
+    u = v / m
+    return u / np.linalg.norm(u)
+
+
 def _err(link: str | None, msg: str) -> SkeletonError:
     return SkeletonError(f"link {link!r}: {msg}" if link is not None else msg)
 
@@ -450,7 +467,7 @@ def _num_pair(d: dict, key: str, link: str) -> tuple[float, float]:
         v = [v, v]
     if not (isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
         raise _err(link, f"'{key}' must be a number or a [lower, upper] pair of numbers, got {v!r}")
-    lo, hi = float(v[0]), float(v[1])
+    lo, hi = _float(v[0]), _float(v[1])
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise _err(link, f"'{key}' bounds must be finite, got {v!r}")
     if lo > hi:
@@ -461,7 +478,7 @@ def _num_pair(d: dict, key: str, link: str) -> tuple[float, float]:
 def _vec(v, n: int, what: str, link: str) -> np.ndarray:
     if not (isinstance(v, (list, tuple)) and len(v) == n and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
         raise _err(link, f"{what} must be a list of {n} numbers, got {v!r}")
-    a = np.array(v, dtype=np.float64)
+    a = np.array([_float(x) for x in v], dtype=np.float64)
     if not np.all(np.isfinite(a)):
         raise _err(link, f"{what} must be finite, got {v!r}")
     return a
@@ -469,9 +486,9 @@ def _vec(v, n: int, what: str, link: str) -> np.ndarray:
 
 def _quat(v, what: str, link: str) -> tuple[float, float, float, float]:
     q = _vec(v, 4, what, link)
-    n = float(np.linalg.norm(q))
-    if n == 0.0:
+    if _unit(q) is None:
         raise _err(link, f"{what} is a zero quaternion")
+    n = float(np.linalg.norm(q))
     if abs(n - 1.0) > _QUAT_TOL:
         raise _err(link, f"{what} is not a unit quaternion (norm {n:.6g}); quaternions are (x, y, z, w)")
     return tuple(float(x) for x in q / n)
@@ -482,13 +499,13 @@ def _parse_dof(d, link: str, i: int) -> JointDof:
     if not isinstance(d, dict):
         raise _err(link, f"{what} must be an object with 'axis' and 'range' or 'lower' and 'upper'")
     if "axis" in d:
-        axis = _vec(d["axis"], 3, f"{what} axis", link)
-        if np.linalg.norm(axis) == 0.0:
+        axis = _unit(_vec(d["axis"], 3, f"{what} axis", link))
+        if axis is None:
             raise _err(link, f"{what} axis is the zero vector")
         rng = d.get("range")
         if not (isinstance(rng, (list, tuple)) and len(rng) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in rng)):
             raise _err(link, f"{what} needs 'range': [lower, upper] in degrees, got {rng!r}")
-        lo, hi = float(rng[0]), float(rng[1])
+        lo, hi = _float(rng[0]), _float(rng[1])
         if not (math.isfinite(lo) and math.isfinite(hi)):
             raise _err(link, f"{what} range must be finite, got {rng!r}")
         if lo > hi:
@@ -497,6 +514,8 @@ def _parse_dof(d, link: str, i: int) -> JointDof:
             raise _err(link, f"{what} range spans {hi - lo} degrees; it must span less than 360")
         qlo = quat_from_axis_angle(axis, math.radians(lo))
         qhi = quat_from_axis_angle(axis, math.radians(hi))
+        if float(np.dot(qlo, qhi)) > 1.0 - 1e-12:
+            qhi = qlo  # a negligible range is fixed, as for quaternion bounds (so to_dict round-trips)
         return JointDof(tuple(float(x) for x in qlo), tuple(float(x) for x in qhi))
     if "lower" in d or "upper" in d:
         if "lower" not in d or "upper" not in d:
@@ -524,7 +543,7 @@ def skeleton_from_dict(data: dict, *, source: str = "skeleton") -> Skeleton:
     if not isinstance(root, str) or not root:
         raise SkeletonError(f"{source}: 'root' must be a non-empty name")
     eps = data.get("epsilon", 0.1)
-    if not isinstance(eps, (int, float)) or isinstance(eps, bool) or not math.isfinite(eps) or eps < 0:
+    if not isinstance(eps, (int, float)) or isinstance(eps, bool) or not math.isfinite(_float(eps)) or eps < 0:
         raise SkeletonError(f"{source}: 'epsilon' must be a number >= 0, got {eps!r}")
     raw = data.get("links")
     if not isinstance(raw, list) or not raw:
@@ -597,10 +616,9 @@ def skeleton_from_dict(data: dict, *, source: str = "skeleton") -> Skeleton:
         if radius[0] < 0.0 or radius[1] > 1.0:
             raise _err(n, f"radius fraction {list(radius)} outside [0, 1] (radius is a fraction of half the length)")
         if "direction" in d:
-            v = _vec(d["direction"], 3, "direction", n)
-            if np.linalg.norm(v) == 0:
+            direction = _unit(_vec(d["direction"], 3, "direction", n))
+            if direction is None:
                 raise _err(n, "direction is the zero vector")
-            direction = v / np.linalg.norm(v)
         else:
             direction = rest_dir[parents[n]]
         rest_dir[n] = direction
@@ -745,12 +763,18 @@ def _read_file(path: Path) -> dict:
             return tomllib.loads(s)
         except tomllib.TOMLDecodeError as e:
             raise SkeletonError(f"{path}: not valid TOML ({e})") from None
+        except RecursionError:
+            raise SkeletonError(f"{path}: not valid TOML (nested too deeply)") from None
+        except ValueError as e:  # e.g. an integer beyond Python's digit limit
+            raise SkeletonError(f"{path}: not valid TOML ({e})") from None
     try:
         return json.loads(s)
     except json.JSONDecodeError as e:
         raise SkeletonError(f"{path}: not valid JSON ({e.msg} at line {e.lineno} column {e.colno})") from None
     except RecursionError:
         raise SkeletonError(f"{path}: not valid JSON (nested too deeply)") from None
+    except ValueError as e:  # e.g. an integer beyond Python's digit limit
+        raise SkeletonError(f"{path}: not valid JSON ({e})") from None
 
 
 def load_skeleton(spec: "str | Path | dict | Skeleton") -> Skeleton:
