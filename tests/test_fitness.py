@@ -80,7 +80,7 @@ def _f64(x):
 # fixtures
 
 
-def random_skeleton(rng) -> "Skeleton":
+def random_skeleton(rng):
     """A small random tree: branches, a zero-length link, a fixed link, ball joints."""
     links = [
         {"name": "body", "parent": "root", "length": [0.3, 0.5], "radius": [0.3, 0.9]},
