@@ -64,6 +64,14 @@ def peak_flops(device) -> tuple[float, str]:
 def _device_name(device) -> str:
     if device.is_cuda:
         return str(device.name)
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                import os
+
+                return f"{line.split(':', 1)[1].strip()} ({os.cpu_count()} cores)"
+    except OSError:
+        pass
     return platform.processor() or platform.machine()
 
 

@@ -154,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "virtual Kinect, infer its pose from the cloud alone, print the mean joint error against the truth.",
                        formatter_class=fmt)
     _common(d)
-    d.set_defaults(budget=3e7)
+    d.set_defaults(budget=1e8)
     d.add_argument("--out", type=Path, default=None, help="folder for the result JSON, the picture and a USD file (optional)")
 
     i = sub.add_parser("infer", help="infer poses from depth images or point clouds", formatter_class=fmt,
