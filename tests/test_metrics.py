@@ -195,3 +195,22 @@ def test_evaluate_folder_pairs_results_with_truth_files(tmp_path):
         evaluate_folder(res, data)
     with pytest.raises(InputError, match="not found"):
         evaluate_folder(tmp_path / "nothing", data)
+
+
+def test_symmetric_joint_error_forgives_swapped_legs_and_nothing_else():
+    """A spider whose legs are all found one place round has a large Joint but a zero Joint*;
+    a pose that is simply off keeps the same error under both."""
+    from warpose.metrics import joint_error, joint_error_sym
+    from warpose.skeleton import load_skeleton
+
+    skel = load_skeleton("spider")
+    sym = skel.joint_symmetries()
+    assert sym.shape == (24, 9) and np.array_equal(sym[0], np.arange(9))
+    truth = skel.pose(skel.random_genomes(np.random.default_rng(0), 1)[0]).joints()
+    swapped = truth.copy()
+    swapped[[1, 2]], swapped[[3, 4]] = truth[[3, 4]], truth[[1, 2]]  # legs 0 and 1 trade places
+    assert joint_error(swapped, truth) > 0.01
+    assert joint_error_sym(swapped, truth, sym) == pytest.approx(0.0, abs=1e-12)
+    off = truth + np.array([0.1, 0.0, 0.0])
+    assert joint_error_sym(off, truth, sym) == pytest.approx(joint_error(off, truth))
+    assert load_skeleton("humanoid").joint_symmetries().shape == (4, 18)  # arms, legs

@@ -63,18 +63,19 @@ def test_table2_has_every_variant_and_metric(paper_run):
     text = (out / "table2.md").read_text()
     for heading in ("Spider model", "Humanoid model"):
         assert heading in text
-    for m in ("Fit", "Abs", "RMS", "Joint"):
+    for m in ("Fit", "Abs", "RMS", "Joint", "Joint*"):
         assert text.count(f"| {m}") + text.count(f" {m} [") >= 2
     for v in VARIANTS:
         assert text.count(f"| {v} |") == 2
     assert "±" in text and " m]" in text
     rows = [l for l in text.splitlines() if l.startswith("| CEV")]
-    assert all(l.count("±") == 4 for l in rows)
+    assert all(l.count("±") == 5 for l in rows)
     for skel in ("spider", "humanoid"):
         for v in VARIANTS:
             s = res["summary"][skel][v]
-            assert set(s) == {"Fit", "Abs", "RMS", "Joint"}
+            assert set(s) == {"Fit", "Abs", "RMS", "Joint", "JointSym"}
             assert s["Fit"][0] < 0 and s["Abs"][0] > 0 and s["Joint"][0] > 0 and math.isfinite(s["Fit"][1])
+            assert 0 < s["JointSym"][0] <= s["Joint"][0]
     per_image = json.loads((out / "metrics.json").read_text())
     assert len(per_image) == 2 * len(VARIANTS) * 2
 

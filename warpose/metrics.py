@@ -39,6 +39,7 @@ __all__ = [
     "capsules_of",
     "pose_metrics",
     "joint_error",
+    "joint_error_sym",
     "evaluate",
     "evaluate_folder",
     "evaluate_paths",
@@ -47,7 +48,7 @@ __all__ = [
     "display_exponent",
 ]
 
-METRICS = ("Fit", "Abs", "RMS", "Joint")
+METRICS = ("Fit", "Abs", "RMS", "Joint", "JointSym")
 UNITS = {"Fit": "", "Abs": "m", "RMS": "m", "Joint": "m"}
 _CHUNK = 8192  # points per NumPy block
 
@@ -126,6 +127,18 @@ def joint_error(joints, truth_joints) -> float:
     return float(np.mean(np.linalg.norm(j - t, axis=1)))
 
 
+def joint_error_sym(joints, truth_joints, symmetries) -> float:
+    """The joint error up to the skeleton's symmetries: the smallest mean joint distance over
+    the relabellings ``symmetries`` (S, J) of :meth:`Skeleton.joint_symmetries` (a spider whose
+    legs are found one place round, a human with left and right swapped, count as found)."""
+    j = np.asarray(joints, dtype=np.float64)
+    t = np.asarray(truth_joints, dtype=np.float64)
+    if j.shape != t.shape:
+        raise InputError(f"metrics: joint sets differ in shape ({j.shape} against the truth's {t.shape})")
+    perms = np.asarray(symmetries)
+    return float(np.min(np.mean(np.linalg.norm(j[perms] - t[None], axis=2), axis=1)))
+
+
 def pose_metrics(points, skel: Skeleton, a, b, radius, *, joints=None, truth_joints=None, sigma=None) -> dict:
     """All four metrics of one posed skeleton (core segments a, b (L, 3), radii (L,)) against
     ``points`` (N, 3). Joint is NaN without both joint sets. Also returns ``collisions``,
@@ -143,6 +156,8 @@ def pose_metrics(points, skel: Skeleton, a, b, radius, *, joints=None, truth_joi
         "Abs": float(np.mean(d)),
         "RMS": float(np.sqrt(np.mean(d * d))),
         "Joint": joint_error(joints, truth_joints) if joints is not None and truth_joints is not None else math.nan,
+        "JointSym": (joint_error_sym(joints, truth_joints, skel.joint_symmetries())
+                     if joints is not None and truth_joints is not None else math.nan),
         "collisions": c,
         "sigma": s,
         "n_points": int(len(p)),

@@ -111,7 +111,7 @@ def _now() -> str:
 # --------------------------------------------------------------------------- Table 2
 
 
-_HEAD = {"Fit": "Fit", "Abs": "Abs", "RMS": "RMS", "Joint": "Joint"}
+_HEAD = {"Fit": "Fit", "Abs": "Abs", "RMS": "RMS", "Joint": "Joint", "JointSym": "Joint*"}
 
 
 def table2_markdown(summary: dict, counts: dict, *, budget: float, variants, n_images: int) -> str:
@@ -129,7 +129,9 @@ def table2_markdown(summary: dict, counts: dict, *, budget: float, variants, n_i
         "* Fit: Eq. 1 on the full cloud (dimensionless, higher is better, 0 = perfect);",
         "* Abs: mean distance of the cloud points to the nearest model surface [m];",
         "* RMS: root mean square of that distance [m];",
-        "* Joint: mean distance between inferred and true joint positions [m].",
+        "* Joint: mean distance between inferred and true joint positions [m];",
+        "* Joint*: the same up to the skeleton's symmetries (the smallest Joint over relabellings of "
+        "identical sibling subtrees: a spider's legs, a human's left and right) [m]; not in the paper.",
         "",
         "Each column is shown in the unit of its header: a header [×10^k] means shown value × 10^k "
         "(as in the paper's Table 2). Static is the best individual of the initial random population.",

@@ -330,6 +330,67 @@ class Skeleton:
         """Names of :meth:`Pose.joints`: the root, then each link's far end (named after the link)."""
         return [self.root] + self.link_names
 
+    def joint_symmetries(self, limit: int = 5040) -> np.ndarray:
+        """Relabellings of the joints under the skeleton's symmetries: permutations of sibling
+        subtrees that are identical in structure and bounds (a spider's four legs, a human's
+        arms and legs, whose bounds mirror each other). Shape (S, L + 1), identity first,
+        at most ``limit`` of them. Used by the symmetry-aware joint error."""
+        t = self.table
+        L = self.n_links
+        children = [[] for _ in range(L + 1)]  # node 0 = root, node k + 1 = link k
+        for k in range(L):
+            children[int(t.parent[k]) + 1].append(k + 1)
+
+        def spec(k):  # link k's own bounds, up to a mirror of its rotation axes
+            l = self.links[k]
+            free = sum(not d.fixed for d in l.rotation)
+            ranges = sorted(round(float(2 * np.degrees(np.arccos(np.clip(abs(np.dot(d.lower, d.upper)), 0, 1)))), 3)
+                            for d in l.rotation)
+            return (round(l.length[0], 6), round(l.length[1], 6), round(l.radius[0], 6), round(l.radius[1], 6),
+                    round(l.attach, 6), free, tuple(ranges))
+
+        sig = {}
+
+        def signature(n):
+            if n not in sig:
+                own = spec(n - 1) if n > 0 else ()
+                sig[n] = (own, tuple(sorted(signature(c) for c in children[n])))
+            return sig[n]
+
+        for n in range(L + 1):
+            signature(n)
+
+        def subtree(n):
+            out = [n]
+            for c in children[n]:
+                out.extend(subtree(c))
+            return out
+
+        import itertools
+
+        perms = [np.arange(L + 1)]
+        for n in range(L + 1):
+            groups = {}
+            for c in children[n]:
+                groups.setdefault(sig[c], []).append(c)
+            for members in groups.values():
+                if len(members) < 2:
+                    continue
+                new = []
+                for base in perms:
+                    for order in itertools.permutations(members):
+                        q = base.copy()
+                        for src, dst in zip(members, order):
+                            a, b = subtree(src), subtree(dst)
+                            q[a] = base[b]
+                        new.append(q)
+                        if len(new) >= limit:
+                            break
+                    if len(new) >= limit:
+                        break
+                perms = new
+        return _identity_first(perms)
+
     # -- variants -----------------------------------------------------------------------
     def linear(self) -> "Skeleton":
         """The same skeleton with every radius held at zero (the CEL variant's linear model).
@@ -453,6 +514,12 @@ def _unit(v: np.ndarray) -> np.ndarray | None:
         return None
     u = v / m
     return u / np.linalg.norm(u)
+
+
+def _identity_first(perms: list) -> np.ndarray:
+    p = np.unique(np.stack(perms), axis=0)
+    ident = np.all(p == np.arange(p.shape[1]), axis=1)
+    return np.concatenate([p[ident], p[~ident]])
 
 
 def _err(link: str | None, msg: str) -> SkeletonError:
