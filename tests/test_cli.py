@@ -360,3 +360,20 @@ def test_demo_spider_exits_0_and_prints_a_joint_error(tmp_path):
     proc = ok(warpose("demo", "--budget", "3e6", "--skeleton", "spider", "--device", "cpu", cwd=tmp_path))
     assert "mean joint error" in proc.stdout and " m over 9 joints" in proc.stdout
     assert list(tmp_path.iterdir()) == []  # without --out the demo writes nothing
+
+
+def test_color_image_is_drawn_under_the_skeleton(small, tmp_path):
+    """--color: the picture's first panel shows the registered colour image."""
+    from PIL import Image
+
+    h, w = small["depth"].shape
+    rgb = np.zeros((h, w, 3), dtype=np.uint8)
+    rgb[..., 0] = 200  # a red frame
+    Image.fromarray(rgb).save(tmp_path / "rgb.png")
+    out = tmp_path / "out"
+    ok(warpose("infer", small["dir"] / "mm.png", *FAST, "--intrinsics", small["dir"] / "intr.json",
+               "--color", tmp_path / "rgb.png", "--out", out))
+    assert (out / "mm.png").read_bytes()[:8] == PNG_SIGNATURE
+    bad = warpose("infer", small["dir"] / "mm.png", small["dir"] / "tum.png", *FAST, "--color", tmp_path / "rgb.png",
+                  "--out", tmp_path / "out2")
+    assert bad.returncode == 2 and "--color" in bad.stderr

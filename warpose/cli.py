@@ -387,6 +387,24 @@ def _clean_config(args):
     return cfg
 
 
+def _load_color(path: str, files: list) -> np.ndarray:
+    """The --color image (H, W, 3) uint8 for the picture of a single depth-image input."""
+    if len(files) != 1 or files[0].suffix.lower() != ".png":
+        raise OptionError("--color: give exactly one depth PNG input with its registered colour image")
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: colour image not found")
+    try:
+        from PIL import Image
+
+        with Image.open(p) as im:
+            return np.asarray(im.convert("RGB"))
+    except ImportError:
+        raise InputError("--color needs Pillow: pip install 'warpose[io]'") from None
+    except Exception as e:  # PIL raises many types for corrupt files
+        raise InputError(f"{p}: cannot read colour image ({e})") from None
+
+
 def output_names(files: list[Path]) -> dict:
     """Output name of each input: its stem, or stem_extension where two inputs share a stem
     (x.ply and x.png write x_ply_result.json and x_png_result.json)."""
@@ -468,6 +486,7 @@ def cmd_infer(args, rep: Reporter) -> int:
     for m, why in missing:
         fail(m, why)
     names = output_names(files)
+    color = _load_color(args.color, files) if args.color else None
     todo, done = [], []
     for f in files:
         target = args.out / f"{names[f]}_result.json"
@@ -511,7 +530,8 @@ def cmd_infer(args, rep: Reporter) -> int:
                     from .plot import result_picture
 
                     outputs.append(str(result_picture(args.out / f"{names[f]}.png", r, points, depth=depth,
-                                                      intrinsics=f_intr, title=f.name)))
+                                                      intrinsics=f_intr, title=f.name,
+                                                      color=color if depth is not None else None)))
                     if args.histogram and r.predictor_usage is not None:
                         from .plot import predictor_histogram
 

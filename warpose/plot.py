@@ -314,7 +314,7 @@ def _equal_3d(ax, *arrays, pad: float = 0.05):
 # --------------------------------------------------------------------------- result picture
 
 
-def _result_figure(result_or_pose, points, *, depth=None, intrinsics=None, title=None):
+def _result_figure(result_or_pose, points, *, depth=None, intrinsics=None, title=None, color=None):
     """Build (not save) the figure of :func:`result_picture`."""
     import matplotlib
     from matplotlib import patheffects
@@ -354,11 +354,18 @@ def _result_figure(result_or_pose, points, *, depth=None, intrinsics=None, title
     if vmax <= vmin:
         vmin, vmax = vmin - 0.5, vmax + 0.5
     vmin, vmax = vmin - 0.15 * (vmax - vmin + 0.1), vmax + 0.1 * (vmax - vmin)
-    im = ax.imshow(np.ma.masked_invalid(img), cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
-    from mpl_toolkits.axes_grid1 import make_axes_locatable
+    if color is not None:  # the colour image under the skeleton instead of the depth
+        rgb = np.asarray(color)
+        if rgb.ndim != 3 or rgb.shape[2] not in (3, 4) or rgb.shape[:2] != (intr.height, intr.width):
+            raise InputError(f"colour image: must be {intr.width}x{intr.height} RGB like the depth, got shape {rgb.shape}")
+        ax.imshow(rgb, interpolation="nearest")
+        panel = panel.replace("depth image", "colour image")
+    else:
+        im = ax.imshow(np.ma.masked_invalid(img), cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
+        from mpl_toolkits.axes_grid1 import make_axes_locatable
 
-    cb = fig.colorbar(im, cax=make_axes_locatable(ax).append_axes("right", size="3%", pad=0.06))
-    cb.set_label("depth [m]")
+        cb = fig.colorbar(im, cax=make_axes_locatable(ax).append_axes("right", size="3%", pad=0.06))
+        cb.set_label("depth [m]")
 
     start = project_points(posed.origin, intr)[0]
     end = project_points(posed.end, intr)[0]
@@ -404,7 +411,7 @@ def _result_figure(result_or_pose, points, *, depth=None, intrinsics=None, title
     return fig
 
 
-def result_picture(path, result_or_pose, points, *, depth=None, intrinsics=None, title=None) -> Path:
+def result_picture(path, result_or_pose, points, *, depth=None, intrinsics=None, title=None, color=None) -> Path:
     """One PNG of a fitted pose: the skeleton over the depth image, and two 3D views.
 
     Panel 1 is the depth image (or, without one, the cloud projected into the camera and
@@ -421,6 +428,7 @@ def result_picture(path, result_or_pose, points, *, depth=None, intrinsics=None,
             or a one-individual :class:`~warpose.skeleton.Pose`.
         points: (N, 3) world cloud [m] (Z up); non-finite rows are skipped; may be empty.
         depth: optional (H, W) depth image [m] (0 or NaN invalid) matching the intrinsics.
+        color: optional (H, W, 3) colour image registered to the depth, drawn under the skeleton.
         intrinsics: camera intrinsics (anything :func:`~warpose.camera.load_intrinsics`
             accepts); default the ``kinect`` preset.
         title: optional first title line, above the statistics.
@@ -432,7 +440,7 @@ def result_picture(path, result_or_pose, points, *, depth=None, intrinsics=None,
         InputError: malformed points, depth, result or genome, or a depth image whose size is
             not the intrinsics'.
     """
-    fig = _result_figure(result_or_pose, points, depth=depth, intrinsics=intrinsics, title=title)
+    fig = _result_figure(result_or_pose, points, depth=depth, intrinsics=intrinsics, title=title, color=color)
     return _save(fig, path)
 
 

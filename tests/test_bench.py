@@ -1,0 +1,21 @@
+"""The benchmark runs at a tiny size (it must not rot); no timing is asserted."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+
+def test_bench_tiny_prints_tables_and_writes_its_report(tmp_path):
+    out = tmp_path / "bench.json"
+    p = subprocess.run([sys.executable, "-m", "warpose", "bench", "--size", "tiny", "--device", "cpu", "--out", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "evals/s" in p.stderr and "numpy" in p.stderr
+    rep = json.loads(out.read_text())
+    for key in ("date", "device", "device_name", "warp", "numpy", "peak_flops", "fitness", "full", "baselines"):
+        assert key in rep
+    row = rep["fitness"][0]
+    assert row["evals_per_s"] > 0 and 0 < row["fraction_of_bound"] < 1 and row["flops_per_eval"] == 34 * 17 + 3
+    assert rep["baselines"][0]["max_abs_diff_numpy"] < 1e-5  # Warp and NumPy compute the same fitness
