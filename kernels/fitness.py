@@ -19,14 +19,24 @@ def nearest_surface_distance(
     seg_a: wp.array3d[wp.vec3],
     seg_b: wp.array3d[wp.vec3],
     radius: wp.array3d[float],
+    length: wp.array3d[float],
     b: int,
     i: int,
 ) -> float:
-    """min over links of the distance from p to the link's surface (links of zero length skipped)."""
+    """min over links of the distance from p to the link's surface (links of zero length skipped).
+
+    A capsule of length l lies in the sphere of radius l / 2 about its segment's midpoint, so
+    its surface is at least |p - mid| - l / 2 away: a link whose sphere is farther than the
+    nearest surface found so far is passed over without the exact distance (same result)."""
     dmin = float(1.0e30)
     for j in range(model.n_links):
         if model.len_hi[j] > 0.0:
-            dmin = wp.min(dmin, capsule_surface_distance(p, seg_a[b, i, j], seg_b[b, i, j], radius[b, i, j]))
+            a = seg_a[b, i, j]
+            e = seg_b[b, i, j]
+            dc = p - 0.5 * (a + e)
+            reach = 0.5 * length[b, i, j] + dmin
+            if wp.dot(dc, dc) < reach * reach:
+                dmin = wp.min(dmin, capsule_surface_distance(p, a, e, radius[b, i, j]))
     return dmin
 
 
@@ -59,6 +69,7 @@ def subset_log_error(
     seg_a: wp.array3d[wp.vec3],
     seg_b: wp.array3d[wp.vec3],
     radius: wp.array3d[float],
+    length: wp.array3d[float],
     b: int,
     i: int,
     q: int,
@@ -68,7 +79,7 @@ def subset_log_error(
     acc = float(0.0)
     for k in range(n_sub):
         p = points[b, subsets[b, q, k]]
-        d = nearest_surface_distance(model, p, seg_a, seg_b, radius, b, i)
+        d = nearest_surface_distance(model, p, seg_a, seg_b, radius, length, b, i)
         acc += wp.log(1.0 + d * inv_sigma)
     return acc / float(n_sub)
 
@@ -99,13 +110,14 @@ def subset_fitness(
     seg_a: wp.array3d[wp.vec3],  # (B, M, L)
     seg_b: wp.array3d[wp.vec3],
     radius: wp.array3d[float],
+    length: wp.array3d[float],  # (B, M, L) [m]
     collisions: wp.array2d[wp.int32],  # (B, M)
     # Data out:
     fitness_out: wp.array3d[float],  # (B, M, Q) Eq. 1 on each predictor
 ):
     """Fitness of every individual on every predictor: one thread per (image, individual, predictor)."""
     b, i, q = wp.tid()
-    m = subset_log_error(model, points, subsets, inv_sigma[b], seg_a, seg_b, radius, b, i, q)
+    m = subset_log_error(model, points, subsets, inv_sigma[b], seg_a, seg_b, radius, length, b, i, q)
     c = float(collisions[b, i])
     fitness_out[b, i, q] = -(1.0 + model.epsilon * c) * m
 
@@ -123,6 +135,7 @@ def full_fitness_partial(
     seg_a: wp.array3d[wp.vec3],
     seg_b: wp.array3d[wp.vec3],
     radius: wp.array3d[float],
+    length: wp.array3d[float],
     # Data out:
     partial_out: wp.array3d[float],  # (B, T, n_chunks) sums of ln(1 + d / sigma)
 ):
@@ -133,7 +146,7 @@ def full_fitness_partial(
     stop = wp.min(start + chunk, n_points[b])
     acc = float(0.0)
     for n in range(start, stop):
-        d = nearest_surface_distance(model, points[b, n], seg_a, seg_b, radius, b, i)
+        d = nearest_surface_distance(model, points[b, n], seg_a, seg_b, radius, length, b, i)
         acc += wp.log(1.0 + d * inv_sigma[b])
     partial_out[b, t, c] = acc
 
@@ -169,11 +182,12 @@ def point_distances(
     seg_a: wp.array3d[wp.vec3],
     seg_b: wp.array3d[wp.vec3],
     radius: wp.array3d[float],
+    length: wp.array3d[float],
     # Data out:
     dist_out: wp.array2d[float],  # (B, N_max) distance to the nearest surface [m]
 ):
     b, n = wp.tid()
-    dist_out[b, n] = nearest_surface_distance(model, points[b, n], seg_a, seg_b, radius, b, members[b])
+    dist_out[b, n] = nearest_surface_distance(model, points[b, n], seg_a, seg_b, radius, length, b, members[b])
 
 
 @wp.kernel
@@ -187,6 +201,7 @@ def subset_fitness_tiled(
     seg_a: wp.array3d[wp.vec3],  # (B, M, L)
     seg_b: wp.array3d[wp.vec3],
     radius: wp.array3d[float],
+    length: wp.array3d[float],
     collisions: wp.array2d[wp.int32],  # (B, M)
     # Data out:
     fitness_out: wp.array3d[float],  # (B, M, Q)
@@ -197,7 +212,7 @@ def subset_fitness_tiled(
     n_sub = subsets.shape[2]
     acc = float(0.0)
     for k in range(lane, n_sub, wp.block_dim()):
-        d = nearest_surface_distance(model, points[b, subsets[b, q, k]], seg_a, seg_b, radius, b, i)
+        d = nearest_surface_distance(model, points[b, subsets[b, q, k]], seg_a, seg_b, radius, length, b, i)
         acc += wp.log(1.0 + d * inv_sigma[b])
     total = wp.tile_sum(wp.tile(acc))
     if lane == 0:

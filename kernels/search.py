@@ -30,7 +30,7 @@ def trial_fitness(
     radius: wp.array3d[float],
 ) -> float:
     pose_individual(model, trial, b, i, origin, rot, length, seg_a, seg_b, radius)
-    m = subset_log_error(model, points, subset, inv_sigma, seg_a, seg_b, radius, b, i, 0)
+    m = subset_log_error(model, points, subset, inv_sigma, seg_a, seg_b, radius, length, b, i, 0)
     c = float(collision_count(model, seg_a, seg_b, radius, b, i))
     return -(1.0 + model.epsilon * c) * m
 
@@ -154,7 +154,7 @@ def trial_fitness_lanes(
     n_sub = subset.shape[2]
     acc = float(0.0)
     for k in range(lane, n_sub, bd):
-        d = nearest_surface_distance(model, points[b, subset[b, 0, k]], seg_a, seg_b, radius, b, i)
+        d = nearest_surface_distance(model, points[b, subset[b, 0, k]], seg_a, seg_b, radius, length, b, i)
         acc += wp.log(1.0 + d * inv_sigma)
     c = float(0.0)
     for n in range(lane, model.n_pairs, bd):

@@ -185,7 +185,8 @@ def bench_fitness(device, configs, rng, log) -> list[dict]:
         s = pop.pose(M)
         subsets = wp.array(rng.integers(0, N, size=(1, Q, K)).astype(np.int32), dtype=wp.int32, device=device)
         out = wp.empty((1, M, Q), dtype=float, device=device)
-        common = [pop.model, cloud.points, cloud.inv_sigma, subsets, s["seg_a"], s["seg_b"], s["radius"], s["collisions"]]
+        common = [pop.model, cloud.points, cloud.inv_sigma, subsets, s["seg_a"], s["seg_b"], s["radius"], s["length"],
+                  s["collisions"]]
         kernels = [("thread", lambda: wp.launch(kfit.subset_fitness, dim=(1, M, Q), inputs=common, outputs=[out], device=device))]
         if device.is_cuda:
             bd = 64 if K >= 64 else 32
@@ -244,7 +245,8 @@ def bench_baselines(device, configs, rng, log) -> list[dict]:
         idx = rng.integers(0, len(pts), size=(1, 1, K)).astype(np.int32)
         subsets = wp.array(idx, dtype=wp.int32, device=device)
         out = wp.empty((1, M, 1), dtype=float, device=device)
-        common = [pop.model, cloud.points, cloud.inv_sigma, subsets, s["seg_a"], s["seg_b"], s["radius"], s["collisions"]]
+        common = [pop.model, cloud.points, cloud.inv_sigma, subsets, s["seg_a"], s["seg_b"], s["radius"], s["length"],
+                  s["collisions"]]
         t_warp = _time(lambda: wp.launch(kfit.subset_fitness, dim=(1, M, 1), inputs=common, outputs=[out], device=device), device)
         row = {"links": skel.n_links, "population": M, "size": K, "warp_evals_per_s": M * K / t_warp}
         a = s["seg_a"].numpy()[0, :M].astype(np.float64)

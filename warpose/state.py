@@ -345,7 +345,8 @@ class Population:
         wp.launch(
             kfit.subset_fitness,
             dim=(B, n, Q),
-            inputs=[self.model, self.cloud.points, self.cloud.inv_sigma, subsets, s["seg_a"], s["seg_b"], s["radius"], s["collisions"]],
+            inputs=[self.model, self.cloud.points, self.cloud.inv_sigma, subsets, s["seg_a"], s["seg_b"], s["radius"],
+                    s["length"], s["collisions"]],
             outputs=[out],
             device=self.device,
         )
@@ -368,7 +369,7 @@ class Population:
             kfit.full_fitness_partial,
             dim=(B, T, n_chunks),
             inputs=[self.model, self.cloud.points, self.cloud.n_points, self.cloud.inv_sigma, m, _FULL_CHUNK,
-                    s["seg_a"], s["seg_b"], s["radius"]],
+                    s["seg_a"], s["seg_b"], s["radius"], s["length"]],
             outputs=[partial],
             device=self.device,
         )
