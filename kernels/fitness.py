@@ -41,21 +41,45 @@ def nearest_surface_distance(
 
 
 @wp.func
+def pair_collides(
+    model: SkeletonModel,
+    n: int,
+    seg_a: wp.array3d[wp.vec3],
+    seg_b: wp.array3d[wp.vec3],
+    radius: wp.array3d[float],
+    length: wp.array3d[float],
+    b: int,
+    i: int,
+) -> bool:
+    """Whether collision pair n of individual (b, i) intersects (segment distance < r_i + r_j).
+    Capsules whose bounding spheres (radius l / 2 about the midpoint) are apart cannot."""
+    pi = model.pair_i[n]
+    pj = model.pair_j[n]
+    ai = seg_a[b, i, pi]
+    bi = seg_b[b, i, pi]
+    aj = seg_a[b, i, pj]
+    bj = seg_b[b, i, pj]
+    dc = 0.5 * (ai + bi - aj - bj)
+    reach = 0.5 * (length[b, i, pi] + length[b, i, pj])
+    if wp.dot(dc, dc) >= reach * reach:
+        return False
+    return segment_segment_distance(ai, bi, aj, bj) < radius[b, i, pi] + radius[b, i, pj]
+
+
+@wp.func
 def collision_count(
     model: SkeletonModel,
     seg_a: wp.array3d[wp.vec3],
     seg_b: wp.array3d[wp.vec3],
     radius: wp.array3d[float],
+    length: wp.array3d[float],
     b: int,
     i: int,
 ) -> int:
     """Number of intersecting link pairs (pairs neither parent-child nor siblings)."""
     c = int(0)
     for n in range(model.n_pairs):
-        pi = model.pair_i[n]
-        pj = model.pair_j[n]
-        d = segment_segment_distance(seg_a[b, i, pi], seg_b[b, i, pi], seg_a[b, i, pj], seg_b[b, i, pj])
-        if d < radius[b, i, pi] + radius[b, i, pj]:
+        if pair_collides(model, n, seg_a, seg_b, radius, length, b, i):
             c += 1
     return c
 
@@ -92,11 +116,12 @@ def collision_counts(
     seg_a: wp.array3d[wp.vec3],  # (B, M, L)
     seg_b: wp.array3d[wp.vec3],
     radius: wp.array3d[float],
+    length: wp.array3d[float],
     # Data out:
     count_out: wp.array2d[wp.int32],  # (B, M)
 ):
     b, i = wp.tid()
-    count_out[b, i] = collision_count(model, seg_a, seg_b, radius, b, i)
+    count_out[b, i] = collision_count(model, seg_a, seg_b, radius, length, b, i)
 
 
 @wp.kernel

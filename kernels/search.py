@@ -8,8 +8,7 @@ position gets the same scale times ``root_step`` [m] and its quaternion the same
 
 import warp as wp
 
-from .fitness import collision_count, nearest_surface_distance, subset_log_error
-from .geometry import segment_segment_distance
+from .fitness import collision_count, nearest_surface_distance, pair_collides, subset_log_error
 from .kinematics import SkeletonModel, pose_individual
 
 
@@ -31,7 +30,7 @@ def trial_fitness(
 ) -> float:
     pose_individual(model, trial, b, i, origin, rot, length, seg_a, seg_b, radius)
     m = subset_log_error(model, points, subset, inv_sigma, seg_a, seg_b, radius, length, b, i, 0)
-    c = float(collision_count(model, seg_a, seg_b, radius, b, i))
+    c = float(collision_count(model, seg_a, seg_b, radius, length, b, i))
     return -(1.0 + model.epsilon * c) * m
 
 
@@ -158,10 +157,7 @@ def trial_fitness_lanes(
         acc += wp.log(1.0 + d * inv_sigma)
     c = float(0.0)
     for n in range(lane, model.n_pairs, bd):
-        pi = model.pair_i[n]
-        pj = model.pair_j[n]
-        d = segment_segment_distance(seg_a[b, i, pi], seg_b[b, i, pi], seg_a[b, i, pj], seg_b[b, i, pj])
-        if d < radius[b, i, pi] + radius[b, i, pj]:
+        if pair_collides(model, n, seg_a, seg_b, radius, length, b, i):
             c += 1.0
     total = wp.tile_sum(wp.tile(acc))
     count = wp.tile_sum(wp.tile(c))

@@ -216,8 +216,10 @@ def test_zero_length_links_never_explain_points(device):
 
 
 def _launch_counts(skel, a, b, r, device):
-    """collision_counts on capsules (B, M, L, ...) given directly; output poisoned with -1."""
+    """collision_counts on capsules (B, M, L, ...) given directly; output poisoned with -1.
+    Each capsule's length is its core segment's plus both caps."""
     B, M, L = r.shape
+    length = np.linalg.norm(b - a, axis=-1) + 2.0 * r
     out = wp.array(np.full((B, M), -1, np.int32), dtype=wp.int32, device=device)
     wp.launch(
         collision_counts,
@@ -225,7 +227,8 @@ def _launch_counts(skel, a, b, r, device):
         inputs=[model_arrays(skel, device),
                 wp.array(a.astype(np.float32), dtype=wp.vec3, device=device),
                 wp.array(b.astype(np.float32), dtype=wp.vec3, device=device),
-                wp.array(r.astype(np.float32), dtype=float, device=device)],
+                wp.array(r.astype(np.float32), dtype=float, device=device),
+                wp.array(length.astype(np.float32), dtype=float, device=device)],
         outputs=[out],
         device=device,
     )

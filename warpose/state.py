@@ -311,8 +311,12 @@ class Population:
 
         threads = cpu_threads() if self.device.is_cpu else 1
         if threads > 1 and n >= 8 * threads:
-            # a Warp CPU launch runs on one core and releases the GIL: one launch per core
-            cuts = np.linspace(0, n, threads + 1).round().astype(int)
+            # a Warp CPU launch runs on one core and releases the GIL: one launch per core, the
+            # rows cut so each gets the same work (rows without a current fitness cost a step more)
+            work = n_steps + (self.valid.numpy()[:, :n] == 0).sum(axis=0)
+            total = np.concatenate([[0], np.cumsum(work)])
+            cuts = np.searchsorted(total, np.linspace(0, total[-1], threads + 1)).clip(0, n)
+            cuts[0], cuts[-1] = 0, n
             list(_pool(threads).map(lambda ab: launch(*ab), zip(cuts[:-1], cuts[1:])))
         else:
             launch(0, n)
@@ -331,7 +335,7 @@ class Population:
         wp.launch(
             kfit.collision_counts,
             dim=(g.shape[0], n),
-            inputs=[self.model, s["seg_a"], s["seg_b"], s["radius"]],
+            inputs=[self.model, s["seg_a"], s["seg_b"], s["radius"], s["length"]],
             outputs=[s["collisions"]],
             device=self.device,
         )
