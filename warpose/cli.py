@@ -218,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--fps", type=_positive_float, default=24.0, help="frames per second of the time samples")
 
     b = sub.add_parser("bench", help="throughput benchmark (fitness kernel, end to end, NumPy/PyTorch baselines)", formatter_class=fmt)
-    b.add_argument("--size", choices=("tiny", "small", "full"), default="small", help="how much to measure")
+    b.add_argument("--size", choices=("tiny", "small", "quick", "full"), default="small", help="how much to measure (quick: the GPU essentials)")
     b.add_argument("--out", type=Path, default=None, help="write the JSON report here")
     _common(b, search=False)
     return p
