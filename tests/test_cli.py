@@ -342,7 +342,7 @@ def test_synth_then_eval_prints_the_four_metrics(synth_fits):
         line = next(ln for ln in proc.stdout.splitlines() if ln.split() and ln.split()[0] == metric)
         assert "±" in line
     js = json.loads(ok(warpose("eval", *sorted(fits.iterdir()), "--data", data, "--json")).stdout)
-    assert js["n"] == 2 and set(js["metrics"]) == {"Fit", "Abs", "RMS", "Joint"}
+    assert js["n"] == 2 and set(js["metrics"]) == {"Fit", "Abs", "RMS", "Joint", "JointSym"}
     assert all(np.isfinite(m["mean"]) for m in js["metrics"].values())
 
 
