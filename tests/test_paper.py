@@ -11,7 +11,7 @@ import pytest
 from warpose.api import InferResult
 from warpose.camera import Intrinsics
 from warpose.errors import OptionError
-from warpose.paper import fitness_curves, initial_for_variant, initial_population, result_path, run_paper
+from warpose.paper import fitness_curves, initial_population, result_path, run_paper
 from warpose.scheduler import VARIANTS
 from warpose.skeleton import load_skeleton
 from warpose.synth import load_truth
@@ -52,10 +52,9 @@ def test_all_variants_start_from_the_same_initial_population(paper_run):
         assert init.shape == (1, 16, skel.n_genome)
         static = InferResult.load(result_path(out, "humanoid", "Static", i))
         assert np.min(np.abs(init[0] - static.genome[None]).max(axis=1)) < 1e-12  # Static = best initial
-    lin = initial_for_variant(skel, init, "CEL")
-    assert lin.shape == (1, 16, skel.linear().n_genome)
-    np.testing.assert_allclose(skel.linear().pose(lin[0]).joints(), skel.pose(init[0]).joints(), atol=1e-12)
-    assert initial_for_variant(skel, init, "CEV") is init
+    # CEL's linear model reads the same genomes: same layout, same joints
+    assert skel.linear().n_genome == skel.n_genome
+    np.testing.assert_allclose(skel.linear().pose(init[0]).joints(), skel.pose(init[0]).joints(), atol=1e-12)
 
 
 def test_table2_has_every_variant_and_metric(paper_run):

@@ -38,7 +38,7 @@ from .errors import OptionError
 from .scheduler import VARIANTS, SearchConfig
 from .skeleton import Skeleton, load_skeleton
 
-__all__ = ["run_paper", "initial_population", "initial_for_variant", "write_table2", "write_fig6",
+__all__ = ["run_paper", "initial_population", "write_table2", "write_fig6",
            "table2_markdown", "fitness_curves", "result_path"]
 
 _FIG_POINTS = 200
@@ -57,22 +57,6 @@ def initial_population(skel: Skeleton, points: np.ndarray, image: int, populatio
     ``np.random.default_rng([seed, image])``."""
     rng = np.random.default_rng([int(seed), int(image)])
     return skel.random_genomes(rng, int(population), points)[None]
-
-
-def initial_for_variant(skel: Skeleton, initial: np.ndarray, variant: str) -> np.ndarray:
-    """``initial`` (..., G) laid out for the variant's skeleton: CEL's linear skeleton has no
-    radius parameters, so their slots are removed (the individuals are otherwise the same);
-    every other variant takes it as is."""
-    if variant != "CEL":
-        return initial
-    lin = skel.linear()
-    if lin.n_genome == skel.n_genome:
-        return initial
-    rad = skel.table.rad_slot
-    keep = np.setdiff1d(np.arange(skel.n_genome), rad[rad >= 0])
-    if len(keep) != lin.n_genome:
-        raise OptionError(f"skeleton {skel.name!r}: cannot map its genome onto the linear model's")
-    return np.ascontiguousarray(initial[..., keep])
 
 
 def _canonical_variants(variants) -> list[str]:
@@ -338,7 +322,7 @@ def run_paper(out_dir, *, budget: float = 1e9, n_images: int = 128, skeletons=("
             spent = 0.0
             for s in range(0, len(pending), int(batch_size)):
                 chunk = pending[s:s + int(batch_size)]
-                init = np.concatenate([initial_for_variant(skel, inits[i], v) for i in chunk], axis=0)
+                init = np.concatenate([inits[i] for i in chunk], axis=0)  # CEL's linear model shares the layout
                 res = infer_batch([clouds[i] for i in chunk], skel, variant=v, budget=budget, population=P,
                                   seed=int(seed) + chunk[0], device=device, config=cfg, initial=init,
                                   sources=[str(truths[i].cloud_path()) for i in chunk])
