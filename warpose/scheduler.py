@@ -313,6 +313,9 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
     if initial is None:
         initial = np.stack([skel.random_genomes(rng_init, P, c) for c in clouds])
     initial = np.asarray(initial, dtype=np.float64)
+    if initial.shape != (B, P, skel.n_genome):
+        raise OptionError(f"initial population has shape {initial.shape}; this search needs (images, population, "
+                          f"genome) = {(B, P, skel.n_genome)}")
     genetic = cfg.variant in ("CEV", "REV", "CEL")
     capacity = 2 * P + 1 if genetic else P
     cloud = CloudBatch.from_numpy(clouds, device)
