@@ -383,3 +383,15 @@ def test_negligible_rotation_range_is_fixed_both_ways():
     s2 = skeleton_from_dict(s.to_dict())
     assert s.n_genome == s2.n_genome == 8  # root 7 + length
     assert s.links[0].rotation[0].fixed and s2.links[0].rotation[0].fixed
+
+
+def test_neutral_genome_is_the_rest_pose_every_link_along_its_direction():
+    """At zero joint angles (all presets' ranges contain zero) each link points along the
+    direction the file gives it, in the root frame."""
+    from warpose.skeleton import load_skeleton
+
+    for name in ("humanoid", "spider"):
+        skel = load_skeleton(name)
+        pose = skel.pose(skel.neutral_genome())
+        want = np.array([l.direction for l in skel.links])
+        np.testing.assert_allclose(pose.axis, want, atol=1e-5)

@@ -562,7 +562,7 @@ def skeleton_picture(path, skel, genome=None) -> Path:
     Args:
         path: the PNG to write.
         skel: a :class:`~warpose.skeleton.Skeleton`, a preset name or a skeleton file.
-        genome: optional (G,) genome; default :meth:`~warpose.skeleton.Skeleton.rest_genome`
+        genome: optional (G,) genome; default :meth:`~warpose.skeleton.Skeleton.neutral_genome` (the rest pose)
             (root at the origin, every parameter mid-range).
 
     Returns:
@@ -577,7 +577,7 @@ def skeleton_picture(path, skel, genome=None) -> Path:
     from .skeleton import load_skeleton
 
     sk = load_skeleton(skel)
-    g = sk.rest_genome() if genome is None else genome
+    g = sk.neutral_genome() if genome is None else genome
     posed = _posed((sk, g))
     L = len(posed.origin)
     colors = _link_colors(L)

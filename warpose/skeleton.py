@@ -450,6 +450,23 @@ class Skeleton:
         g[:, 7:] = rng.uniform(0.0, 1.0, size=(n, self.n_params))
         return g
 
+    def neutral_genome(self) -> np.ndarray:
+        """The rest pose: the root at the origin with identity orientation, every joint angle
+        at zero where its range allows (else at the nearer bound), lengths and radii mid-range.
+        At zero angles each link points along its ``direction``."""
+        t = self.table
+        g = self.rest_genome()
+        for e in range(len(t.rot_slot)):
+            slot = int(t.rot_slot[e])
+            if slot < 0:
+                continue
+            inv = quat_conj(t.rot_q_lo[e])  # the rotation the SLERP must add to reach identity
+            phi = 2.0 * math.atan2(float(np.dot(inv[:3], t.rot_axis[e])), float(inv[3]))
+            if phi > math.pi:
+                phi -= 2.0 * math.pi
+            g[slot] = min(1.0, max(0.0, phi / float(t.rot_angle[e])))
+        return g
+
     def rest_genome(self) -> np.ndarray:
         """A genome at the root origin, identity orientation, every parameter at 0.5."""
         g = np.full(self.n_genome, 0.5)
