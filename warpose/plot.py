@@ -563,7 +563,7 @@ def skeleton_picture(path, skel, genome=None) -> Path:
         path: the PNG to write.
         skel: a :class:`~warpose.skeleton.Skeleton`, a preset name or a skeleton file.
         genome: optional (G,) genome; default :meth:`~warpose.skeleton.Skeleton.neutral_genome` (the rest pose)
-            (root at the origin, every parameter mid-range).
+            (root at the origin, joint angles at zero, lengths and radii mid-range).
 
     Returns:
         The path written.
@@ -607,6 +607,6 @@ def skeleton_picture(path, skel, genome=None) -> Path:
     ax.set_zlabel("Z [m]")
     handles = [Line2D([], [], color=colors[k], lw=4) for k in range(L)]
     fig.legend(handles, posed.link_names, loc="lower center", ncol=min(L, 6), fontsize=8, frameon=False)
-    what = "rest pose (every parameter mid-range)" if genome is None else "given pose"
+    what = "rest pose (joint angles zero, lengths and radii mid-range)" if genome is None else "given pose"
     fig.suptitle(f"skeleton {sk.name!r}: {sk.n_links} links, {sk.dof_count} degrees of freedom, {what}", fontsize=12)
     return _save(fig, path)
