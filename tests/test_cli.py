@@ -326,7 +326,7 @@ def synth_fits(tmp_path_factory):
     base = tmp_path_factory.mktemp("synth")
     data, fits = base / "data", base / "fits"
     ok(warpose("synth", "-n", "2", "--skeleton", "spider", "--out", data, "--seed", "5", "--device", "cpu"))
-    ok(warpose("infer", str(data / "*_cloud.ply"), *FAST, "--budget", "1e6", "--out", fits, "--no-picture", "--quiet"))
+    ok(warpose("infer", str(data / "*_cloud.ply"), *FAST, "--budget", "1e6", "--out", fits, "--no-picture", "--no-usd", "--quiet"))
     return data, fits
 
 

@@ -177,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--no-cluster", action="store_true", help="clean-up: keep all clusters, not just the largest")
     i.add_argument("--batch-size", type=_positive_int(1), default=None, help="images searched at once along the kernels' batch axis (default: 16 on CUDA, 1 on CPU)")
     i.add_argument("--usd", action="store_true", help="also write one USD stage of all inputs as time samples (out/poses.usda)")
+    i.add_argument("--no-usd", action="store_true", help="do not write NAME.usda per input")
     i.add_argument("--no-picture", action="store_true", help="do not draw NAME.png")
     i.add_argument("--histogram", action="store_true", help="also draw the predictor point-selection histogram (Fig. 8)")
     i.add_argument("--force", action="store_true", help="redo inputs whose result already exists")
@@ -524,7 +525,8 @@ def cmd_infer(args, rep: Reporter) -> int:
         rep.end_bar()
         args.out.mkdir(parents=True, exist_ok=True)  # only once there is something to write
         for (f, points, depth, f_intr, pixels, report), r in zip(loaded, res):
-            outputs = [str(r.save(args.out / f"{names[f]}_result.json"))]
+            # the result JSON is written last: it marks the input as done for a rerun
+            outputs = [str(args.out / f"{names[f]}_result.json")]
             if not args.no_picture:
                 try:
                     from .plot import result_picture
@@ -540,6 +542,14 @@ def cmd_infer(args, rep: Reporter) -> int:
                                                                pixels=pixels, intrinsics=f_intr)))
                 except ImportError as e:
                     rep.info(f"{f}: no picture ({e})")
+            if not args.no_usd:
+                try:
+                    from .usd import export_usd
+
+                    outputs.append(str(export_usd([r], args.out / f"{names[f]}.usda", points=points)))
+                except ImportError as e:
+                    rep.info(f"{f}: no USD file ({e})")
+            r.save(outputs[0])
             meta = {"input": str(f), "result": outputs[0], "outputs": outputs, "fitness": r.fitness, "evals": r.evals,
                     "points": r.n_points, "seconds": r.seconds}
             if report is not None:
