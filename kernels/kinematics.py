@@ -64,8 +64,11 @@ def pose_individual(
         rk = fk * 0.5 * lk
         local = wp.quat_identity()
         for e in range(model.rot_start[k], model.rot_start[k + 1]):
-            ang = model.rot_angle[e] * genome_param(genome, b, i, model.rot_slot[e])
-            local = local * (model.rot_q_lo[e] * wp.quat_from_axis_angle(model.rot_axis[e], ang))
+            qe = model.rot_q_lo[e]
+            slot = model.rot_slot[e]
+            if slot >= 0:  # a free degree of freedom; fixed entries (rest rotations) are q_lo alone
+                qe = qe * wp.quat_from_axis_angle(model.rot_axis[e], model.rot_angle[e] * genome[b, i, slot])
+            local = local * qe
         p = model.parent[k]
         o = root_p
         q = root_q * local
