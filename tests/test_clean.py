@@ -307,3 +307,30 @@ def test_default_config_values_are_documented_ones():
     assert c.remove_floor and c.remove_walls and c.keep_largest_cluster and not c.remove_behind_walls
     assert (c.max_planes, c.plane_threshold, c.min_plane_fraction) == (3, 0.02, 0.15)
     assert (c.cluster_eps, c.cluster_min_points, c.outlier_neighbors, c.outlier_std) == (0.05, 10, 20, 2.0)
+
+
+def test_a_body_alone_keeps_its_limbs_and_loses_no_plane():
+    """A ray-traced humanoid with nothing behind it: no plane through its limbs is taken for a
+    wall, and limbs cut off from the torso by a depth gap stay (only voxel down-sampling and a
+    few statistical outliers go)."""
+    from warpose.io import depth_to_points
+    from warpose.synth import random_scene
+
+    for seed in (0, 1):
+        scene = random_scene("humanoid", np.random.default_rng([7, seed]), device="cpu")
+        pts = depth_to_points(scene.depth, scene.intrinsics)
+        report = {}
+        kept = clean_cloud(pts, report=report)
+        assert report["walls"] == 0 and report["floor"] == 0
+        assert report["cluster"] <= 0.02 * len(pts)
+        assert len(kept) >= 0.9 * (len(pts) - report["voxel"])
+
+
+def test_a_limb_in_front_of_the_body_joins_the_person_but_clutter_does_not(rng):
+    big = make_body(rng, density=4000.0)
+    arm = _sphere(rng, (0.0, 2.2, 0.9), 0.05, 4000.0)  # a hand 30 cm in front of the chest, apart in depth
+    clutter = _sphere(rng, (1.6, 3.5, 0.5), 0.1, 4000.0)
+    kept = clean_cloud(np.concatenate([big, arm, clutter]), only(keep_largest_cluster=True))
+    near = lambda c, r: np.count_nonzero(np.linalg.norm(kept - c, axis=1) < r)  # noqa: E731
+    assert near((0.0, 2.2, 0.9), 0.06) >= 0.9 * len(arm)
+    assert near((1.6, 3.5, 0.5), 0.2) == 0

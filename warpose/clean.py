@@ -18,7 +18,8 @@ The cloud is in warpose's world frame (Z up, meters, camera at the origin lookin
    plane is kept and left out of later searches. The search stops at the first plane holding
    less than the smaller of the two fractions.
 4. ``outliers``: statistical outlier removal (open3d ``remove_statistical_outlier``).
-5. ``cluster``: DBSCAN (open3d ``cluster_dbscan``); only the largest cluster is kept.
+5. ``cluster``: DBSCAN (open3d ``cluster_dbscan``); the largest cluster is kept with the
+   clusters near it (``cluster_join``): the person, limbs in front of the body included.
 
 open3d is imported lazily inside :func:`clean_cloud`.
 """
@@ -62,13 +63,17 @@ class CleanConfig:
         min_plane_extent: smallest spread of a floor's or wall's inliers [m] (floor: along x or
             y; wall: horizontally along the wall; 2nd-98th percentile), so a flat patch of the
             body (about 0.5 m wide) is never taken for floor or wall.
+        min_plane_coverage: smallest share of a floor's or wall's extent its inliers cover (on a
+            5 cm grid), so a RANSAC plane that only cuts through limbs is no wall.
         floor_max_below_fraction: a floor candidate with more than this share of the points
             more than ``plane_threshold`` below it is no floor (e.g. a table top) and is kept.
         outlier_neighbors: neighbours used by statistical outlier removal; 0 disables (the step
             is also skipped for a cloud of no more points than this).
         outlier_std: points farther than mean + ``outlier_std`` standard deviations of the
             mean neighbour distance are removed.
-        keep_largest_cluster: keep only the largest DBSCAN cluster.
+        keep_largest_cluster: keep the person: the largest DBSCAN cluster and the clusters whose
+            bounding boxes come within ``cluster_join`` of it (limbs cut off by a depth gap).
+        cluster_join: distance [m] under which a cluster joins the person's (0: touching boxes only).
         cluster_eps: DBSCAN neighbourhood radius [m].
         cluster_min_points: DBSCAN core-point neighbour count.
         seed: seed of open3d's random generator (RANSAC), so results repeat.
@@ -88,12 +93,14 @@ class CleanConfig:
     floor_max_tilt_deg: float = 30.0
     wall_max_tilt_deg: float = 30.0
     min_plane_extent: float = 1.0
+    min_plane_coverage: float = 0.35
     floor_max_below_fraction: float = 0.02
     outlier_neighbors: int = 20
     outlier_std: float = 2.0
     keep_largest_cluster: bool = True
     cluster_eps: float = 0.05
     cluster_min_points: int = 10
+    cluster_join: float = 0.3
     seed: int = 0
 
     def __post_init__(self):
@@ -128,9 +135,11 @@ class CleanConfig:
         num("floor_max_tilt_deg", nonneg=True, upper=90.0)
         num("wall_max_tilt_deg", nonneg=True, upper=90.0)
         num("min_plane_extent", nonneg=True)
+        num("min_plane_coverage", nonneg=True, upper=1.0)
         num("floor_max_below_fraction", nonneg=True, upper=1.0)
         num("outlier_std", positive=True)
         num("cluster_eps", positive=True)
+        num("cluster_join", nonneg=True)
         integer("max_planes", 0)
         integer("plane_iterations", 1)
         integer("outlier_neighbors", 0)
@@ -181,6 +190,23 @@ def _extent(values: np.ndarray) -> float:
     return float(hi - lo)
 
 
+def _coverage(q: np.ndarray, normal: np.ndarray, cell: float = 0.05) -> float:
+    """Share of the plane patch's extent (2nd-98th percentile in two in-plane directions) that
+    its inliers ``q`` cover on a ``cell`` grid: near 1 for a wall or floor (one continuous
+    surface), low for a plane that only cuts through a body's limbs."""
+    u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    a, b = q @ u, q @ v
+    lo_a, hi_a = np.percentile(a, [2.0, 98.0])
+    lo_b, hi_b = np.percentile(b, [2.0, 98.0])
+    na, nb = max(1, int(np.ceil((hi_a - lo_a) / cell))), max(1, int(np.ceil((hi_b - lo_b) / cell)))
+    inside = (a >= lo_a) & (a <= hi_a) & (b >= lo_b) & (b <= hi_b)
+    ia = np.minimum(((a[inside] - lo_a) / cell).astype(np.int64), na - 1)
+    ib = np.minimum(((b[inside] - lo_b) / cell).astype(np.int64), nb - 1)
+    return float(len(np.unique(ia * nb + ib))) / float(na * nb)
+
+
 def _remove_planes(pts: np.ndarray, cfg: CleanConfig, o3d, planes_log: list) -> tuple[np.ndarray, np.ndarray]:
     """Boolean masks (floor, wall) of the points removed as floor and as walls."""
     n = pts.shape[0]
@@ -218,10 +244,12 @@ def _remove_planes(pts: np.ndarray, cfg: CleanConfig, o3d, planes_log: list) -> 
         if cfg.remove_floor and tilt <= cfg.floor_max_tilt_deg and frac >= cfg.min_floor_fraction:
             q = pts[idx]
             extent = max(_extent(q[:, 0]), _extent(q[:, 1]))
+            cover = _coverage(q, normal)
             below = signed < -cfg.plane_threshold
             below_frac = float(np.count_nonzero(below & ~(floor_mask | wall_mask))) / n
-            entry.update(extent=extent, below_fraction=below_frac)
-            if extent >= cfg.min_plane_extent and below_frac <= cfg.floor_max_below_fraction:
+            entry.update(extent=extent, below_fraction=below_frac, coverage=cover)
+            if (extent >= cfg.min_plane_extent and below_frac <= cfg.floor_max_below_fraction
+                    and cover >= cfg.min_plane_coverage):
                 floor_mask[idx] = True
                 floor_mask |= below & ~wall_mask
                 entry.update(kind="floor", removed_below=int(np.count_nonzero(below)))
@@ -230,8 +258,9 @@ def _remove_planes(pts: np.ndarray, cfg: CleanConfig, o3d, planes_log: list) -> 
             along = np.cross(normal, [0.0, 0.0, 1.0])
             along /= max(np.linalg.norm(along), 1e-12)
             extent = _extent(pts[idx] @ along)
-            entry["extent"] = extent
-            if extent >= cfg.min_plane_extent:
+            cover = _coverage(pts[idx], normal)
+            entry.update(extent=extent, coverage=cover)
+            if extent >= cfg.min_plane_extent and cover >= cfg.min_plane_coverage:
                 wall_mask[idx] = True
                 entry["kind"] = "wall"
                 if cfg.remove_behind_walls:
@@ -244,6 +273,27 @@ def _remove_planes(pts: np.ndarray, cfg: CleanConfig, o3d, planes_log: list) -> 
             excluded[idx] = True
         planes_log.append(entry)
     return floor_mask, wall_mask
+
+
+def _person_clusters(pts: np.ndarray, labels: np.ndarray, join: float) -> list:
+    """The largest DBSCAN cluster and, transitively, every cluster whose bounding box comes
+    within ``join`` [m] of a kept one: a limb in front of the body is cut off from it by a
+    depth gap, yet belongs to the person; clutter a metre away does not."""
+    ids = np.unique(labels[labels >= 0])
+    sizes = np.array([np.count_nonzero(labels == c) for c in ids])
+    lo = np.array([pts[labels == c].min(axis=0) for c in ids])
+    hi = np.array([pts[labels == c].max(axis=0) for c in ids])
+    kept = np.zeros(len(ids), dtype=bool)
+    kept[int(np.argmax(sizes))] = True
+    changed = True
+    while changed:
+        changed = False
+        for c in np.flatnonzero(~kept):
+            gap = np.maximum(0.0, np.maximum(lo[kept] - hi[c], lo[c] - hi[kept]))  # (k, 3) per-axis gaps
+            if np.min(np.linalg.norm(gap, axis=1)) <= join:
+                kept[c] = True
+                changed = True
+    return ids[kept].tolist()
 
 
 def clean_cloud(points, config: CleanConfig | None = None, *, report: dict | None = None) -> np.ndarray:
@@ -336,8 +386,7 @@ def clean_cloud(points, config: CleanConfig | None = None, *, report: dict | Non
                 pc.cluster_dbscan(eps=float(cfg.cluster_eps), min_points=int(cfg.cluster_min_points)), dtype=np.int64
             )
         if labels.size and labels.max() >= 0:
-            biggest = int(np.argmax(np.bincount(labels[labels >= 0])))
-            keep = labels == biggest
+            keep = np.isin(labels, _person_clusters(pts, labels, float(cfg.cluster_join)))
         else:
             keep = np.zeros(pts.shape[0], dtype=bool)
         pts = done("cluster", pts[keep], int(np.count_nonzero(~keep)))
