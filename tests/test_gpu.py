@@ -9,6 +9,7 @@ import warp as wp
 
 from warpose.skeleton import load_skeleton
 from warpose.state import CloudBatch, Population, model_arrays, resolve_device
+from warpose.synth import surface_points
 
 pytestmark = pytest.mark.skipif("cuda:0" not in [str(d) for d in (wp.init() or wp.get_devices())],
                                 reason="needs a CUDA device")
@@ -22,12 +23,7 @@ def _setup(seed=0, B=2, M=24):
     for b in range(B):
         g = skel.random_genomes(rng, 1)[0]
         g[0:3] = [0.0, 3.0, 0.0]
-        pose = skel.pose(g)
-        a, bb = pose.segments()
-        k = rng.integers(0, skel.n_links, size=3000)
-        u = rng.normal(size=(3000, 3))
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        clouds.append(a[k] + rng.random((3000, 1)) * (bb[k] - a[k]) + u * pose.radius[k][:, None])
+        clouds.append(surface_points(skel.pose(g), 3000, rng))
     cloud = CloudBatch.from_numpy(clouds, dev)
     pop = Population(skel, model_arrays(skel, dev), cloud, M, dev)
     genome = np.stack([skel.random_genomes(rng, M, c) for c in clouds])

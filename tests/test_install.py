@@ -18,18 +18,12 @@ pytestmark = pytest.mark.slow
 SCRIPT = r"""
 import sys, numpy as np, warpose, warpose.kernels
 from warpose.skeleton import load_skeleton
+from warpose.synth import surface_points
 assert "site-packages" in warpose.kernels.__file__, warpose.kernels.__file__
 skel = load_skeleton("spider")
 rng = np.random.default_rng(0)
 g = skel.random_genomes(rng, 1)[0]; g[0:3] = [0.0, 0.7, 0.0]
-pose = skel.pose(g)
-a, b = pose.segments()
-pts = []
-for j in range(skel.n_links):
-    u = rng.normal(size=(80, 3)); u /= np.linalg.norm(u, axis=1, keepdims=True)
-    t = rng.random((80, 1))
-    pts.append(a[j] + t * (b[j] - a[j]) + u * pose.radius[j])
-pts = np.concatenate(pts)
+pts = surface_points(skel.pose(g), 640, rng)
 r = warpose.infer(pts, skel, budget=4e5, population=16, device="cpu", seed=0)
 assert np.isfinite(r.fitness) and r.evals <= 4e5, (r.fitness, r.evals)
 print("OK", warpose.kernels.__file__, r.fitness, r.evals)

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from warpose.skeleton import load_skeleton
+from warpose.synth import surface_points
 
 ARGS = ["--skeleton", "spider", "--budget", "1.5e6", "--population", "16", "--device", "cpu", "--quiet",
         "--no-picture", "--seed", "3"]
@@ -27,12 +28,7 @@ def _clouds(folder: Path, n: int) -> list[Path]:
     for i in range(n):
         g = skel.random_genomes(rng, 1)[0]
         g[0:3] = [0.0, 0.7, 0.0]
-        pose = skel.pose(g)
-        a, b = pose.segments()
-        k = rng.integers(0, skel.n_links, size=1500)
-        u = rng.normal(size=(1500, 3))
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        pts = a[k] + rng.random((1500, 1)) * (b[k] - a[k]) + u * pose.radius[k][:, None]
+        pts = surface_points(skel.pose(g), 1500, rng)
         p = folder / f"cloud{i}.npy"
         np.save(p, pts)
         paths.append(p)

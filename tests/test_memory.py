@@ -12,6 +12,7 @@ from warpose.errors import OptionError
 from warpose.scheduler import SearchConfig
 from warpose.skeleton import load_skeleton
 from warpose.state import resolve_device
+from warpose.synth import surface_points
 
 
 def _cloud(n, seed=0):
@@ -19,12 +20,7 @@ def _cloud(n, seed=0):
     rng = np.random.default_rng(seed)
     g = skel.random_genomes(rng, 1)[0]
     g[0:3] = [0.0, 0.7, 0.0]
-    pose = skel.pose(g)
-    a, b = pose.segments()
-    k = rng.integers(0, skel.n_links, size=n)
-    u = rng.normal(size=(n, 3))
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    return a[k] + rng.random((n, 1)) * (b[k] - a[k]) + u * pose.radius[k][:, None]
+    return surface_points(skel.pose(g), n, rng)
 
 
 def test_a_300000_point_cloud_is_inferred():

@@ -138,13 +138,9 @@ def _scene_cloud(skel, n_points: int, rng):
     """A cloud of n_points on the capsules of a random pose of skel (surface samples)."""
     g = skel.random_genomes(rng, 1)[0]
     g[0:3] = [0.0, 3.0, 0.0]
-    pose = skel.pose(g)
-    a, b = pose.segments()
-    j = rng.integers(0, skel.n_links, size=n_points)
-    u = rng.normal(size=(n_points, 3))
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    t = rng.random((n_points, 1))
-    return a[j] + t * (b[j] - a[j]) + u * pose.radius[j][:, None], g
+    from .synth import surface_points
+
+    return surface_points(skel.pose(g), n_points, rng), g
 
 
 def _time(fn, device, *, min_time: float = 0.2, max_reps: int = 200) -> float:

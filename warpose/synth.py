@@ -49,6 +49,7 @@ __all__ = [
     "in_frame",
     "segment_distance",
     "add_depth_noise",
+    "surface_points",
     "TRUTH_FORMAT",
     "DEPTH_SCALE",
     "KINECT_NOISE",
@@ -234,6 +235,17 @@ class Scene:
     distance: float = 0.0
     skeleton: str = ""
     pixels: tuple = field(default=None, repr=False)
+
+
+def surface_points(pose: Pose, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n points (n, 3) [m] spread over the capsule surfaces of one posed individual: a random
+    link, a random spot along its core segment, a random direction at its radius (a cloud
+    with no camera, for tests and benchmarks)."""
+    a, b = pose.segments()
+    k = rng.integers(0, len(pose.radius), size=n)
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return a[k] + rng.random((n, 1)) * (b[k] - a[k]) + u * pose.radius[k][:, None]
 
 
 def add_depth_noise(depth: np.ndarray, rng: np.random.Generator, *, coefficient: float = KINECT_NOISE,
