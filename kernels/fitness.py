@@ -198,24 +198,6 @@ def full_fitness_finish(
 
 
 @wp.kernel
-def point_distances(
-    # Model:
-    model: SkeletonModel,
-    # Data in:
-    points: wp.array2d[wp.vec3],  # (B, N_max)
-    members: wp.array[wp.int32],  # (B,) the individual of each image to measure
-    seg_a: wp.array3d[wp.vec3],
-    seg_b: wp.array3d[wp.vec3],
-    radius: wp.array3d[float],
-    length: wp.array3d[float],
-    # Data out:
-    dist_out: wp.array2d[float],  # (B, N_max) distance to the nearest surface [m]
-):
-    b, n = wp.tid()
-    dist_out[b, n] = nearest_surface_distance(model, points[b, n], seg_a, seg_b, radius, length, b, members[b])
-
-
-@wp.kernel
 def subset_fitness_tiled(
     # Model:
     model: SkeletonModel,

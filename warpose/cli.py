@@ -9,6 +9,7 @@ batch failed, 130 interrupted).
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 import glob
 import json
 import os
@@ -384,7 +385,7 @@ def _clean_config(args):
             msg = msg.replace(f"CleanConfig.{field_name}", flag).replace(field_name, flag)
         raise OptionError(msg.replace("CleanConfig: ", "clean-up: ")) from None
     if args.no_outliers:
-        cfg = _replace_cfg(cfg, outlier_neighbors=0)
+        cfg = replace(cfg, outlier_neighbors=0)
     return cfg
 
 
@@ -445,12 +446,6 @@ def _load_input(path: Path, args, intr=None, clean_cfg=None):
             raise InputError(f"{path}: {e}") from None
         pixels = None
     return points, depth, intr, pixels, report
-
-
-def _replace_cfg(cfg, **kw):
-    from dataclasses import replace
-
-    return replace(cfg, **kw)
 
 
 def _clean_summary(report: dict) -> str:

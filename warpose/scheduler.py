@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import warp as wp
@@ -91,13 +91,7 @@ class SearchConfig:
         for ok, msg in checks:
             if not ok:
                 raise OptionError(msg)
-        return self if v == self.variant else _replace(self, variant=v)
-
-
-def _replace(cfg, **kw):
-    from dataclasses import replace
-
-    return replace(cfg, **kw)
+        return self if v == self.variant else replace(self, variant=v)
 
 
 def _canonical_variant(v: str) -> str:
