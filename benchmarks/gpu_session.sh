@@ -44,21 +44,20 @@ if has probe; then
     timeout 60 python3 benchmarks/hill_climb_probe.py --profile-step 64 2>&1 | quiet; } | tee "$out/probe.txt"
 fi
 if has ablation; then
-  rows=(--row default --row faithful --row faithful:variant=REV --row "faithful:elite=1"
-        --row "faithful:elite=1,polish_fraction=0.02" --row "faithful:hill_climb_steps=16" --row "faithful:half_turn=0.05"
-        --row "faithful:exchange=0.05" --row "predictor_every=3e4" --row "half_turn=0.05,exchange=0.05")
-  if [ -n "${ABLATION_DENSE:-}" ]; then
-    for sk in humanoid spider; do
-      timeout 200 python3 benchmarks/ablation.py --skeleton $sk --budget 1e9 --images ${ABLATION_IMAGES:-32} --batch 32 \
-        --device cuda:0 --intrinsics paper-dense --row default --row faithful --json "$out/ablation-$sk-1e9-dense.json" \
+  # 1e9: each change alone on the paper's algorithm, the default (all the kept changes), the
+  # default with the symmetry moves; 1e8: the default and the paper's; 1e9 at paper density
+  rows=(--row default --row faithful --row faithful:variant=REV --row "faithful:elite=1,polish_fraction=0.02"
+        --row "faithful:hill_climb_steps=16" --row "half_turn=0.05,exchange=0.05")
+  for sk in humanoid spider; do
+    timeout 200 python3 benchmarks/ablation.py --skeleton $sk --budget 1e9 --images ${ABLATION_IMAGES:-32} --batch 32 \
+      --device cuda:0 "${rows[@]}" --json "$out/ablation-$sk-1e9.json" 2>&1 | quiet | tee "$out/ablation-$sk-1e9.txt"
+    timeout 100 python3 benchmarks/ablation.py --skeleton $sk --budget 1e8 --images ${ABLATION_IMAGES:-32} --batch 32 \
+      --device cuda:0 --row default --row faithful --json "$out/ablation-$sk-1e8.json" 2>&1 | quiet | tee "$out/ablation-$sk-1e8.txt"
+    if [ -n "${ABLATION_DENSE:-}" ]; then
+      timeout 150 python3 benchmarks/ablation.py --skeleton $sk --budget 1e9 --images ${ABLATION_IMAGES:-32} --batch 32 \
+        --device cuda:0 --intrinsics paper-dense --row default --json "$out/ablation-$sk-1e9-dense.json" \
         2>&1 | quiet | tee "$out/ablation-$sk-1e9-dense.txt"
-    done
-  fi
-  for b in ${ABLATION_BUDGETS:-1e9 1e8}; do
-    for sk in humanoid spider; do
-      timeout 290 python3 benchmarks/ablation.py --skeleton $sk --budget $b --images ${ABLATION_IMAGES:-32} --batch 32 \
-        --device cuda:0 "${rows[@]}" --json "$out/ablation-$sk-$b.json" 2>&1 | quiet | tee "$out/ablation-$sk-$b.txt"
-    done
+    fi
   done
 fi
 if has paper; then
@@ -75,7 +74,7 @@ if has paper; then
   done
 fi
 if has track && [ -f benchmarks/track_bench.py ]; then
-  timeout 400 python3 benchmarks/track_bench.py --device cuda:0 --json "$out/track.json" 2>&1 | quiet | tee "$out/track.txt"
+  timeout 400 python3 benchmarks/track_bench.py --device cuda:0 --out "$out/track.json" 2>&1 | quiet | tee "$out/track.txt"
 fi
 if has models && [ -d .gpudata/models ]; then
   STAGE=infer timeout 500 bash benchmarks/models_protocol.sh cuda:0 1e9 16 .gpudata/models kuka humanoid_dm humanoid_pb a1 \
