@@ -1,6 +1,6 @@
 """The ``warpose`` command line.
 
-Subcommands: ``demo`` (the built-in default job), ``infer``, ``synth``, ``eval``, ``paper``,
+Subcommands: ``demo`` (the built-in default job), ``infer``, ``track``, ``synth``, ``eval``, ``paper``,
 ``skeleton``, ``export``, ``bench``, ``view``. Every failure the user can fix is one line on stderr,
 ``warpose: error: ...``, and a non-zero exit code (2 bad input or option, 1 some inputs of a
 batch failed, 130 interrupted).
@@ -273,13 +273,24 @@ def build_parser() -> argparse.ArgumentParser:
                    "its skeleton, and its meshes for --render mesh")
     s.add_argument("--render", choices=("capsules", "mesh"), default="capsules",
                    help="ray-trace the skeleton's capsules, or the model's link meshes themselves (needs --model)")
+    s.add_argument("--intrinsics", default=None, help="the virtual camera: a preset (paper, kinect, tum) or a JSON file "
+                   "(default: paper, 640 x 480 over 57 x 48 degrees)")
+    sq = s.add_argument_group("recording (--sequence): smooth random motion, one image per frame, for warpose track")
+    sq.add_argument("--sequence", type=_positive_int(1), default=None, metavar="T",
+                    help="write a recording of T frames instead of -n independent images")
+    sq.add_argument("--cut", type=_nonneg_int, default=0, metavar="N", help="N sudden jumps to a fresh random pose, "
+                    "spread evenly over the recording (to test recovery)")
+    sq.add_argument("--fps", type=_positive_float, default=30.0, help="frames per second of the recording")
+    sq.add_argument("--motion", type=float, default=0.35, help="largest step of a joint between motion keys, a fraction "
+                    "of its range (one key a second)")
     _common(s, search=False)
 
     e = sub.add_parser("eval", help="the four metrics of Section 4.3 and Joint* for results against ground truth",
                        formatter_class=fmt, description="Fit, Abs, RMS and Joint (Section 4.3) and Joint*, the joint error "
                        "up to the skeleton's symmetries (left and right, or legs, swapped count as found), as mean and "
-                       "standard error over the results, against the truth files of warpose synth.")
-    e.add_argument("results", nargs="+", help="result JSON files or folders of *_result.json")
+                       "standard error over the results, against the truth files of warpose synth. For a track.jsonl of warpose track: "
+                       "the metrics per frame and the frames to recover after each cut of a warpose synth --sequence recording.")
+    e.add_argument("results", nargs="+", help="result JSON files or folders of *_result.json, or one track.jsonl")
     e.add_argument("--data", type=Path, required=True, help="folder of the synthetic data (NNNN_truth.json, NNNN_cloud.ply)")
     _common(e, search=False)
 
@@ -314,6 +325,57 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--up", choices=("z", "y", "x"), default=None, help="the model's up axis, turned to warpose's +Z (default: the file's convention)")
     m.add_argument("--root", default=None, help="the body or link to start the skeleton from")
     m.add_argument("--ball-range", type=_positive_float, default=179.0, help="[deg] range of each DOF of an unlimited ball joint")
+
+    t = sub.add_parser("track", help="track a depth recording: one pose per frame, an animated USD, a video",
+                       formatter_class=fmt,
+                       description="Track the pose of a skeleton through depth recordings: a folder or glob of depth "
+                       "PNGs (name order), a TUM RGB-D folder (depth.txt), a RealSense .bag or an .npy stack (T, H, W). "
+                       "The first frame is a full search; every later frame starts from the previous frame's population "
+                       "at a small budget; a frame whose fitness falls well below the recent frames' gets a full search "
+                       "again. Writes track.jsonl (one result per line, resumable: rerun the command after a kill), "
+                       "track.usda, track.mp4 and track.png; several recordings are tracked at once, one sub-folder each.")
+    t.add_argument("inputs", nargs="+", help="recordings: folders, glob patterns, .bag or .npy files")
+    t.add_argument("--out", type=Path, default=Path("warpose-track"), help="output folder")
+    tg = t.add_argument_group("tracking")
+    tg.add_argument("--skeleton", default="humanoid", help="skeleton preset, file or model (.urdf, MJCF .xml, .usd*)")
+    tg.add_argument("--budget", type=_budget, default=1e7, help="fitness evaluations per tracked frame")
+    tg.add_argument("--full-budget", type=_budget, default=1e9, help="evaluations of a full search (the first frame "
+                    "and a frame where the track was lost)")
+    tg.add_argument("--population", type=_positive_int(2), default=256, help="population size after selection")
+    tg.add_argument("--variant", default="CEV", help="CEV, REV, CHV or CEL (Table 1 of the paper)")
+    tg.add_argument("--hill-climb-steps", type=_nonneg_int, default=None, help="hill-climbing steps per individual and "
+                    "generation (default: the engine's)")
+    tg.add_argument("--seed", type=_seed, default=0, help="random seed, 0..2**32-1")
+    tg.add_argument("--fresh", type=float, default=0.1, help="share of the carried population replaced by fresh random "
+                    "individuals each frame")
+    tg.add_argument("--loss-factor", type=float, default=1.5, help="a frame is lost when its fitness is below this "
+                    "times the median of the recent frames' (fitness <= 0); inf: never re-search")
+    tg.add_argument("--loss-window", type=_positive_int(1), default=10, help="recent frames of the loss test's median")
+    tg.add_argument("--temporal-weight", type=float, default=0.0, help="temporal term: choose among the frame's best "
+                    "hypotheses by fitness - W x mean joint move [m] / sigma (0: off, the paper's fitness alone)")
+    tg.add_argument("--frames", type=_positive_int(1), default=None, help="track only the first N frames")
+    ti = t.add_argument_group("input and clean-up")
+    ti.add_argument("--intrinsics", default=None, help="camera intrinsics: a preset (kinect, primesense, tum, paper) or a "
+                    "JSON file (default: intrinsics.json beside the frames, tum for a TUM folder, a .bag's own, else kinect)")
+    ti.add_argument("--depth-scale", type=_positive_float, default=None, help="depth units per meter (default 1000; TUM "
+                    "5000; a .bag's own)")
+    ti.add_argument("--fps", type=_positive_float, default=None, help="frames per second (default: the recording's, else 30)")
+    ti.add_argument("--clean", choices=("on", "off"), default="on", help="background removal and clean-up of every frame "
+                    "(as warpose infer)")
+    ti.add_argument("--min-range", type=float, default=0.3, help="clean-up: nearest distance kept [m]")
+    ti.add_argument("--max-range", type=float, default=5.0, help="clean-up: farthest distance kept [m]")
+    ti.add_argument("--voxel", type=float, default=0.01, help="clean-up: voxel down-sampling size [m], 0 off")
+    ti.add_argument("--no-floor", action="store_true", help="clean-up: keep the floor plane")
+    ti.add_argument("--no-walls", action="store_true", help="clean-up: keep wall planes")
+    ti.add_argument("--no-outliers", action="store_true", help="clean-up: skip statistical outlier removal")
+    ti.add_argument("--no-cluster", action="store_true", help="clean-up: keep all clusters, not just the largest")
+    to = t.add_argument_group("outputs")
+    to.add_argument("--no-usd", action="store_true", help="do not write track.usda")
+    to.add_argument("--no-video", action="store_true", help="do not write track.mp4 (it needs the video extra)")
+    to.add_argument("--no-plot", action="store_true", help="do not draw track.png")
+    to.add_argument("--usd-points", type=_nonneg_int, default=4096, help="most cloud points per frame in track.usda (0: all)")
+    to.add_argument("--force", action="store_true", help="start over, discarding a track the folder holds")
+    _common(t, search=False)
 
     x = sub.add_parser("export", help="export result JSON files to one USD stage (one frame each)", formatter_class=fmt)
     x.add_argument("results", nargs="+", help="result JSON files, in frame order")
@@ -858,8 +920,14 @@ def cmd_synth(args, rep: Reporter) -> int:
     else:
         skel = _load_skeleton(args.skeleton)
     dev = _resolve_device(args.device, rep)
+    intr = args.intrinsics or "paper"
+    if args.sequence is not None:
+        return _synth_sequence(args, rep, skel, dev, intr, model)
+    if args.cut:
+        raise OptionError("--cut needs --sequence T (cuts are jumps inside a recording)")
     paths = synth.write_dataset(skel, args.images, args.out, seed=args.seed, noise=args.noise, device=str(dev),
-                                progress=lambda i, n: rep.bar("synth", i, n), render=args.render, model=model)
+                                progress=lambda i, n: rep.bar("synth", i, n), render=args.render, model=model,
+                                intrinsics=intr)
     rep.end_bar()
     if args.json:
         print(_json({"images": len(paths), "out": str(args.out)}, indent=None))
@@ -868,9 +936,56 @@ def cmd_synth(args, rep: Reporter) -> int:
     return EXIT_OK
 
 
+def _synth_sequence(args, rep: Reporter, skel, dev, intr, model) -> int:
+    """``warpose synth --sequence T [--cut N]``: a synthetic recording (:mod:`warpose.synth_sequence`)."""
+    from .synth_sequence import SequenceSpec, cut_frames, write_sequence
+
+    if args.render != "capsules" or model is not None:
+        raise OptionError("--sequence draws the skeleton's capsules; leave --model and --render mesh out")
+    spec = SequenceSpec(frames=args.sequence, fps=args.fps, motion=args.motion,
+                        cuts=cut_frames(args.sequence, args.cut)).validate()
+    paths = write_sequence(skel, spec, args.out, seed=args.seed, intrinsics=intr, noise=args.noise, device=str(dev),
+                           progress=lambda i, n: rep.bar("synth", i, n))
+    rep.end_bar()
+    if args.json:
+        print(_json({"frames": len(paths), "cuts": list(spec.cuts), "out": str(args.out)}, indent=None))
+    else:
+        cuts = f", cuts at frames {', '.join(map(str, spec.cuts))}" if spec.cuts else ""
+        rep.out(f"wrote a synthetic {skel.name} recording of {len(paths)} frames at {spec.fps:g} fps to {args.out}{cuts}")
+    return EXIT_OK
+
+
+def _eval_track(args, rep: Reporter) -> int:
+    """``warpose eval track.jsonl --data RECORDING``: per-frame metrics and recovery after cuts."""
+    from . import metrics
+
+    if len(args.results) != 1:
+        raise OptionError("eval of a track: give one track.jsonl (and its recording as --data)")
+    ev = metrics.evaluate_track(args.results[0], args.data)
+    if args.json:
+        print(_json(ev))
+        return EXIT_OK
+    rep.out(f"{len(ev['frames'])} frame(s) of {args.results[0]}")
+    rep.out(f"  {'frame':>5} {'mode':<6} {'Fit':>9} {'Joint [m]':>10} {'Joint* [m]':>10}")
+    for r in ev["frames"]:
+        rep.out(f"  {r['frame']:>5} {r['mode']:<6} {r['Fit']:>9.4f} {r['Joint']:>10.3f} {r['JointSym']:>10.3f}"
+                + ("  cut" if r.get("cut") else ""))
+    for k, (m, se) in ev["summary"].items():
+        unit = metrics.UNITS.get(k, "")
+        rep.out(f"  mean {metrics.LABELS[k]:<7}{metrics.format_mean_se(m, se)}{' ' + unit if unit else ''}")
+    for c in ev["cuts"]:
+        rec = c["frames_to_recover"]
+        rep.out(f"  cut at frame {c['frame']}: Joint before {c['before']:.3f} m, "
+                + (f"back within {c['factor']:g}x after {rec} frame(s)" if rec is not None else
+                   f"not back within {c['factor']:g}x by the next cut or the end"))
+    return EXIT_OK
+
+
 def cmd_eval(args, rep: Reporter) -> int:
     from . import metrics
 
+    if any(str(r).lower().endswith(".jsonl") for r in args.results):
+        return _eval_track(args, rep)
     rows = metrics.evaluate_paths([Path(r) for r in args.results], args.data)
     summ = metrics.summarize(rows)
     if args.json:
@@ -1020,7 +1135,40 @@ def cmd_view(args, rep: Reporter) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"demo": cmd_demo, "infer": cmd_infer, "synth": cmd_synth, "eval": cmd_eval, "paper": cmd_paper,
+def cmd_track(args, rep: Reporter) -> int:
+    """``warpose track``: parse, show progress, print; the work is :func:`warpose.track.run_track`."""
+    from .search import SearchConfig
+    from .track import TrackConfig, run_track
+
+    skel = _load_skeleton(args.skeleton)
+    search = replace(_search_config(args), variant=args.variant, population=args.population, seed=args.seed)
+    if search.validate().variant == "Static":
+        raise OptionError("--variant Static does not search; track with CEV, REV, CHV or CEL")
+    cfg = TrackConfig(search=search, budget=args.budget, full_budget=args.full_budget, fresh_fraction=args.fresh,
+                      loss_factor=args.loss_factor, loss_window=args.loss_window,
+                      temporal_weight=args.temporal_weight).validate()
+    clean_cfg = _clean_config(args) if args.clean == "on" else None
+    dev = _resolve_device(args.device, rep)
+    t0 = time.perf_counter()
+    summaries = run_track(args.inputs, args.out, skel, cfg, device=str(dev), clean_config=clean_cfg,
+                          intrinsics=args.intrinsics, depth_scale=args.depth_scale, fps=args.fps, frames=args.frames,
+                          force=args.force, usd=not args.no_usd, video=not args.no_video, plot=not args.no_plot,
+                          usd_points=args.usd_points,
+                          progress=lambda done, total, fps: rep.bar(f"track {done}/{total} frames, {fps:.2f} frames/s",
+                                                                    done, total),
+                          log=lambda msg: rep.info(f"warpose: {msg}"))
+    rep.end_bar()
+    if args.json:
+        print(_json({"recordings": summaries, "seconds": time.perf_counter() - t0}))
+    else:
+        for s in summaries:
+            speed = f", {s['frames_per_second']:.2f} frames/s" if s.get("frames_per_second") else ""
+            rep.out(f"{s['recording']}: {s['frames']} frames tracked ({s['reinits']} re-initialised after a track loss"
+                    f"{speed}), mean fitness {s['mean_fitness']:.4f} -> {', '.join(s['outputs'])}")
+    return EXIT_OK
+
+
+COMMANDS = {"track": cmd_track, "demo": cmd_demo, "infer": cmd_infer, "synth": cmd_synth, "eval": cmd_eval, "paper": cmd_paper,
             "skeleton": cmd_skeleton, "export": cmd_export, "bench": cmd_bench, "view": cmd_view}
 
 

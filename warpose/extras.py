@@ -9,6 +9,7 @@ extra     what needs it                                          packages
 ========  =====================================================  ==========================
 ray       scale-out over a Ray cluster                           ray
 models    skeletons from URDF / MJCF robot models                trimesh, mujoco
+video     the track video of ``warpose track`` (track.mp4)      av (PyAV, about 36 MB)
 test      the test suite (browser test of ``warpose view``)      pytest, hypothesis, wheel,
                                                                  playwright
 ========  =====================================================  ==========================
@@ -33,6 +34,7 @@ __all__ = ["EXTRAS", "MissingExtraError", "require", "available", "missing"]
 EXTRAS: dict[str, tuple[str, ...]] = {
     "ray": ("ray",),
     "models": ("trimesh", "mujoco"),
+    "video": ("av",),
     "test": ("pytest", "hypothesis", "wheel", "playwright"),
 }
 

@@ -22,6 +22,7 @@ over sqrt(n)) across images; :func:`format_mean_se` writes "mean ± se".
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from pathlib import Path
@@ -50,6 +51,8 @@ __all__ = [
     "summarize",
     "format_mean_se",
     "display_exponent",
+    "evaluate_track",
+    "recovery",
 ]
 
 METRICS = ("Fit", "Abs", "RMS", "Joint", "JointSym")
@@ -352,3 +355,85 @@ def format_mean_se(mean: float, se: float, *, exponent: int = 0) -> str:
         return f"{m:.{dec}f} ± {s_r:.{dec}f}"
     q = 10.0 ** (-dec)
     return f"{round(m / q) * q:.0f} ± {round(s / q) * q:.0f}"
+
+
+# --------------------------------------------------------------------------- tracks
+
+#: A cut is recovered from once Joint is back within this factor of its level before the cut.
+RECOVERY_FACTOR = 1.5
+#: Frames before a cut whose mean Joint is that level.
+RECOVERY_WINDOW = 5
+
+
+def recovery(joint, cuts, *, factor: float = RECOVERY_FACTOR, window: int = RECOVERY_WINDOW) -> list[dict]:
+    """Frames to recover after each cut of a track.
+
+    Args:
+        joint: (T,) per-frame Joint [m].
+        cuts: frames that start a cut.
+        factor, window: the level before cut c is the mean Joint of frames
+            ``max(previous cut, c - window) .. c - 1``; the track has recovered at the first
+            frame f >= c with Joint <= factor x that level.
+
+    Returns:
+        Per cut: ``{"frame", "before", "factor", "recovered_at", "frames_to_recover"}`` (the
+        last two None when Joint is not back before the next cut or the end; 0: the cut's
+        own frame was already back).
+    """
+    j = np.asarray(joint, dtype=np.float64)
+    cuts = sorted(int(c) for c in cuts if 0 < int(c) < len(j))
+    out = []
+    for n, c in enumerate(cuts):
+        lo = max(cuts[n - 1] if n else 0, c - int(window))
+        before = float(np.mean(j[lo:c]))
+        end = cuts[n + 1] if n + 1 < len(cuts) else len(j)
+        ok = np.flatnonzero(j[c:end] <= factor * before)
+        at = int(c + ok[0]) if len(ok) else None
+        out.append({"frame": c, "before": before, "factor": float(factor), "recovered_at": at,
+                    "frames_to_recover": None if at is None else at - c})
+    return out
+
+
+def evaluate_track(track_path, data_dir) -> dict:
+    """The metrics of every frame of a ``track.jsonl`` against a synthetic recording
+    (``warpose synth --sequence``: frame i's truth is ``NNNN_truth.json`` with NNNN = i), and
+    the recovery after each of its cuts (:func:`recovery`).
+
+    Returns:
+        ``{"frames": [per-frame metrics with "frame", "mode", "cut"], "summary": {metric:
+        (mean, se)}, "cuts": [...]}``.
+
+    Raises:
+        InputError: a missing file, a frame without its truth, or another skeleton's truth.
+    """
+    from .api import InferResult
+    from .synth import check_dataset, load_truth
+    from .track import read_track
+
+    ddir = Path(data_dir)
+    if not ddir.is_dir():
+        raise InputError(f"{ddir}: data folder not found")
+    check_dataset(ddir)
+    rows = read_track(track_path)
+    if not rows:
+        raise InputError(f"{track_path}: holds no tracked frame")
+    frames, cuts = [], []
+    for n, d in enumerate(rows, 1):
+        t = int(d["track"]["frame"])
+        tpath = ddir / f"{t:04d}_truth.json"
+        if not tpath.is_file():
+            raise InputError(f"{track_path}:{n}: frame {t} has no truth file {tpath.name} in {ddir}")
+        truth = load_truth(tpath)
+        result = InferResult.from_dict(d, source=f"{track_path}:{n}")
+        if np.shape(result.joint_positions) != np.shape(truth.joint_positions):
+            raise InputError(f"{track_path}:{n}: the track is of {result.skeleton}, the truth of {truth.skeleton}")
+        m = evaluate(result, truth.load_points(), truth.joint_positions)
+        cut = bool(json.loads(tpath.read_text()).get("cut", False))
+        if cut:
+            cuts.append(t)
+        m.update(frame=t, mode=d["track"].get("mode"), cut=cut, seconds=d["track"].get("seconds"))
+        frames.append(m)
+    frames.sort(key=lambda r: r["frame"])
+    joint = [r["Joint"] for r in frames]
+    return {"frames": frames, "summary": summarize(frames), "cuts": recovery(joint, cuts),
+            "track": str(track_path), "data": str(ddir)}

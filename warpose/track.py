@@ -1,0 +1,767 @@
+"""Tracking a depth recording: one pose per frame, starting and recovering by itself.
+
+The tracker (:class:`Tracker`, or the generators :func:`track` and :func:`track_batch`) runs
+the search of :mod:`warpose.search` once per frame:
+
+* **the first frame** gets a full search (``full_budget`` evaluations, a random population);
+* **every later frame** starts from the previous frame's final population, poses and ages
+  carried over (:func:`warpose.search.run_search` with ``initial``, ``initial_age`` and
+  ``keep_population``), at the much smaller per-frame ``budget``. Before it starts, the
+  previous frame's best pose takes one row (age 0) and a fraction ``fresh_fraction``
+  (default 10 %) of the rows, the last ones (the worst by predictor), is replaced by fresh
+  random individuals of Section 3.3 rooted on the new cloud
+  (:meth:`~warpose.skeleton.Skeleton.random_genomes`, age 0). The search's own immigrant
+  joins in every generation as usual;
+* **track loss**: a frame whose best fitness (Eq. 1 on its cloud, <= 0) falls below
+  ``loss_factor`` times the reference, the median fitness of the last ``loss_window``
+  frames since the last full search, gets a full search again from a fresh random
+  population; the better of the two poses (by fitness) is the frame's, and the reference
+  starts again from it. No manual step;
+* **temporal term** (off by default: ``temporal_weight`` 0 is the paper's fitness alone). It
+  is a post-hoc selection among hypotheses, not a term inside the kernels: the frame's best
+  pose and the ``temporal_candidates`` best of its final population (by predictor) are
+  scored on the full cloud and the pose maximising ``fitness - w * mean_j |x_j - x'_j| /
+  sigma`` is taken, ``x'`` the previous frame's joints [m] and sigma the cloud's (Eq. 1);
+* **random numbers**: frame t's tracked search uses random stream ``2 t`` and its full
+  search stream ``2 t + 1`` of the search's seed, its fresh individuals
+  ``np.random.default_rng([seed, t, TRACK_STREAM])``: a frame's result depends only on its
+  cloud, the carried population and t, so a resumed run gives what an uninterrupted one
+  gives, and a recording tracks the same alone or among others;
+* **several recordings** at once (:func:`track_batch`): the frames of step t of every
+  recording are searched together along the kernels' batch axis (one search for the tracked
+  frames, one for those that need a full search).
+
+:func:`run_track` is the job behind ``warpose track``: recordings in (:mod:`warpose.sequence`),
+clean-up per frame as ``warpose infer`` does (:func:`warpose.clean.clean_cloud`), and per
+recording a folder of outputs:
+
+    track.jsonl      one result per line (an InferResult's JSON with a "track" record:
+                     frame, time, mode start|track|reinit, lost, fitness of the tracked
+                     search, reference, seconds), appended and flushed as frames finish
+    track-state.npz  the carried population after the last finished frame (for a resume)
+    track-run.json   the settings the lines were made with (a resume must match them)
+    track.usda       one SkelAnimation with a time sample per frame at the recording's rate,
+                     the capsules and the cloud per frame as time-sampled Points
+    track.mp4        the depth with the projected skeleton, one video frame per frame
+    track.png        fitness and seconds per frame over the recording
+
+A killed run is resumed by running the same command again: the finished lines are kept, the
+state file gives the next frame its population, and the run ends with the lines an
+uninterrupted run writes (the timing fields aside).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Iterable, Iterator
+
+import numpy as np
+
+from .errors import InputError, OptionError
+from .search import SearchConfig, run_search
+from .search.model import cloud_sigma
+from .skeleton import Skeleton, load_skeleton
+
+__all__ = ["TrackConfig", "TrackState", "FrameResult", "Tracker", "track", "track_batch", "run_track",
+           "prepare_cloud", "read_track", "TRACK_STREAM", "STATE_FORMAT", "RUN_FORMAT"]
+
+TRACK_STREAM = 0x7EAC  # third word of the fresh individuals' generator
+STATE_FORMAT = "warpose-track-state/1"
+RUN_FORMAT = "warpose-track-run/1"
+MODES = ("start", "track", "reinit")
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """Settings of a tracker.
+
+    Attributes:
+        search: the search's settings (variant, population, seed, operators; its ``budget``
+            is not used: ``budget`` and ``full_budget`` are).
+        budget: evaluations per tracked frame (1e7).
+        full_budget: evaluations of a full search: the first frame and a lost one (1e9, the
+            paper's single-image budget).
+        fresh_fraction: share of the carried population replaced by fresh random individuals
+            each frame (0.1).
+        loss_factor: a frame is lost when its fitness is below ``loss_factor`` x the reference
+            (fitness is <= 0, so 1.5 means half as bad again); ``math.inf`` never re-searches.
+        loss_window: frames since the last full search whose median fitness is the reference.
+        temporal_weight: weight of the temporal term (0: off; see the module docstring).
+        temporal_candidates: hypotheses of the population the temporal term chooses among.
+    """
+
+    search: SearchConfig = field(default_factory=SearchConfig)
+    budget: float = 1e7
+    full_budget: float = 1e9
+    fresh_fraction: float = 0.1
+    loss_factor: float = 1.5
+    loss_window: int = 10
+    temporal_weight: float = 0.0
+    temporal_candidates: int = 16
+
+    def validate(self) -> "TrackConfig":
+        def number(x):
+            return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool) and not math.isnan(x)
+
+        def integer(x, lo):
+            return isinstance(x, (int, np.integer)) and not isinstance(x, bool) and x >= lo
+
+        search = self.search.validate()
+        for name in ("budget", "full_budget"):
+            replace(search, budget=getattr(self, name)).validate()  # the search's own budget rules
+        checks = [
+            (number(self.fresh_fraction) and 0.0 <= self.fresh_fraction < 1.0,
+             f"fresh fraction must be in [0, 1), got {self.fresh_fraction!r}"),
+            (number(self.loss_factor) and self.loss_factor > 1.0,
+             f"loss factor must be a number above 1 (math.inf: never re-search), got {self.loss_factor!r}"),
+            (integer(self.loss_window, 1), f"loss window must be an integer >= 1 frame, got {self.loss_window!r}"),
+            (number(self.temporal_weight) and math.isfinite(self.temporal_weight) and self.temporal_weight >= 0,
+             f"temporal weight must be a number >= 0, got {self.temporal_weight!r}"),
+            (integer(self.temporal_candidates, 0) and self.temporal_candidates <= search.population,
+             f"temporal candidates must be an integer in 0..population ({search.population}), "
+             f"got {self.temporal_candidates!r}"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise OptionError(msg)
+        return self if search is self.search else replace(self, search=search)
+
+    def n_fresh(self) -> int:
+        """Rows replaced by fresh individuals each tracked frame."""
+        return int(math.ceil(self.fresh_fraction * self.search.population)) if self.fresh_fraction > 0 else 0
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["loss_factor"] = None if math.isinf(self.loss_factor) else float(self.loss_factor)
+        return d
+
+
+@dataclass
+class TrackState:
+    """What one recording's tracker carries from a frame to the next.
+
+    Attributes:
+        frame: frames finished (the next frame's number).
+        population: (P, G) float64 the last frame's final population (best by predictor first).
+        age: (P,) int64 their ages [generations].
+        best: (G,) float64 the last frame's pose.
+        window: fitness of the frames since the last full search (the last ``loss_window``).
+    """
+
+    frame: int = 0
+    population: np.ndarray | None = None
+    age: np.ndarray | None = None
+    best: np.ndarray | None = None
+    window: list = field(default_factory=list)
+
+    def reference(self) -> float | None:
+        return float(np.median(self.window)) if self.window else None
+
+
+@dataclass
+class FrameResult:
+    """One tracked frame.
+
+    Attributes:
+        result: the frame's pose (:class:`~warpose.api.InferResult`).
+        frame: its number; time: seconds since the first frame [s]; recording: its index in
+            a batch.
+        mode: ``start`` (first frame, full search), ``track`` (started from the previous
+            frame), ``reinit`` (track lost: a full search again).
+        lost: the tracked search fell below the loss threshold.
+        tracked_fitness: fitness of the tracked search (before a re-search), or None.
+        reference: the loss test's reference fitness, or None.
+        seconds: wall-clock of the frame's step [s] (of the whole batch's step, clean-up
+            excluded).
+        points: (N, 3) the cloud searched (not saved).
+    """
+
+    result: object
+    frame: int
+    time: float
+    mode: str
+    lost: bool
+    tracked_fitness: float | None
+    reference: float | None
+    seconds: float
+    recording: int = 0
+    points: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def fitness(self) -> float:
+        return float(self.result.fitness)
+
+    def to_dict(self) -> dict:
+        d = self.result.to_dict()
+        d["track"] = {"frame": int(self.frame), "time": float(self.time), "mode": self.mode, "lost": bool(self.lost),
+                      "tracked_fitness": self.tracked_fitness, "reference": self.reference,
+                      "seconds": float(self.seconds), "recording": int(self.recording)}
+        return d
+
+    def line(self) -> str:
+        from .io import to_json
+
+        return to_json(self.to_dict(), indent=None, source=f"frame {self.frame}")
+
+
+# --------------------------------------------------------------------------- the tracker
+
+
+def _make_result(skel: Skeleton, cfg: SearchConfig, dev, genome, fitness, evals, history, generations, seconds,
+                 points, source, budget):
+    """An InferResult of one image (as :func:`warpose.api.infer_batch` builds it)."""
+    from .api import InferResult
+
+    pose = skel.pose(genome)
+    return InferResult(skeleton=skel.name, variant=cfg.variant, seed=int(cfg.seed), device=str(dev),
+                       genome=np.asarray(genome, dtype=np.float64), link_names=skel.link_names,
+                       link_origin=pose.origin, link_rotation=pose.rotation, link_length=pose.length,
+                       link_radius=pose.radius, joint_names=skel.joint_names, joint_positions=pose.joints(),
+                       fitness=float(fitness), evals=int(evals), history=history, generations=int(generations),
+                       seconds=float(seconds), n_points=int(len(points)), sigma=cloud_sigma(points),
+                       budget=float(budget), skeleton_def=skel.to_dict(), source=source)
+
+
+@dataclass
+class _Run:
+    """One image's search outcome, unpacked."""
+
+    genome: np.ndarray
+    fitness: float
+    evals: int
+    history: list
+    generations: int
+    population: np.ndarray
+    age: np.ndarray
+    pop_fitness: np.ndarray
+
+
+class Tracker:
+    """Track R recordings frame by frame (see the module docstring).
+
+    Args:
+        skeleton: a Skeleton, preset name or file.
+        config: the :class:`TrackConfig`.
+        device: Warp device name (default Warp's preferred device).
+        recordings: R, the recordings tracked together.
+        states: optional R :class:`TrackState` to continue from (a resume).
+    """
+
+    def __init__(self, skeleton="humanoid", config: TrackConfig | None = None, *, device=None, recordings: int = 1,
+                 states: list | None = None):
+        from .device import resolve_device
+
+        self.config = (config or TrackConfig()).validate()
+        self.skeleton = load_skeleton(skeleton)
+        if self.config.search.variant_spec.linear:
+            self.skeleton = self.skeleton.linear()
+        self.device = resolve_device(device)
+        if not (isinstance(recordings, int) and recordings >= 1):
+            raise OptionError(f"recordings must be an integer >= 1, got {recordings!r}")
+        self.states = list(states) if states is not None else [TrackState() for _ in range(recordings)]
+        if len(self.states) != recordings:
+            raise OptionError(f"{len(self.states)} states for {recordings} recordings")
+        G, P = self.skeleton.n_genome, self.config.search.population
+        for r, s in enumerate(self.states):
+            if s.population is not None and (np.shape(s.population) != (P, G) or np.shape(s.age) != (P,)
+                                             or np.shape(s.best) != (G,)):
+                raise InputError(f"recording {r}: the saved tracker state is for another skeleton or population "
+                                 f"(population {np.shape(s.population)}, this run needs {(P, G)})")
+
+    # -- searches ---------------------------------------------------------------------------
+    def _search(self, clouds: list, budget: float, streams: list, initial=None, initial_age=None) -> list:
+        from .api import plan_chunks
+
+        cfg = replace(self.config.search, budget=float(budget))
+        out = []
+        for a, b in plan_chunks(self.skeleton, cfg, [len(c) for c in clouds], self.device):
+            o = run_search(self.skeleton, clouds[a:b], cfg, self.device, streams=streams[a:b], keep_population=True,
+                           initial=None if initial is None else initial[a:b],
+                           initial_age=None if initial_age is None else initial_age[a:b])
+            for i in range(b - a):
+                out.append(_Run(genome=o.genome[i], fitness=float(o.fitness[i]), evals=int(o.evals[i]),
+                                history=o.history[i], generations=int(o.image_generations[i]),
+                                population=o.population[i], age=o.population_age[i],
+                                pop_fitness=o.population_fitness[i]))
+        return out
+
+    def _seeded_population(self, state: TrackState, points: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """The carried population with the previous best in one row and the fresh rows at the end."""
+        pop = np.array(state.population, dtype=np.float64)
+        age = np.array(state.age, dtype=np.int64)
+        P = len(pop)
+        n_fresh = min(self.config.n_fresh(), P - 1)
+        rng = np.random.default_rng([int(self.config.search.seed), int(t), TRACK_STREAM])
+        if n_fresh:
+            pop[P - n_fresh:] = self.skeleton.random_genomes(rng, n_fresh, points)
+            age[P - n_fresh:] = 0
+        k = P - n_fresh - 1  # the previous frame's best joins (it may not be in the population)
+        pop[k] = state.best
+        age[k] = 0
+        return pop, age
+
+    def _temporal(self, run: _Run, points: np.ndarray, previous: np.ndarray | None) -> tuple[np.ndarray, float, int]:
+        """(genome, fitness, extra evaluations) chosen by the temporal term."""
+        w, C = float(self.config.temporal_weight), int(self.config.temporal_candidates)
+        if w <= 0 or previous is None or C == 0:
+            return run.genome, run.fitness, 0
+        from .search.score import Scorer
+
+        cand = np.concatenate([run.genome[None], run.population[:C]], axis=0)
+        sc = Scorer(self.skeleton, [points], self.device, len(cand), seed=int(self.config.search.seed))
+        sc.upload(cand[None].astype(np.float32))
+        fit = sc.score_full(np.arange(len(cand))[None])[0]
+        fit[0] = run.fitness  # the search's own value of its best
+        prev_j = self.skeleton.pose(previous).joints()
+        dist = np.mean(np.linalg.norm(self.skeleton.pose(cand).joints() - prev_j[None], axis=-1), axis=1)
+        score = np.where(np.isfinite(fit), fit - w * dist / cloud_sigma(points), -np.inf)
+        k = int(np.argmax(score))
+        return cand[k], float(fit[k]), int(sc.evals[0])
+
+    # -- one step ---------------------------------------------------------------------------
+    def step(self, clouds: list, *, recordings: list | None = None, times: list | None = None,
+             sources: list | None = None) -> list[FrameResult]:
+        """Track the next frame of each recording in ``recordings`` (default all, in order).
+
+        Args:
+            clouds: one (N, 3) world cloud [m] per recording named, cleaned already.
+            recordings: indices of the recordings these frames belong to.
+            times: frame times [s] (default frame / 30).
+            sources: names of the frames (the results' ``source``).
+
+        Returns:
+            One :class:`FrameResult` per cloud, in order.
+        """
+        from .api import validate_cloud
+
+        t0 = time.perf_counter()
+        cfg = self.config
+        idx = list(range(len(self.states))) if recordings is None else list(recordings)
+        if len(idx) != len(clouds) or len(set(idx)) != len(idx):
+            raise OptionError(f"{len(clouds)} clouds for recordings {idx}: one cloud per recording named")
+        frames = [self.states[r].frame for r in idx]
+        pts = [validate_cloud(c, min_points=cfg.search.predictor_size,
+                              source=(sources[i] if sources else f"frame {frames[i]}")) for i, c in enumerate(clouds)]
+        n = len(idx)
+        runs: list = [None] * n
+        tracked_fit: list = [None] * n
+        lost = [False] * n
+        refs = [self.states[r].reference() for r in idx]
+        carry = [i for i in range(n) if self.states[idx[i]].population is not None]
+        if carry:
+            seeded = [self._seeded_population(self.states[idx[i]], pts[i], frames[i]) for i in carry]
+            got = self._search([pts[i] for i in carry], cfg.budget, [2 * frames[i] for i in carry],
+                               initial=np.stack([s[0] for s in seeded]), initial_age=np.stack([s[1] for s in seeded]))
+            for i, o in zip(carry, got):
+                runs[i] = o
+                tracked_fit[i] = o.fitness
+                ref = refs[i]
+                if ref is not None and math.isfinite(cfg.loss_factor) and o.fitness < cfg.loss_factor * min(ref, -1e-9):
+                    lost[i] = True
+        full = [i for i in range(n) if runs[i] is None or lost[i]]
+        if full:
+            got = self._search([pts[i] for i in full], cfg.full_budget, [2 * frames[i] + 1 for i in full])
+            for i, o in zip(full, got):
+                if runs[i] is None or o.fitness >= runs[i].fitness:
+                    if runs[i] is not None:
+                        o.evals += runs[i].evals
+                    runs[i] = o
+                else:
+                    runs[i].evals += o.evals
+        seconds = time.perf_counter() - t0
+        out = []
+        for i in range(n):
+            st = self.states[idx[i]]
+            o = runs[i]
+            mode = "start" if tracked_fit[i] is None else ("reinit" if lost[i] else "track")
+            genome, fitness, extra = self._temporal(o, pts[i], st.best)
+            st.population, st.age, st.best = o.population.copy(), o.age.copy(), np.asarray(genome, dtype=np.float64)
+            st.window = ([] if mode != "track" else st.window) + [fitness]
+            st.window = st.window[-cfg.loss_window:]
+            st.frame = frames[i] + 1
+            t = frames[i] / 30.0 if times is None else float(times[i])
+            src = sources[i] if sources else None
+            res = _make_result(self.skeleton, cfg.search, self.device, genome, fitness, o.evals + extra, o.history,
+                               o.generations, seconds, pts[i], src,
+                               cfg.full_budget if mode != "track" else cfg.budget)
+            out.append(FrameResult(result=res, frame=frames[i], time=t, mode=mode, lost=lost[i],
+                                   tracked_fitness=tracked_fit[i], reference=refs[i], seconds=seconds,
+                                   recording=idx[i], points=pts[i]))
+        return out
+
+
+def track(frames: Iterable, skeleton="humanoid", *, config: TrackConfig | None = None, device=None,
+          fps: float = 30.0, **overrides) -> Iterator[FrameResult]:
+    """Track one recording, yielding a :class:`FrameResult` as each frame finishes.
+
+    Args:
+        frames: world clouds (N, 3) [m], one per frame, in order (cleaned already); or a
+            :class:`~warpose.sequence.Recording` or anything :func:`~warpose.sequence.open_recording`
+            opens (its frames are back-projected, not cleaned: see :func:`prepare_cloud`).
+        skeleton: a Skeleton, preset name or file.
+        config: a :class:`TrackConfig`; ``overrides`` replace its fields (``budget=1e7``...).
+        device: Warp device.
+        fps: the rate of plain clouds (frame times t / fps).
+    """
+    cfg = replace(config or TrackConfig(), **overrides).validate()
+    tr = Tracker(skeleton, cfg, device=device)
+    for t, cloud, when, name in _clouds_of(frames, fps):
+        yield tr.step([cloud], times=[when], sources=[name] if name else None)[0]
+
+
+def track_batch(recordings: list, skeleton="humanoid", *, config: TrackConfig | None = None, device=None,
+                fps: float = 30.0, **overrides) -> Iterator[list[FrameResult]]:
+    """Track several recordings at once along the kernels' batch axis, yielding per step the
+    list of the :class:`FrameResult` of every recording that has a frame at that step (in
+    recording order; ``FrameResult.recording`` says whose). Arguments as :func:`track`."""
+    cfg = replace(config or TrackConfig(), **overrides).validate()
+    if not isinstance(recordings, (list, tuple)) or not recordings:
+        raise InputError("recordings: give a non-empty list of recordings")
+    tr = Tracker(skeleton, cfg, device=device, recordings=len(recordings))
+    its = [iter(_clouds_of(r, fps)) for r in recordings]
+    live = list(range(len(its)))
+    while live:
+        got, names, when, who = [], [], [], []
+        for r in list(live):
+            try:
+                _, c, t, name = next(its[r])
+            except StopIteration:
+                live.remove(r)
+                continue
+            got.append(c)
+            names.append(name or f"recording {r} frame {tr.states[r].frame}")
+            when.append(t)
+            who.append(r)
+        if got:
+            yield tr.step(got, recordings=who, times=when, sources=names)
+
+
+def _clouds_of(frames, fps: float):
+    """(t, cloud, time, name) of a recording or an iterable of clouds."""
+    from .sequence import Recording, open_recording
+
+    if isinstance(frames, (str, os.PathLike, Recording)) or (isinstance(frames, np.ndarray) and frames.ndim == 3
+                                                             and frames.shape[-1] != 3):
+        rec = open_recording(frames)
+        for fr in rec.frames():
+            yield fr.index, prepare_cloud(fr.depth, rec.intrinsics, None, source=fr.name), fr.time, fr.name
+        return
+    for t, c in enumerate(frames):
+        yield t, c, t / float(fps), None
+
+
+def prepare_cloud(depth: np.ndarray, intrinsics, clean_config=None, *, source: str = "frame",
+                  report: dict | None = None) -> np.ndarray:
+    """A frame's world cloud: the depth back-projected (:func:`warpose.io.depth_to_points`), then
+    cleaned with ``clean_config`` (a :class:`~warpose.clean.CleanConfig`; None: not cleaned)."""
+    from .io import depth_to_points
+
+    pts = depth_to_points(depth, intrinsics, source=source)
+    if clean_config is None:
+        return pts
+    from .clean import clean_cloud
+
+    try:
+        return clean_cloud(pts, clean_config, report=report)
+    except InputError as e:
+        raise InputError(f"{source}: {e}") from None
+
+
+# --------------------------------------------------------------------------- the job
+
+
+def _state_arrays(s: TrackState) -> dict:
+    return {"frame": np.int64(s.frame), "population": s.population, "age": s.age, "best": s.best,
+            "window": np.asarray(s.window, dtype=np.float64)}
+
+
+def save_state(path: Path, state: TrackState, last_line: str, settings_hash: str) -> None:
+    """The tracker's state after frame ``state.frame - 1`` and that frame's line, atomically."""
+    import io as _io
+
+    from .api import write_atomic
+
+    buf = _io.BytesIO()
+    np.savez(buf, format=np.array(STATE_FORMAT), settings=np.array(settings_hash), last_line=np.array(last_line),
+             **_state_arrays(state))
+    write_atomic(path, buf.getvalue())
+
+
+def load_state(path: Path) -> tuple[TrackState, str, str]:
+    """(state, last line, settings hash) of a state file.
+
+    Raises:
+        InputError: not a tracker state file.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["format"]) != STATE_FORMAT:
+                raise ValueError("not a warpose tracker state")
+            st = TrackState(frame=int(z["frame"]), population=z["population"].astype(np.float64),
+                            age=z["age"].astype(np.int64), best=z["best"].astype(np.float64),
+                            window=[float(x) for x in z["window"]])
+            return st, str(z["last_line"]), str(z["settings"])
+    except (OSError, ValueError, KeyError, EOFError) as e:
+        raise InputError(f"{path}: cannot read the tracker state ({e}); --force to start the track over") from None
+
+
+def read_track(path) -> list[dict]:
+    """The results of a ``track.jsonl`` (one dict per complete line; a trailing line cut off
+    by a kill is left out).
+
+    Raises:
+        InputError: a line that is not a warpose result.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise InputError(f"{p}: track file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{p}: cannot read ({e})") from None
+    lines = text.split("\n")
+    if lines and lines[-1] != "":
+        lines = lines[:-1]  # no newline: cut off part-way
+    out = []
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            d = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise InputError(f"{p}:{n}: not JSON ({e})") from None
+        if not isinstance(d, dict) or d.get("format") != "warpose-result/1" or not isinstance(d.get("track"), dict):
+            raise InputError(f"{p}:{n}: not a tracked frame (a warpose result with a \"track\" record)")
+        out.append(d)
+    return out
+
+
+class _Output:
+    """The files of one recording's track (see the module docstring) and its resume."""
+
+    def __init__(self, folder: Path, settings: dict, *, force: bool):
+        self.folder = Path(folder)
+        self.jsonl = self.folder / "track.jsonl"
+        self.state_path = self.folder / "track-state.npz"
+        self.run_path = self.folder / "track-run.json"
+        self.settings = settings
+        self.hash = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
+        self.force = force
+        self.lines: list[str] = []
+
+    def resume(self) -> TrackState | None:
+        """The state to continue from (None: start at frame 0); trims a cut-off last line."""
+        from .api import write_atomic
+        from .io import to_json
+
+        self.folder.mkdir(parents=True, exist_ok=True)
+        if self.force or not self.run_path.is_file():
+            for p in (self.jsonl, self.state_path):
+                if p.exists():
+                    p.unlink()
+            write_atomic(self.run_path, to_json({"format": RUN_FORMAT, "settings": self.settings, "hash": self.hash},
+                                                source=str(self.run_path)))
+            return None
+        try:
+            rec = json.loads(self.run_path.read_text())
+            old = rec["settings"]
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
+            raise InputError(f"{self.run_path}: cannot read the track's record ({e}); --force to start over") from None
+        if old != json.loads(json.dumps(self.settings)):
+            diffs = [k for k in sorted(set(old) | set(self.settings)) if old.get(k) != json.loads(json.dumps(self.settings.get(k)))]
+            raise OptionError(f"{self.folder} holds a track of other settings ({', '.join(diffs)} differ); use another "
+                              "--out, the same settings, or --force to start the track over")
+        done = [json.dumps(d, separators=(",", ":")) for d in read_track(self.jsonl)] if self.jsonl.exists() else []
+        raw = self.jsonl.read_text().split("\n") if self.jsonl.exists() else []
+        raw = [x for x in (raw[:-1] if raw and raw[-1] != "" else raw) if x.strip()]
+        if self.jsonl.exists():
+            with open(self.jsonl, "w") as f:  # drop a line cut off part-way
+                f.write("".join(x + "\n" for x in raw))
+        self.lines = raw
+        if not self.state_path.is_file():
+            if done:
+                raise InputError(f"{self.jsonl}: {len(done)} frames but no {self.state_path.name} to continue from; "
+                                 "--force to start the track over")
+            return None
+        st, last, h = load_state(self.state_path)
+        if h != self.hash:
+            raise InputError(f"{self.state_path}: state of other settings; --force to start the track over")
+        if st.frame == len(raw) + 1:  # killed between the state and its line: the line is in the state
+            self.append(last)
+        elif st.frame != len(raw):
+            raise InputError(f"{self.folder}: {len(raw)} lines in {self.jsonl.name} but the state is after frame "
+                             f"{st.frame - 1}; --force to start the track over")
+        return st
+
+    def append(self, line: str) -> None:
+        with open(self.jsonl, "a") as f:
+            f.write(line + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        self.lines.append(line)
+
+    def finish_frame(self, fr: FrameResult, state: TrackState) -> None:
+        line = fr.line()
+        save_state(self.state_path, state, line, self.hash)  # first: a kill after it still has the line
+        self.append(line)
+
+
+def _settings(rec, skel: Skeleton, cfg: TrackConfig, clean_cfg, dev, frames: int | None) -> dict:
+    sdef = json.dumps(skel.to_dict(), sort_keys=True)
+    return {"recording": rec.describe(), "skeleton": skel.name,
+            "skeleton_sha256": hashlib.sha256(sdef.encode()).hexdigest(), "track": cfg.to_dict(),
+            "clean": asdict(clean_cfg) if clean_cfg is not None else None,
+            "device": "cuda" if getattr(dev, "is_cuda", False) else "cpu", "frames": frames}
+
+
+def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None = None, *, device=None,
+              clean_config=None, intrinsics=None, depth_scale=None, fps=None, frames: int | None = None,
+              force: bool = False, usd: bool = True, video: bool = True, plot: bool = True, usd_points: int = 4096,
+              progress=None, log=None) -> list[dict]:
+    """Track recordings into output folders (``warpose track``; see the module docstring).
+
+    Args:
+        inputs: recordings (anything :func:`~warpose.sequence.open_recording` opens).
+        out: the output folder; with several recordings one sub-folder per recording (its name).
+        skeleton, config, device: as for :class:`Tracker`.
+        clean_config: a :class:`~warpose.clean.CleanConfig` for each frame's cloud, or None.
+        intrinsics, depth_scale, fps: as for :func:`~warpose.sequence.open_recording`.
+        frames: track only the first ``frames`` frames of each recording.
+        force: start over, discarding what the folders hold.
+        usd, video, plot: write ``track.usda``, ``track.mp4`` (needs the video extra), ``track.png``.
+        usd_points: most points of each frame's cloud in the USD file (0: all).
+        progress: callable(done, total, frames_per_second) after every step.
+        log: callable(message) for notes.
+
+    Returns:
+        One summary dict per recording (folder, frames, outputs, mean fitness, re-inits, fps).
+    """
+    from .io import check_output_folder
+    from .sequence import open_recording
+
+    cfg = (config or TrackConfig()).validate()
+    skel = load_skeleton(skeleton)
+    if frames is not None and not (isinstance(frames, int) and frames >= 1):
+        raise OptionError(f"frames must be an integer >= 1, got {frames!r}")
+    if not (isinstance(usd_points, int) and usd_points >= 0):
+        raise OptionError(f"usd_points must be an integer >= 0, got {usd_points!r}")
+    if video:
+        from .extras import require
+
+        require("video", "the track video (track.mp4; --no-video to go without)")
+    recs = [open_recording(x, intrinsics=intrinsics, depth_scale=depth_scale, fps=fps) for x in inputs]
+    out = Path(out)
+    check_output_folder(out)
+    names = _folder_names([r.name for r in recs])
+    folders = [out] if len(recs) == 1 else [out / n for n in names]
+    tracker = Tracker(skel, cfg, device=device, recordings=len(recs))
+    dev = tracker.device
+    outs, states = [], []
+    for rec, folder in zip(recs, folders):
+        o = _Output(folder, _settings(rec, tracker.skeleton, cfg, clean_config, dev, frames), force=force)
+        st = o.resume()
+        outs.append(o)
+        states.append(st if st is not None else TrackState())
+    tracker.states = states
+    totals = [min(r.n_frames, frames) if frames else r.n_frames for r in recs]
+    if log:
+        for o, st, n in zip(outs, states, totals):
+            if st.frame:
+                log(f"{o.folder}: resuming at frame {st.frame} of {n}")
+    clouds: list[dict] = [dict() for _ in recs]  # frame -> cloud for the USD, of this run's frames
+    its = [iter(r.frames(start=st.frame)) for r, st in zip(recs, states)]
+    t_start, done_total = time.perf_counter(), sum(s.frame for s in states)
+    grand = sum(totals)
+    step_frames = 0
+    while True:
+        batch, who, times, names_ = [], [], [], []
+        for r, (rec, st) in enumerate(zip(recs, states)):
+            if st.frame >= totals[r]:
+                continue
+            fr = next(its[r])
+            batch.append(prepare_cloud(fr.depth, rec.intrinsics, clean_config, source=fr.name))
+            who.append(r)
+            times.append(fr.time)
+            names_.append(fr.name)
+        if not batch:
+            break
+        res = tracker.step(batch, recordings=who, times=times, sources=names_)
+        for fr in res:
+            outs[fr.recording].finish_frame(fr, tracker.states[fr.recording])
+            clouds[fr.recording][fr.frame] = _subsample(fr.points, usd_points)
+        step_frames += len(res)
+        done_total += len(res)
+        if progress is not None:
+            el = time.perf_counter() - t_start
+            progress(done_total, grand, step_frames / el if el > 0 else 0.0)
+    summaries = []
+    for r, (rec, o) in enumerate(zip(recs, outs)):
+        summaries.append(_finish(rec, o, clouds[r], totals[r], tracker.skeleton, clean_config, usd=usd, video=video,
+                                 plot=plot, usd_points=usd_points, log=log))
+    el = time.perf_counter() - t_start
+    for s in summaries:
+        s["frames_per_second"] = step_frames / el if step_frames and el > 0 else None
+        s["frames_this_run"] = step_frames
+    return summaries
+
+
+def _folder_names(names: list) -> list:
+    seen, out = {}, []
+    for n in names:
+        seen[n] = seen.get(n, 0) + 1
+    count = {}
+    for n in names:
+        if seen[n] > 1:
+            count[n] = count.get(n, 0) + 1
+            out.append(f"{n}_{count[n]}")
+        else:
+            out.append(n)
+    return out
+
+
+def _subsample(points: np.ndarray, n: int) -> np.ndarray:
+    """At most n points (every k-th, so the same cloud gives the same subset); n = 0: all."""
+    p = np.asarray(points)
+    if n == 0 or len(p) <= n:
+        return p
+    return p[:: int(math.ceil(len(p) / n))][:n]
+
+
+def _finish(rec, o: _Output, clouds: dict, total: int, skel: Skeleton, clean_config, *, usd, video, plot, usd_points,
+            log) -> dict:
+    """The track's USD, video and plot from its lines (frames of an earlier run re-read and
+    cleaned for the USD's cloud)."""
+    from .api import InferResult
+
+    rows = [json.loads(x) for x in o.lines]
+    results = [InferResult.from_dict(d, source=f"{o.jsonl}:{i + 1}") for i, d in enumerate(rows)]
+    outputs = [str(o.jsonl)]
+    if usd and results:
+        from .usd import export_usd
+
+        pts = []
+        for i in range(len(results)):
+            if i not in clouds:
+                fr = rec.frame(i)
+                clouds[i] = _subsample(prepare_cloud(fr.depth, rec.intrinsics, clean_config, source=fr.name), usd_points)
+            pts.append(clouds[i])
+        outputs.append(str(export_usd(results, o.folder / "track.usda", points=pts, fps=rec.fps)))
+    if video and results:
+        from .video import write_track_video
+
+        outputs.append(str(write_track_video(o.folder / "track.mp4", rec, results, fps=rec.fps)))
+    if plot and results:
+        from .plot import track_plot
+
+        outputs.append(str(track_plot(o.folder / "track.png", rows, title=f"{rec.name}: {skel.name}")))
+    modes = [d["track"]["mode"] for d in rows]
+    fit = np.array([d["fitness"] for d in rows], dtype=np.float64)
+    return {"folder": str(o.folder), "recording": rec.source, "frames": len(rows), "of": total, "outputs": outputs,
+            "mean_fitness": float(fit.mean()) if len(fit) else None, "reinits": modes.count("reinit"),
+            "reinit_frames": [d["track"]["frame"] for d in rows if d["track"]["mode"] == "reinit"]}
