@@ -15,7 +15,10 @@
   unless others are given;
 * a **RealSense recording** (``.bag``), read with Open3D's ``o3d.t.io.RSBagReader``: its
   intrinsics, depth scale and rate come from the file (Open3D aligns depth to the colour
-  stream, so they are the colour camera's); frame times from the recording's timestamps;
+  stream, so they are the colour camera's; it needs both streams); frame times from the
+  reader's timestamps where they increase, else frame / rate (Open3D 0.20's can repeat).
+  Open3D 0.20's reader does not deliver a recording's first frameset: a recording of T
+  framesets gives T - 1 frames;
 * an **.npy stack** (T, H, W): float values are meters, integer values raw units at
   ``depth_scale`` (default 1000); intrinsics and rate as for a PNG folder (beside the file).
 
@@ -359,7 +362,8 @@ def _bag_intrinsics(md, path: Path) -> tuple[Intrinsics, float, float]:
 
 def _bag_depth(img, path: Path, i: int) -> np.ndarray:
     try:
-        d = np.asarray(img.depth.cpu().numpy() if hasattr(img.depth, "cpu") else img.depth)
+        dep = img.depth
+        d = dep.as_tensor().cpu().numpy() if hasattr(dep, "as_tensor") else np.asarray(dep)
     except Exception as e:  # noqa: BLE001  (open3d raises RuntimeError and others)
         raise InputError(f"{path}: frame {i} has no depth image ({e})") from None
     if d.ndim == 3 and d.shape[2] == 1:
@@ -383,8 +387,11 @@ def _open_bag(path: Path, fps) -> Recording:
         r.close()
     if not times:
         raise InputError(f"{path}: RealSense recording holds no frame")
+    rate = float(fps if fps is not None else rate)
     t = np.asarray(times) - times[0]
-    return Recording(source=str(path), kind="bag", intrinsics=intr, fps=float(fps if fps is not None else rate),
+    if len(t) > 1 and np.any(np.diff(t) <= 0):  # Open3D's timestamps can repeat: the rate then
+        t = np.arange(len(t), dtype=np.float64) / rate
+    return Recording(source=str(path), kind="bag", intrinsics=intr, fps=rate,
                      depth_scale=scale, n_frames=len(times), intrinsics_from=f"{path} (RealSense metadata)", times=t)
 
 

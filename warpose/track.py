@@ -11,7 +11,10 @@ the search of :mod:`warpose.search` once per frame:
   (default 10 %) of the rows, the last ones (the worst by predictor), is replaced by fresh
   random individuals of Section 3.3 rooted on the new cloud
   (:meth:`~warpose.skeleton.Skeleton.random_genomes`, age 0). The search's own immigrant
-  joins in every generation as usual;
+  joins in every generation as usual. The previous pose also starts the search's elite
+  (``run_search(initial_elite=...)``, scored on the new cloud first), so the elite's polish
+  refines it on the full cloud from the first generation and a frame never returns a pose
+  worse on its cloud than the previous one;
 * **track loss**: a frame whose best fitness (Eq. 1 on its cloud, <= 0) falls below
   ``loss_factor`` times the reference, the median fitness of the last ``loss_window``
   frames since the last full search, gets a full search again from a fresh random
@@ -275,7 +278,8 @@ class Tracker:
                                  f"(population {np.shape(s.population)}, this run needs {(P, G)})")
 
     # -- searches ---------------------------------------------------------------------------
-    def _search(self, clouds: list, budget: float, streams: list, initial=None, initial_age=None) -> list:
+    def _search(self, clouds: list, budget: float, streams: list, initial=None, initial_age=None,
+                initial_elite=None) -> list:
         from .api import plan_chunks
 
         cfg = replace(self.config.search, budget=float(budget))
@@ -283,7 +287,8 @@ class Tracker:
         for a, b in plan_chunks(self.skeleton, cfg, [len(c) for c in clouds], self.device):
             o = run_search(self.skeleton, clouds[a:b], cfg, self.device, streams=streams[a:b], keep_population=True,
                            initial=None if initial is None else initial[a:b],
-                           initial_age=None if initial_age is None else initial_age[a:b])
+                           initial_age=None if initial_age is None else initial_age[a:b],
+                           initial_elite=None if initial_elite is None else initial_elite[a:b])
             for i in range(b - a):
                 out.append(_Run(genome=o.genome[i], fitness=float(o.fitness[i]), evals=int(o.evals[i]),
                                 history=o.history[i], generations=int(o.image_generations[i]),
@@ -357,7 +362,9 @@ class Tracker:
         if carry:
             seeded = [self._seeded_population(self.states[idx[i]], pts[i], frames[i]) for i in carry]
             got = self._search([pts[i] for i in carry], cfg.budget, [2 * frames[i] for i in carry],
-                               initial=np.stack([s[0] for s in seeded]), initial_age=np.stack([s[1] for s in seeded]))
+                               initial=np.stack([s[0] for s in seeded]), initial_age=np.stack([s[1] for s in seeded]),
+                               initial_elite=np.stack([self.states[idx[i]].best for i in carry])
+                               if cfg.search.elite else None)
             for i, o in zip(carry, got):
                 runs[i] = o
                 tracked_fit[i] = o.fitness

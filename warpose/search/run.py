@@ -67,7 +67,7 @@ class Search:
     :meth:`run` (or :func:`run_search`); tests and tools may step it themselves."""
 
     def __init__(self, skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initial=None, initial_age=None,
-                 streams=None, policy: LaunchPolicy | None = None, keep_population: bool = False):
+                 streams=None, policy: LaunchPolicy | None = None, keep_population: bool = False, initial_elite=None):
         self.cfg = cfg.validate()
         self.model: SearchModel = make_model(skel, clouds, self.cfg, device, streams=streams)
         m = self.model
@@ -94,6 +94,14 @@ class Search:
                 self.state.age.assign(a)
         elif initial_age is not None:
             raise OptionError("initial ages need an initial population")
+        self.initial_elite = None  # (B, G): poses the elite starts from (scored on the full cloud at the start)
+        if initial_elite is not None:
+            e = np.asarray(initial_elite, dtype=np.float64)
+            if e.shape != (m.B, m.G) or not np.all(np.isfinite(e)):
+                raise OptionError(f"initial elite must be finite (images, genome) = {(m.B, m.G)} poses, got shape {e.shape}")
+            if not self.cfg.elite:
+                raise OptionError("an initial elite needs elite=True")
+            self.initial_elite = e
         else:
             st.init_population(m, self.state)
         if self.schedule is not None:
@@ -107,6 +115,12 @@ class Search:
         if m.variant.coevolved:
             st.refresh_trainers(m, s, self.policy)
             st.evolve_predictors(m, s, self.policy, int(self.cfg.initial_predictor_rounds))
+        if self.initial_elite is not None:  # a tracker's previous pose: the elite to beat (N evaluations)
+            wp.copy(s.one, wp.array(self.initial_elite[:, None].astype(np.float32), dtype=float, device=m.device))
+            st.pose(m, s.one, s.one_caps, 1)
+            st.score_full(m, s, s.one_caps)
+            wp.copy(s.elite_genome, s.one)
+            wp.copy(s.elite_fitness, s.one_caps.exact)
 
     def generation(self, g: int) -> None:
         """Generation g's launches (replayed from a CUDA graph where one was captured)."""
@@ -163,7 +177,7 @@ class Search:
         hist = s.history.numpy().astype(np.float64)
         count = s.history_count.numpy()
         at = sch.record_evals()
-        planned = sch.total(gens)
+        planned = sch.total(gens) + (m.counts if self.initial_elite is not None else 0)
         history = []
         for b in range(m.B):
             h = [(int(at[b, k]), float(hist[b, k])) for k in range(min(int(count[b]), at.shape[1]))]
@@ -201,7 +215,8 @@ class Search:
 
 
 def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initial: np.ndarray | None = None,
-               initial_age=None, progress=None, streams=None, keep_population: bool = False) -> SearchOutcome:
+               initial_age=None, progress=None, streams=None, keep_population: bool = False,
+               initial_elite=None) -> SearchOutcome:
     """Run one search per cloud, all images at once along the batch axis.
 
     Args:
@@ -216,6 +231,9 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
             result does not depend on the batch it is in).
         initial_age: optional (B, P) ages of the initial individuals (default 0).
         keep_population: return the final population too (``SearchOutcome.population``).
+        initial_elite: optional (B, G) poses the elite starts from (needs ``cfg.elite``): each is
+            scored on its full cloud after the start (N_b more evaluations), so the search
+            returns nothing worse than it (a tracker passes the previous frame's pose).
     """
     return Search(skel, clouds, cfg, device, initial=initial, initial_age=initial_age, streams=streams,
-                  keep_population=keep_population).run(progress)
+                  keep_population=keep_population, initial_elite=initial_elite).run(progress)
