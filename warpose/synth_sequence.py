@@ -3,7 +3,8 @@
 A recording is a trajectory in genome space (:meth:`warpose.skeleton.Skeleton.pose`):
 
 * **joint angles**: every rotation slot (``DofTable.rot_slot``) moves between random key
-  values in [0, 1] (the skeleton's bounds), one key every ``key_every`` frames, each key a
+  values in [0, 1] (the skeleton's bounds), one key about every ``key_every`` frames (each
+  piece between cuts is cut into equal spans of 2/3 to 3/2 ``key_every``), each key a
   step of at most ``motion`` (a fraction of the range) from the previous one, clipped to
   [0, 1]; between keys a cosine ease (C1: smooth, zero speed at the keys), so every frame
   stays within the bounds;
@@ -236,13 +237,12 @@ def make_trajectory(skel, spec: SequenceSpec, rng: np.random.Generator, *, intri
     for a, b in zip(starts[:-1], starts[1:]):  # one smooth piece between cuts
         key = fresh_key()
         out[a] = key
-        f = a + 1
-        while f < b:
-            n = min(spec.key_every, b - f)  # the last key of a piece falls on its last frame
-            key, seg = next_key(key, n)
-            take = n
-            out[f:f + take] = seg[1:take + 1]
-            f += take
+        span = b - 1 - a  # frames after the piece's first key
+        m = max(1, int(round(span / spec.key_every))) if span else 0
+        bounds = [a + int(round(k * span / m)) for k in range(m + 1)] if m else [a]
+        for f0, f1 in zip(bounds[:-1], bounds[1:]):  # keys about key_every apart, the last on the piece's end
+            key, seg = next_key(key, f1 - f0)
+            out[f0 + 1:f1 + 1] = seg[1:]
     return out
 
 

@@ -11,7 +11,9 @@ the search of :mod:`warpose.search` once per frame:
   (default 10 %) of the rows, the last ones (the worst by predictor), is replaced by fresh
   random individuals of Section 3.3 rooted on the new cloud
   (:meth:`~warpose.skeleton.Skeleton.random_genomes`, age 0). The search's own immigrant
-  joins in every generation as usual. The previous pose also starts the search's elite
+  joins in every generation as usual. The carried poses (the previous best among them) are
+  moved by the shift of the cloud's centroid from the previous frame (a prediction of the
+  body's translation). The previous pose also starts the search's elite
   (``run_search(initial_elite=...)``, scored on the new cloud first), so the elite's polish
   refines it on the full cloud from the first generation and a frame never returns a pose
   worse on its cloud than the previous one;
@@ -155,6 +157,7 @@ class TrackState:
         age: (P,) int64 their ages [generations].
         best: (G,) float64 the last frame's pose.
         window: fitness of the frames since the last full search (the last ``loss_window``).
+        centroid: (3,) the last frame's cloud centroid [m].
     """
 
     frame: int = 0
@@ -162,6 +165,7 @@ class TrackState:
     age: np.ndarray | None = None
     best: np.ndarray | None = None
     window: list = field(default_factory=list)
+    centroid: np.ndarray | None = None
 
     def reference(self) -> float | None:
         return float(np.median(self.window)) if self.window else None
@@ -309,6 +313,8 @@ class Tracker:
         k = P - n_fresh - 1  # the previous frame's best joins (it may not be in the population)
         pop[k] = state.best
         age[k] = 0
+        if state.centroid is not None:  # the carried poses move with the cloud's centroid
+            pop[: P - n_fresh, 0:3] += np.mean(points, axis=0) - state.centroid
         return pop, age
 
     def _temporal(self, run: _Run, points: np.ndarray, previous: np.ndarray | None) -> tuple[np.ndarray, float, int]:
@@ -363,7 +369,7 @@ class Tracker:
             seeded = [self._seeded_population(self.states[idx[i]], pts[i], frames[i]) for i in carry]
             got = self._search([pts[i] for i in carry], cfg.budget, [2 * frames[i] for i in carry],
                                initial=np.stack([s[0] for s in seeded]), initial_age=np.stack([s[1] for s in seeded]),
-                               initial_elite=np.stack([self.states[idx[i]].best for i in carry])
+                               initial_elite=np.stack([s[0][len(s[0]) - self.config.n_fresh() - 1] for s in seeded])
                                if cfg.search.elite else None)
             for i, o in zip(carry, got):
                 runs[i] = o
@@ -389,6 +395,7 @@ class Tracker:
             mode = "start" if tracked_fit[i] is None else ("reinit" if lost[i] else "track")
             genome, fitness, extra = self._temporal(o, pts[i], st.best)
             st.population, st.age, st.best = o.population.copy(), o.age.copy(), np.asarray(genome, dtype=np.float64)
+            st.centroid = np.mean(pts[i], axis=0)
             st.window = ([] if mode != "track" else st.window) + [fitness]
             st.window = st.window[-cfg.loss_window:]
             st.frame = frames[i] + 1
@@ -485,7 +492,7 @@ def prepare_cloud(depth: np.ndarray, intrinsics, clean_config=None, *, source: s
 
 def _state_arrays(s: TrackState) -> dict:
     return {"frame": np.int64(s.frame), "population": s.population, "age": s.age, "best": s.best,
-            "window": np.asarray(s.window, dtype=np.float64)}
+            "window": np.asarray(s.window, dtype=np.float64), "centroid": s.centroid}
 
 
 def save_state(path: Path, state: TrackState, last_line: str, settings_hash: str) -> None:
@@ -512,7 +519,7 @@ def load_state(path: Path) -> tuple[TrackState, str, str]:
                 raise ValueError("not a warpose tracker state")
             st = TrackState(frame=int(z["frame"]), population=z["population"].astype(np.float64),
                             age=z["age"].astype(np.int64), best=z["best"].astype(np.float64),
-                            window=[float(x) for x in z["window"]])
+                            window=[float(x) for x in z["window"]], centroid=z["centroid"].astype(np.float64))
             return st, str(z["last_line"]), str(z["settings"])
     except (OSError, ValueError, KeyError, EOFError) as e:
         raise InputError(f"{path}: cannot read the tracker state ({e}); --force to start the track over") from None
