@@ -981,11 +981,16 @@ def _eval_track(args, rep: Reporter) -> int:
     return EXIT_OK
 
 
+def cmd_eval_or_track(args, rep: Reporter) -> int:
+    """``warpose eval``: of a track.jsonl (:func:`_eval_track`), else of result files (:func:`cmd_eval`)."""
+    if any(str(r).lower().endswith(".jsonl") for r in args.results):
+        return _eval_track(args, rep)
+    return cmd_eval(args, rep)
+
+
 def cmd_eval(args, rep: Reporter) -> int:
     from . import metrics
 
-    if any(str(r).lower().endswith(".jsonl") for r in args.results):
-        return _eval_track(args, rep)
     rows = metrics.evaluate_paths([Path(r) for r in args.results], args.data)
     summ = metrics.summarize(rows)
     if args.json:
@@ -1168,7 +1173,7 @@ def cmd_track(args, rep: Reporter) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"track": cmd_track, "demo": cmd_demo, "infer": cmd_infer, "synth": cmd_synth, "eval": cmd_eval, "paper": cmd_paper,
+COMMANDS = {"track": cmd_track, "demo": cmd_demo, "infer": cmd_infer, "synth": cmd_synth, "eval": cmd_eval_or_track, "paper": cmd_paper,
             "skeleton": cmd_skeleton, "export": cmd_export, "bench": cmd_bench, "view": cmd_view}
 
 

@@ -22,7 +22,6 @@ over sqrt(n)) across images; :func:`format_mean_se` writes "mean ± se".
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from pathlib import Path
@@ -406,6 +405,8 @@ def evaluate_track(track_path, data_dir) -> dict:
     Raises:
         InputError: a missing file, a frame without its truth, or another skeleton's truth.
     """
+    import json
+
     from .api import InferResult
     from .synth import check_dataset, load_truth
     from .track import read_track

@@ -189,9 +189,10 @@ def _check_fps(fps):
 def _check_scale(scale):
     if scale is None:
         return None
-    from .io import _check_scale as check
-
-    return check(scale)
+    if isinstance(scale, bool) or not isinstance(scale, (int, float, np.integer, np.floating)) or not (
+            math.isfinite(scale) and scale > 0):
+        raise OptionError(f"depth scale must be a positive number of units per meter, got {scale!r}")
+    return float(scale)
 
 
 def open_recording(source, *, intrinsics=None, depth_scale: float | None = None, fps: float | None = None) -> Recording:
@@ -236,9 +237,13 @@ def open_recording(source, *, intrinsics=None, depth_scale: float | None = None,
 def _finish(rec: Recording) -> Recording:
     intr = rec.intrinsics
     if rec.kind in ("png", "tum") and rec.files:
-        from .io import _png_header
+        from PIL import Image
 
-        w, h, _, _ = _png_header(Path(rec.files[0]))
+        try:
+            with Image.open(rec.files[0]) as im:  # the header only
+                w, h = im.size
+        except (OSError, ValueError) as e:
+            raise InputError(f"{rec.files[0]}: cannot read depth image ({e})") from None
         if (w, h) != (intr.width, intr.height):
             raise InputError(f"{rec.files[0]}: depth image is {w}x{h} (WxH) but the intrinsics ({rec.intrinsics_from}) "
                              f"are for {intr.width}x{intr.height}; give --intrinsics for this camera")
