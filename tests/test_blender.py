@@ -116,3 +116,33 @@ def test_blender_alone_keeps_its_own_frame_rate(tmp_path):
     out = usd.export_usd(rs, tmp_path / "rate30.usda", fps=30.0)
     rep = run_blender(out, [0], tmp_path)
     assert rep["scene"]["fps"] == 24 and rep["blender"].startswith(("4.", "5."))
+
+
+def test_blender_plays_a_track_with_each_frames_bone_positions(tmp_path):
+    """warpose track's track.usda opens in Blender: one armature, the frame range of the
+    recording, and at every frame the posed bone heads are that frame's tracked joints."""
+    from warpose.api import InferResult
+    from warpose.camera import Intrinsics
+    from warpose.search import SearchConfig
+    from warpose.synth_sequence import SequenceSpec, write_sequence
+    from warpose.track import TrackConfig, read_track, run_track
+
+    data = tmp_path / "rec"
+    write_sequence("spider", SequenceSpec(frames=6, key_every=6, motion=0.2, turn=0.3, wander=0.08), data, seed=7,
+                   intrinsics=Intrinsics.from_fov(160, 120, 57.0, 48.0))
+    cfg = TrackConfig(search=SearchConfig(population=32, seed=0), budget=2e5, full_budget=2e6)
+    run_track([data], tmp_path / "out", "spider", cfg, device="cpu", video=False, plot=False)
+    rows = [InferResult.from_dict(d) for d in read_track(tmp_path / "out" / "track.jsonl")]
+    rep = run_blender(tmp_path / "out" / "track.usda", list(range(6)), tmp_path)
+    assert rep["result"] == ["FINISHED"]
+    (arm_name, arm), = rep["armatures"].items()
+    assert arm["action"] and (rep["scene"]["frame_start"], rep["scene"]["frame_end"]) == (0, 5)
+    names = [p.rsplit("/", 1)[-1] for p in usd.joint_paths_for(rows[0])]
+    idx = usd.result_joint_indices(rows[0])
+    moved = 0.0
+    for f, r in enumerate(rows):
+        heads = rep["heads"][str(f)][arm_name]
+        got = np.array([heads[n] for n in names])
+        np.testing.assert_allclose(got[idx], r.joint_positions, atol=ATOL, err_msg=f"posed heads, frame {f}")
+        moved = max(moved, float(np.abs(r.joint_positions - rows[0].joint_positions).max()))
+    assert moved > 0.01  # the frames differ: Blender plays an animation, not one pose
