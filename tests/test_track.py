@@ -108,8 +108,10 @@ def test_a_cut_is_recovered_from_without_a_manual_step():
 def test_a_recording_tracks_the_same_alone_or_among_others(seq20):
     """track_batch searches several recordings along the batch axis; each recording's results
     are those it gets alone (per-frame random streams)."""
+    import warpose
+
     other = _seq(frames=4, seed=5)
-    alone = list(track(seq20.points[:4], "spider", config=CFG, device="cpu"))
+    alone = list(warpose.track(seq20.points[:4], "spider", config=CFG, device="cpu"))  # the package's API
     steps = list(track_batch([seq20.points[:4], other.points], "spider", config=CFG, device="cpu"))
     assert [len(s) for s in steps] == [2, 2, 2, 2] and [fr.recording for fr in steps[0]] == [0, 1]
     for a, s in zip(alone, steps):
@@ -418,11 +420,15 @@ def test_recovery_counts_the_frames_until_joint_is_back():
 
 def test_a_rerun_of_a_finished_track_changes_nothing_and_other_settings_are_refused(job, capsys):
     from warpose.cli import main
+    from warpose.view import load_frames
 
     _, out, args = job
     before = (out / "track.jsonl").read_text()
+    stamps = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
     assert main(args) == 0
     assert (out / "track.jsonl").read_text() == before
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == stamps  # nothing rewritten
+    assert len(load_frames(out / "track.jsonl")) == 10  # warpose view plays the track
     assert main(args + ["--budget", "3e5"]) == 2  # the later --budget wins: other settings
     err = capsys.readouterr().err
     assert err.startswith("warpose: error:") and "--force" in err and len(err.strip().splitlines()) == 1

@@ -34,6 +34,8 @@ __all__ = [
     "infer",
     "InferResult",
     "SearchConfig",
+    "track",
+    "track_batch",
 ]
 
 
@@ -42,6 +44,11 @@ def __getattr__(name):  # lazy: importing warpose stays cheap and pulls in Warp 
         from . import skeleton
 
         return getattr(skeleton, name)
+    if name in ("track", "track_batch"):  # warpose.track: the module, callable as track() (see warpose.track)
+        import importlib
+
+        mod = importlib.import_module(".track", __name__)
+        return mod if name == "track" else mod.track_batch
     if name in ("infer", "InferResult", "SearchConfig", "infer_batch"):
         from . import api
 

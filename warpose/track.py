@@ -591,16 +591,19 @@ class _Output:
             diffs = [k for k in sorted(set(old) | set(self.settings)) if old.get(k) != json.loads(json.dumps(self.settings.get(k)))]
             raise OptionError(f"{self.folder} holds a track of other settings ({', '.join(diffs)} differ); use another "
                               "--out, the same settings, or --force to start the track over")
-        done = [json.dumps(d, separators=(",", ":")) for d in read_track(self.jsonl)] if self.jsonl.exists() else []
-        raw = self.jsonl.read_text().split("\n") if self.jsonl.exists() else []
-        raw = [x for x in (raw[:-1] if raw and raw[-1] != "" else raw) if x.strip()]
+        raw = []
         if self.jsonl.exists():
-            with open(self.jsonl, "w") as f:  # drop a line cut off part-way
-                f.write("".join(x + "\n" for x in raw))
+            read_track(self.jsonl)  # every complete line must be a tracked frame
+            text = self.jsonl.read_text()
+            raw = [x for x in text.split("\n")[:-1] if x.strip()]  # the last piece: "" or a line cut off part-way
+            if not text.endswith("\n") and text:
+                from .api import write_atomic
+
+                write_atomic(self.jsonl, "".join(x + "\n" for x in raw))  # drop the cut-off line
         self.lines = raw
         if not self.state_path.is_file():
-            if done:
-                raise InputError(f"{self.jsonl}: {len(done)} frames but no {self.state_path.name} to continue from; "
+            if raw:
+                raise InputError(f"{self.jsonl}: {len(raw)} frames but no {self.state_path.name} to continue from; "
                                  "--force to start the track over")
             return None
         st, last, h = load_state(self.state_path)
@@ -717,7 +720,7 @@ def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None
     summaries = []
     for r, (rec, o) in enumerate(zip(recs, outs)):
         summaries.append(_finish(rec, o, clouds[r], totals[r], tracker.skeleton, clean_config, usd=usd, video=video,
-                                 plot=plot, usd_points=usd_points, log=log))
+                                 plot=plot, usd_points=usd_points, log=log, redo=bool(clouds[r])))
     el = time.perf_counter() - t_start
     for s in summaries:
         s["frames_per_second"] = step_frames / el if step_frames and el > 0 else None
@@ -748,14 +751,18 @@ def _subsample(points: np.ndarray, n: int) -> np.ndarray:
 
 
 def _finish(rec, o: _Output, clouds: dict, total: int, skel: Skeleton, clean_config, *, usd, video, plot, usd_points,
-            log) -> dict:
+            log, redo: bool = True) -> dict:
     """The track's USD, video and plot from its lines (frames of an earlier run re-read and
-    cleaned for the USD's cloud)."""
+    cleaned for the USD's cloud). Without ``redo`` (this run tracked no frame of it) an output
+    already there is kept."""
     from .api import InferResult
 
     rows = [json.loads(x) for x in o.lines]
     results = [InferResult.from_dict(d, source=f"{o.jsonl}:{i + 1}") for i, d in enumerate(rows)]
     outputs = [str(o.jsonl)]
+    keep = {name: not redo and (o.folder / name).is_file() for name in ("track.usda", "track.mp4", "track.png")}
+    usd, video, plot = usd and not keep["track.usda"], video and not keep["track.mp4"], plot and not keep["track.png"]
+    outputs += [str(o.folder / name) for name, kept in keep.items() if kept]
     if usd and results:
         from .usd import export_usd
 
@@ -779,3 +786,17 @@ def _finish(rec, o: _Output, clouds: dict, total: int, skel: Skeleton, clean_con
     return {"folder": str(o.folder), "recording": rec.source, "frames": len(rows), "of": total, "outputs": outputs,
             "mean_fitness": float(fit.mean()) if len(fit) else None, "reinits": modes.count("reinit"),
             "reinit_frames": [d["track"]["frame"] for d in rows if d["track"]["mode"] == "reinit"]}
+
+
+class _CallableModule(type(os)):
+    """``warpose.track`` is this module and also the function :func:`track`: importing the
+    module (``from warpose.track import ...``) makes it the package attribute, which would
+    otherwise hide the function. Calling the module calls :func:`track`."""
+
+    def __call__(self, *args, **kwargs):
+        return track(*args, **kwargs)
+
+
+import sys as _sys  # noqa: E402
+
+_sys.modules[__name__].__class__ = _CallableModule
