@@ -17,8 +17,9 @@
   intrinsics, depth scale and rate come from the file (Open3D aligns depth to the colour
   stream, so they are the colour camera's; it needs both streams); frame times from the
   reader's timestamps where they increase, else frame / rate (Open3D 0.20's can repeat).
-  Open3D 0.20's reader does not deliver a recording's first frameset: a recording of T
-  framesets gives T - 1 frames;
+  Open3D 0.20's reader does not deliver a recording's first frameset (a recording of T
+  framesets gives T - 1 frames) and loses frames when they are asked for slowly, so the
+  frames are copied once, in one pass, to a temporary file and played from there;
 * an **.npy stack** (T, H, W): float values are meters, integer values raw units at
   ``depth_scale`` (default 1000); intrinsics and rate as for a PNG folder (beside the file).
 
@@ -95,6 +96,7 @@ class Recording:
     files: list = field(default_factory=list, repr=False)
     times: np.ndarray | None = field(default=None, repr=False)
     _array: object = field(default=None, repr=False)
+    _tmp: object = field(default=None, repr=False)  # a .bag's temporary copy of its frames
 
     @property
     def name(self) -> str:
@@ -105,19 +107,18 @@ class Recording:
 
     def frames(self, start: int = 0) -> Iterator[DepthFrame]:
         """The frames from ``start`` on, in order."""
-        if self.kind == "bag":
-            yield from _bag_frames(self, start)
-            return
         for i in range(int(start), self.n_frames):
             yield self.frame(i)
 
     def frame(self, i: int) -> DepthFrame:
-        """Frame ``i`` (a ``.bag`` is read from its start up to it)."""
+        """Frame ``i``."""
         if not 0 <= i < self.n_frames:
             raise InputError(f"{self.source}: no frame {i} (the recording has {self.n_frames})")
-        if self.kind == "bag":
-            return next(_bag_frames(self, i))
         t = float(self.times[i])
+        if self.kind == "bag":
+            raw = np.asarray(self._array[i])
+            depth = raw.astype(np.float64) / self.depth_scale
+            return DepthFrame(i, t, depth, f"{self.source}#{i}")
         if self.kind == "npy":
             raw = np.asarray(self._array[i])
             depth = raw.astype(np.float64) / self.depth_scale
@@ -379,42 +380,47 @@ def _bag_depth(img, path: Path, i: int) -> np.ndarray:
 
 
 def _open_bag(path: Path, fps) -> Recording:
+    """Read the whole recording once, in one tight loop, into a temporary raw stack on disk.
+
+    Open3D's reader fills a frame buffer from a thread of its own and loses frames (and reaches
+    its end early) when frames are asked for slowly, as a tracker does between searches; so
+    the frames are copied first and played from the copy (``T x H x W`` 16-bit values in the
+    system's temporary folder, removed with the Recording)."""
+    import tempfile
+
     r = _bag_open(path)
+    tmp = tempfile.TemporaryDirectory(prefix="warpose-bag-")
+    raw_path = Path(tmp.name) / "depth.u16"
+    times, shape = [], None
     try:
         intr, scale, rate = _bag_intrinsics(r.metadata, path)
-        times = []
-        while not r.is_eof():
-            img = r.next_frame()
-            if img is None or img.is_empty():
-                break
-            times.append(float(r.get_timestamp()) * 1e-6)
+        with open(raw_path, "wb") as f:
+            while not r.is_eof():
+                img = r.next_frame()
+                if img is None or img.is_empty():
+                    break
+                raw = _bag_depth(img, path, len(times))
+                if shape is None:
+                    shape = raw.shape
+                if raw.shape != shape or raw.shape != (intr.height, intr.width):
+                    raise InputError(f"{path}: frame {len(times)} is {raw.shape[1]}x{raw.shape[0]}, its intrinsics "
+                                     f"{intr.width}x{intr.height}")
+                f.write(np.ascontiguousarray(raw, dtype="<u2").tobytes())
+                times.append(float(r.get_timestamp()) * 1e-6)
+    except OSError as e:
+        tmp.cleanup()
+        raise InputError(f"{path}: cannot copy the recording's frames to a temporary file ({e})") from None
     finally:
         r.close()
     if not times:
+        tmp.cleanup()
         raise InputError(f"{path}: RealSense recording holds no frame")
     rate = float(fps if fps is not None else rate)
     t = np.asarray(times) - times[0]
     if len(t) > 1 and np.any(np.diff(t) <= 0):  # Open3D's timestamps can repeat: the rate then
         t = np.arange(len(t), dtype=np.float64) / rate
-    return Recording(source=str(path), kind="bag", intrinsics=intr, fps=rate,
-                     depth_scale=scale, n_frames=len(times), intrinsics_from=f"{path} (RealSense metadata)", times=t)
-
-
-def _bag_frames(rec: Recording, start: int) -> Iterator[DepthFrame]:
-    path = Path(rec.source)
-    r = _bag_open(path)
-    try:
-        i = 0
-        while not r.is_eof() and i < rec.n_frames:
-            img = r.next_frame()
-            if img is None or img.is_empty():
-                break
-            if i >= start:
-                raw = _bag_depth(img, path, i)
-                if raw.shape != (rec.intrinsics.height, rec.intrinsics.width):
-                    raise InputError(f"{path}: frame {i} is {raw.shape[1]}x{raw.shape[0]}, its intrinsics "
-                                     f"{rec.intrinsics.width}x{rec.intrinsics.height}")
-                yield DepthFrame(i, float(rec.times[i]), raw.astype(np.float64) / rec.depth_scale, f"{path}#{i}")
-            i += 1
-    finally:
-        r.close()
+    stack = np.memmap(raw_path, dtype="<u2", mode="r", shape=(len(times),) + tuple(shape))
+    rec = Recording(source=str(path), kind="bag", intrinsics=intr, fps=rate, depth_scale=scale, n_frames=len(times),
+                    intrinsics_from=f"{path} (RealSense metadata)", times=t, _array=stack)
+    rec._tmp = tmp  # the copy lives as long as the recording
+    return rec
