@@ -513,3 +513,26 @@ def test_track_bad_inputs_are_one_line_errors(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith("warpose: error:") and what in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "o" / "track.jsonl").exists()
+
+
+def test_a_search_started_from_an_initial_elite_returns_nothing_worse(seq20):
+    """run_search(initial_elite=...) scores the given poses on their clouds first: the result is
+    never worse than them, the evaluations counted on the device are those planned (the
+    scoring included), and a search without one still starts from its given population."""
+    from warpose.search import run_search
+    from warpose.skeleton import load_skeleton
+
+    skel = load_skeleton("spider")
+    cfg = SearchConfig(budget=2e5, population=16, seed=1)
+    clouds = [seq20.points[3], seq20.points[7]]
+    good = np.stack([seq20.genomes[3], seq20.genomes[7]])  # the true poses: fitness about 0
+    out = run_search(skel, clouds, cfg, "cpu", initial_elite=good)
+    plain = run_search(skel, clouds, cfg, "cpu")
+    assert np.all(out.fitness >= -2e-3) and np.all(out.fitness > plain.fitness)
+    np.testing.assert_array_equal(out.evals, out.planned_evals)
+    np.testing.assert_array_equal(out.evals, plain.evals + np.array([len(c) for c in clouds]))
+    with pytest.raises(OptionError, match="initial elite"):
+        run_search(skel, clouds, cfg, "cpu", initial_elite=good[:1])
+    pop = np.repeat(good[:, None], 16, axis=1)  # a given population is searched from, elite or not
+    kept = run_search(skel, clouds, cfg, "cpu", initial=pop)
+    assert np.all(kept.fitness >= -2e-3)

@@ -94,6 +94,8 @@ class Search:
                 self.state.age.assign(a)
         elif initial_age is not None:
             raise OptionError("initial ages need an initial population")
+        else:
+            st.init_population(m, self.state)
         self.initial_elite = None  # (B, G): poses the elite starts from (scored on the full cloud at the start)
         if initial_elite is not None:
             e = np.asarray(initial_elite, dtype=np.float64)
@@ -102,8 +104,6 @@ class Search:
             if not self.cfg.elite:
                 raise OptionError("an initial elite needs elite=True")
             self.initial_elite = e
-        else:
-            st.init_population(m, self.state)
         if self.schedule is not None:
             self.state.clock.limit.assign(self.schedule.limit.astype(np.int32))
             self.state.polish_rate.assign(self.schedule.polish_rate.astype(np.int32))
