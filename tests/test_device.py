@@ -92,4 +92,4 @@ def test_require_names_the_extra_and_its_pip_command():
         del extras.EXTRAS["_probe"]
     with pytest.raises(ValueError, match="unknown extra"):
         extras.require("nonsense")
-    assert set(extras.EXTRAS) == {"ray", "models", "test"}
+    assert set(extras.EXTRAS) == {"ray", "models", "test", "video"}
