@@ -11,6 +11,7 @@ their ratio, and the frames to recover after each cut (Joint back within 1.5x of
 before the cut: :func:`warpose.metrics.recovery`).
 
     python benchmarks/track_bench.py --device cuda                     # the targets: 300 frames, 1e7 / 1e9
+                                                                       # (baseline on every 10th frame)
     python benchmarks/track_bench.py --device cpu --frames 30 --full-budget 1e8 --single-budget 1e8 \\
         --single-every 5 --recordings 2
 
@@ -53,7 +54,8 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=float, default=1e7, help="evaluations per tracked frame")
     ap.add_argument("--full-budget", type=float, default=1e9, help="evaluations of a full search (first and lost frames)")
     ap.add_argument("--single-budget", type=float, default=1e9, help="evaluations of the single-image baseline")
-    ap.add_argument("--single-every", type=int, default=1, help="baseline on every k-th frame (1: all)")
+    ap.add_argument("--single-every", type=int, default=10, help="baseline on every k-th frame (1: all; 10 keeps a "
+                    "300-frame run within a few minutes of GPU time)")
     ap.add_argument("--recordings", type=int, default=16, help="recordings tracked at once (0: skip)")
     ap.add_argument("--population", type=int, default=256)
     ap.add_argument("--seed", type=int, default=0)
