@@ -60,6 +60,8 @@ def main(argv=None) -> int:
     ap.add_argument("--population", type=int, default=256)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None, help="write the measurements as JSON here")
+    ap.add_argument("--reuse-single", type=Path, default=None, help="take the single-image baseline from an earlier "
+                    "--out JSON of the same recording, frames and budgets (it does not depend on the tracker)")
     args = ap.parse_args(argv)
 
     from warpose.api import infer_batch
@@ -103,7 +105,18 @@ def main(argv=None) -> int:
     batch = 16 if dev.is_cuda else 1
     single = {}
     t2 = time.perf_counter()
-    for a in range(0, len(frames), batch):
+    old = None
+    if args.reuse_single is not None:
+        old = json.loads(args.reuse_single.read_text())
+        same = {k: old.get(k) for k in ("skeleton", "frames", "cuts", "single_budget", "population", "single_frames")}
+        want = {"skeleton": args.skeleton, "frames": args.frames, "cuts": list(spec.cuts),
+                "single_budget": args.single_budget, "population": args.population, "single_frames": frames}
+        if same != want or old.get("seed", args.seed) != args.seed:
+            raise SystemExit(f"--reuse-single: {args.reuse_single} is of other settings ({same} against {want})")
+        frames_todo = []
+    else:
+        frames_todo = frames
+    for a in range(0, len(frames_todo), batch):
         part = frames[a:a + batch]
         res = infer_batch([seq.points[f] for f in part], skel, budget=args.single_budget, population=args.population,
                           seed=args.seed, device=str(dev), streams=part)
@@ -114,8 +127,12 @@ def main(argv=None) -> int:
     single_wall = time.perf_counter() - t2
     tj = float(np.mean([rows[f]["Joint"] for f in frames]))
     tjs = float(np.mean([rows[f]["JointSym"] for f in frames]))
-    sj = float(np.mean([single[f][0] for f in frames]))
-    sjs = float(np.mean([single[f][1] for f in frames]))
+    if old is not None:
+        sj, sjs, single_wall = float(old["single_joint"]), float(old["single_joint_sym"]), old.get("single_seconds")
+        single = {int(f): tuple(v) for f, v in (old.get("single_rows") or {}).items()}
+    else:
+        sj = float(np.mean([single[f][0] for f in frames]))
+        sjs = float(np.mean([single[f][1] for f in frames]))
 
     # -- several recordings at once ------------------------------------------------------
     multi = None
@@ -135,7 +152,9 @@ def main(argv=None) -> int:
 
     out = {"device": _device_name(dev), "skeleton": args.skeleton, "frames": args.frames, "cuts": list(spec.cuts),
            "budget": args.budget, "full_budget": args.full_budget, "single_budget": args.single_budget,
-           "population": args.population, "single_frames": frames, "rows": rows,
+           "population": args.population, "seed": args.seed, "single_frames": frames, "rows": rows,
+           "single_rows": {str(f): list(v) for f, v in single.items()},
+           "single_reused_from": str(args.reuse_single) if args.reuse_single else None,
            "fps_tracked": fps_tracked, "fps_all": fps_all, "track_seconds": wall, "single_seconds": single_wall,
            "track_joint": tj, "track_joint_sym": tjs, "single_joint": sj, "single_joint_sym": sjs,
            "joint_ratio": tj / sj, "joint_sym_ratio": tjs / sjs, "recovery": rec, "multi": multi,

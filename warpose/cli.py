@@ -349,7 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
     tg.add_argument("--fresh", type=float, default=0.1, help="share of the carried population replaced by fresh random "
                     "individuals each frame")
     tg.add_argument("--loss-factor", type=float, default=1.5, help="a frame is lost when its fitness is below this "
-                    "times the median of the recent frames' (fitness <= 0); inf: never re-search")
+                    "times the reference: the better of the recent frames' median and the last full search's "
+                    "(fitness <= 0); inf: never re-search")
     tg.add_argument("--loss-window", type=_positive_int(1), default=10, help="recent frames of the loss test's median")
     tg.add_argument("--temporal-weight", type=float, default=0.0, help="temporal term: choose among the frame's best "
                     "hypotheses by fitness - W x mean joint move [m] / sigma (0: off, the paper's fitness alone)")

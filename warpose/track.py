@@ -18,10 +18,11 @@ the search of :mod:`warpose.search` once per frame:
   refines it on the full cloud from the first generation and a frame never returns a pose
   worse on its cloud than the previous one;
 * **track loss**: a frame whose best fitness (Eq. 1 on its cloud, <= 0) falls below
-  ``loss_factor`` times the reference, the median fitness of the last ``loss_window``
-  frames since the last full search, gets a full search again from a fresh random
+  ``loss_factor`` times the reference gets a full search again from a fresh random
   population; the better of the two poses (by fitness) is the frame's, and the reference
-  starts again from it. No manual step;
+  starts again from it. The reference is the better of the median fitness of the last
+  ``loss_window`` frames since the last full search (a sudden loss) and the fitness of that
+  full search's frame (a slow drift away from it). No manual step;
 * **temporal term** (off by default: ``temporal_weight`` 0 is the paper's fitness alone). It
   is a post-hoc selection among hypotheses, not a term inside the kernels: the frame's best
   pose and the ``temporal_candidates`` best of its final population (by predictor) are
@@ -158,6 +159,7 @@ class TrackState:
         best: (G,) float64 the last frame's pose.
         window: fitness of the frames since the last full search (the last ``loss_window``).
         centroid: (3,) the last frame's cloud centroid [m].
+        anchor: fitness of the last full search's frame.
     """
 
     frame: int = 0
@@ -166,9 +168,15 @@ class TrackState:
     best: np.ndarray | None = None
     window: list = field(default_factory=list)
     centroid: np.ndarray | None = None
+    anchor: float | None = None
 
     def reference(self) -> float | None:
-        return float(np.median(self.window)) if self.window else None
+        """The loss test's reference: the better of the recent frames' median and the last full
+        search's fitness (so a slow drift away from the last full search counts too)."""
+        if not self.window:
+            return None
+        med = float(np.median(self.window))
+        return med if self.anchor is None else max(med, float(self.anchor))
 
 
 @dataclass
@@ -398,6 +406,8 @@ class Tracker:
             st.centroid = np.mean(pts[i], axis=0)
             st.window = ([] if mode != "track" else st.window) + [fitness]
             st.window = st.window[-cfg.loss_window:]
+            if mode != "track":
+                st.anchor = float(fitness)
             st.frame = frames[i] + 1
             t = frames[i] / 30.0 if times is None else float(times[i])
             src = sources[i] if sources else None
@@ -492,7 +502,8 @@ def prepare_cloud(depth: np.ndarray, intrinsics, clean_config=None, *, source: s
 
 def _state_arrays(s: TrackState) -> dict:
     return {"frame": np.int64(s.frame), "population": s.population, "age": s.age, "best": s.best,
-            "window": np.asarray(s.window, dtype=np.float64), "centroid": s.centroid}
+            "window": np.asarray(s.window, dtype=np.float64), "centroid": s.centroid,
+            "anchor": np.float64(np.nan if s.anchor is None else s.anchor)}
 
 
 def save_state(path: Path, state: TrackState, last_line: str, settings_hash: str) -> None:
@@ -519,7 +530,8 @@ def load_state(path: Path) -> tuple[TrackState, str, str]:
                 raise ValueError("not a warpose tracker state")
             st = TrackState(frame=int(z["frame"]), population=z["population"].astype(np.float64),
                             age=z["age"].astype(np.int64), best=z["best"].astype(np.float64),
-                            window=[float(x) for x in z["window"]], centroid=z["centroid"].astype(np.float64))
+                            window=[float(x) for x in z["window"]], centroid=z["centroid"].astype(np.float64),
+                            anchor=None if np.isnan(float(z["anchor"])) else float(z["anchor"]))
             return st, str(z["last_line"]), str(z["settings"])
     except (OSError, ValueError, KeyError, EOFError) as e:
         raise InputError(f"{path}: cannot read the tracker state ({e}); --force to start the track over") from None
