@@ -229,18 +229,20 @@ class FrameResult:
 
 
 def _make_result(skel: Skeleton, cfg: SearchConfig, dev, genome, fitness, evals, history, generations, seconds,
-                 points, source, budget):
+                 points, source, budget, hypotheses=()):
     """An InferResult of one image (as :func:`warpose.api.infer_batch` builds it)."""
     from .api import InferResult
 
     pose = skel.pose(genome)
+    hyp = [{"genome": np.asarray(g).tolist(), "fitness": float(f), "joint_positions": skel.pose(g).joints().tolist()}
+           for g, f in hypotheses]
     return InferResult(skeleton=skel.name, variant=cfg.variant, seed=int(cfg.seed), device=str(dev),
                        genome=np.asarray(genome, dtype=np.float64), link_names=skel.link_names,
                        link_origin=pose.origin, link_rotation=pose.rotation, link_length=pose.length,
                        link_radius=pose.radius, joint_names=skel.joint_names, joint_positions=pose.joints(),
                        fitness=float(fitness), evals=int(evals), history=history, generations=int(generations),
                        seconds=float(seconds), n_points=int(len(points)), sigma=cloud_sigma(points),
-                       budget=float(budget), skeleton_def=skel.to_dict(), source=source)
+                       budget=float(budget), skeleton_def=skel.to_dict(), source=source, hypotheses=hyp)
 
 
 @dataclass
@@ -255,6 +257,7 @@ class _Run:
     population: np.ndarray
     age: np.ndarray
     pop_fitness: np.ndarray
+    hypotheses: list = field(default_factory=list)
 
 
 class Tracker:
@@ -305,7 +308,8 @@ class Tracker:
                 out.append(_Run(genome=o.genome[i], fitness=float(o.fitness[i]), evals=int(o.evals[i]),
                                 history=o.history[i], generations=int(o.image_generations[i]),
                                 population=o.population[i], age=o.population_age[i],
-                                pop_fitness=o.population_fitness[i]))
+                                pop_fitness=o.population_fitness[i],
+                                hypotheses=list(o.hypotheses[i]) if getattr(o, "hypotheses", None) else []))
         return out
 
     def _seeded_population(self, state: TrackState, points: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
@@ -413,7 +417,8 @@ class Tracker:
             src = sources[i] if sources else None
             res = _make_result(self.skeleton, cfg.search, self.device, genome, fitness, o.evals + extra, o.history,
                                o.generations, seconds, pts[i], src,
-                               cfg.full_budget if mode != "track" else cfg.budget)
+                               cfg.full_budget if mode != "track" else cfg.budget,
+                               hypotheses=o.hypotheses if np.array_equal(genome, o.genome) else ())
             out.append(FrameResult(result=res, frame=frames[i], time=t, mode=mode, lost=lost[i],
                                    tracked_fitness=tracked_fit[i], reference=refs[i], seconds=seconds,
                                    recording=idx[i], points=pts[i]))
