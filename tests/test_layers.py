@@ -39,15 +39,16 @@ LAYERS = {
     "warpose.errors": "core", "warpose.extras": "core", "warpose.quat": "core", "warpose.camera": "core",
     "warpose.geometry64": "core", "warpose.skel": "core", "warpose.skeleton": "core", "warpose.models": "core",
     "warpose.io": "core", "warpose.clean": "core", "warpose.record": "core", "warpose.result": "core",
-    "warpose.dataset": "core",
+    "warpose.dataset": "core", "warpose.sequence": "core",
     "warpose.device": "runtime", "warpose.state": "runtime", "warpose.render": "runtime",
     "warpose.models.render": "runtime",
     "warpose.search": "search", "warpose.memory": "search", "warpose.kernel_cache": "search",
     "warpose.api": "api",
     "warpose.usd": "outputs", "warpose.plot": "outputs", "warpose.view": "outputs", "warpose.blender_addon": "outputs",
-    "warpose.jobs": "jobs",
+    "warpose.video": "outputs",
+    "warpose.jobs": "jobs", "warpose.track": "jobs",
     "warpose.synth": "evaluation", "warpose.metrics": "evaluation", "warpose.paper": "evaluation",
-    "warpose.bench": "evaluation",
+    "warpose.bench": "evaluation", "warpose.synth_sequence": "evaluation",
     "warpose.cli": "cli",
 }
 _BELOW_WARP = {"face", "core"}
@@ -65,7 +66,7 @@ MAY_IMPORT = {
 }
 #: What a function may import (the heavy optional packages, at the top of the function that needs them).
 LAZY_OK = {"open3d", "pxr", "matplotlib", "mpl_toolkits", "ray", "trimesh", "mujoco", "viser", "PIL", "torch", "scipy",
-           "bpy", "pybullet", "dm_control", "tomli"}
+           "bpy", "pybullet", "dm_control", "tomli", "av"}
 #: Warp's private modules, read behind a guard against other Warp versions (warpose.device, .kernel_cache).
 LAZY_OK_PREFIXES = ("warp._src",)
 #: Modules that must run without Warp.

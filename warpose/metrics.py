@@ -23,6 +23,7 @@ over sqrt(n)) across images; :func:`format_mean_se` writes "mean ± se".
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from pathlib import Path
@@ -39,7 +40,7 @@ from .geometry64 import (
     point_segment_distance,
     surface_distances,
 )
-from .result import InferResult
+from .result import InferResult, read_track
 from .skeleton import Skeleton, load_skeleton
 
 __all__ = [
@@ -337,12 +338,6 @@ def evaluate_track(track_path, data_dir) -> dict:
     Raises:
         InputError: a missing file, a frame without its truth, or another skeleton's truth.
     """
-    import json
-
-    from .api import InferResult
-    from .synth import check_dataset, load_truth
-    from .track import read_track
-
     ddir = Path(data_dir)
     if not ddir.is_dir():
         raise InputError(f"{ddir}: data folder not found")

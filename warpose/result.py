@@ -8,6 +8,7 @@ for its type, so a hand-edited file is refused with the field it got wrong.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from .errors import InputError
 from .io import read_json, to_json, write_atomic
 from .record import PoseRecord
 
-__all__ = ["InferResult", "RESULT_FORMAT", "FILE_ORDER"]
+__all__ = ["InferResult", "RESULT_FORMAT", "FILE_ORDER", "read_track"]
 
 RESULT_FORMAT = "warpose-result/1"
 #: The keys of a result file, in the order they are written (``format`` follows).
@@ -167,3 +168,34 @@ def _result_field(name: str, v, source: str):
             raise bad("a string or null")
         return v
     return v
+
+
+def read_track(path) -> list[dict]:
+    """The results of a ``track.jsonl`` (one dict per complete line; a trailing line cut off
+    by a kill is left out).
+
+    Raises:
+        InputError: a line that is not a warpose result.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise InputError(f"{p}: track file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{p}: cannot read ({e})") from None
+    lines = text.split("\n")
+    if lines and lines[-1] != "":
+        lines = lines[:-1]  # no newline: cut off part-way
+    out = []
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            d = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise InputError(f"{p}:{n}: not JSON ({e})") from None
+        if not isinstance(d, dict) or d.get("format") != "warpose-result/1" or not isinstance(d.get("track"), dict):
+            raise InputError(f"{p}:{n}: not a tracked frame (a warpose result with a \"track\" record)")
+        out.append(d)
+    return out

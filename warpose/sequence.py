@@ -33,6 +33,7 @@ import glob as _glob
 import json
 import math
 import re
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -41,6 +42,7 @@ import numpy as np
 
 from .camera import Intrinsics, load_intrinsics
 from .errors import InputError, OptionError
+from .io import read_depth_png
 
 __all__ = ["DepthFrame", "Recording", "open_recording", "recording_kind", "natural_key", "TUM_DEPTH_SCALE", "KINDS"]
 
@@ -124,7 +126,6 @@ class Recording:
             depth = raw.astype(np.float64) / self.depth_scale
             depth[~np.isfinite(depth) | (depth < 0)] = 0.0
             return DepthFrame(i, t, depth, f"{self.source}[{i}]")
-        from .io import read_depth_png
 
         f = self.files[i]
         return DepthFrame(i, t, read_depth_png(f, depth_scale=self.depth_scale), str(f))
@@ -386,7 +387,6 @@ def _open_bag(path: Path, fps) -> Recording:
     its end early) when frames are asked for slowly, as a tracker does between searches; so
     the frames are copied first and played from the copy (``T x H x W`` 16-bit values in the
     system's temporary folder, removed with the Recording)."""
-    import tempfile
 
     r = _bag_open(path)
     tmp = tempfile.TemporaryDirectory(prefix="warpose-bag-")

@@ -41,14 +41,18 @@ options give the same recording.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .api import write_atomic
 from .camera import load_intrinsics
 from .errors import InputError, OptionError
+from .io import check_output_folder, depth_to_points, to_json, write_depth_png, write_point_cloud
 from .skeleton import Skeleton, load_skeleton, quat_from_axis_angle, quat_mul, quat_normalize
+from .synth import (DATASET_FORMAT, DEPTH_SCALE, Scene, add_depth_noise, collision_pairs_hit, image_names, in_frame,
+                    render_scene, scene_distance, scene_truth)
 
 __all__ = ["SequenceSpec", "Sequence", "make_trajectory", "render_sequence", "write_sequence", "cut_frames",
            "SEQUENCE_STREAM", "SEQUENCE_FORMAT"]
@@ -175,7 +179,6 @@ class _Checker:
         self.skel, self.intr = skel, intr
 
     def ok(self, g: np.ndarray) -> bool:
-        from .synth import collision_pairs_hit, in_frame
 
         pose = self.skel.pose(g)
         return not collision_pairs_hit(self.skel, pose).any() and in_frame(self.skel, pose, self.intr)
@@ -189,7 +192,6 @@ def make_trajectory(skel, spec: SequenceSpec, rng: np.random.Generator, *, intri
     Raises:
         InputError: no acceptable first pose or key within ``spec.max_tries`` draws.
     """
-    from .synth import scene_distance
 
     skel = load_skeleton(skel)
     spec = spec.validate()
@@ -270,8 +272,6 @@ def render_sequence(skel, spec: SequenceSpec, *, seed: int = 0, intrinsics="pape
     Raises:
         InputError: no acceptable motion, or a frame that shows fewer than 64 pixels.
     """
-    from .io import depth_to_points
-    from .synth import add_depth_noise, render_scene
 
     skel = load_skeleton(skel)
     spec = spec.validate()
@@ -302,11 +302,7 @@ def write_sequence(skel, spec: SequenceSpec, out_dir, *, seed: int = 0, intrinsi
     Returns:
         The T truth-file paths, in frame order.
     """
-    from dataclasses import asdict
 
-    from .api import write_atomic
-    from .io import check_output_folder, to_json, write_depth_png, write_point_cloud
-    from .synth import DATASET_FORMAT, DEPTH_SCALE, Scene, image_names, scene_truth
 
     skel = load_skeleton(skel)
     spec = spec.validate()

@@ -59,9 +59,11 @@ uninterrupted run writes (the timing fields aside).
 from __future__ import annotations
 
 import hashlib
+import io as _io
 import json
 import math
 import os
+import sys as _sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -69,10 +71,21 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
+from .api import InferResult, plan_chunks, validate_cloud, write_atomic
+from .clean import clean_cloud
+from .device import resolve_device
 from .errors import InputError, OptionError
+from .extras import require
+from .io import check_output_folder, depth_to_points, to_json
+from .plot import track_plot
+from .result import read_track
 from .search import SearchConfig, run_search
 from .search.model import cloud_sigma
+from .search.score import Scorer
+from .sequence import Recording, open_recording
 from .skeleton import Skeleton, load_skeleton
+from .usd import export_usd
+from .video import write_track_video
 
 __all__ = ["TrackConfig", "TrackState", "FrameResult", "Tracker", "track", "track_batch", "run_track",
            "prepare_cloud", "read_track", "TRACK_STREAM", "STATE_FORMAT", "RUN_FORMAT"]
@@ -220,7 +233,6 @@ class FrameResult:
         return d
 
     def line(self) -> str:
-        from .io import to_json
 
         return to_json(self.to_dict(), indent=None, source=f"frame {self.frame}")
 
@@ -231,7 +243,6 @@ class FrameResult:
 def _make_result(skel: Skeleton, cfg: SearchConfig, dev, genome, fitness, evals, history, generations, seconds,
                  points, source, budget, hypotheses=()):
     """An InferResult of one image (as :func:`warpose.api.infer_batch` builds it)."""
-    from .api import InferResult
 
     pose = skel.pose(genome)
     hyp = [{"genome": np.asarray(g).tolist(), "fitness": float(f), "joint_positions": skel.pose(g).joints().tolist()}
@@ -273,7 +284,6 @@ class Tracker:
 
     def __init__(self, skeleton="humanoid", config: TrackConfig | None = None, *, device=None, recordings: int = 1,
                  states: list | None = None):
-        from .device import resolve_device
 
         self.config = (config or TrackConfig()).validate()
         self.skeleton = load_skeleton(skeleton)
@@ -295,7 +305,6 @@ class Tracker:
     # -- searches ---------------------------------------------------------------------------
     def _search(self, clouds: list, budget: float, streams: list, initial=None, initial_age=None,
                 initial_elite=None) -> list:
-        from .api import plan_chunks
 
         cfg = replace(self.config.search, budget=float(budget))
         out = []
@@ -334,7 +343,6 @@ class Tracker:
         w, C = float(self.config.temporal_weight), int(self.config.temporal_candidates)
         if w <= 0 or previous is None or C == 0:
             return run.genome, run.fitness, 0
-        from .search.score import Scorer
 
         cand = np.concatenate([run.genome[None], run.population[:C]], axis=0)
         sc = Scorer(self.skeleton, [points], self.device, len(cand), seed=int(self.config.search.seed))
@@ -361,7 +369,6 @@ class Tracker:
         Returns:
             One :class:`FrameResult` per cloud, in order.
         """
-        from .api import validate_cloud
 
         t0 = time.perf_counter()
         cfg = self.config
@@ -473,7 +480,6 @@ def track_batch(recordings: list, skeleton="humanoid", *, config: TrackConfig | 
 
 def _clouds_of(frames, fps: float):
     """(t, cloud, time, name) of a recording or an iterable of clouds."""
-    from .sequence import Recording, open_recording
 
     if isinstance(frames, (str, os.PathLike, Recording)) or (isinstance(frames, np.ndarray) and frames.ndim == 3
                                                              and frames.shape[-1] != 3):
@@ -489,12 +495,10 @@ def prepare_cloud(depth: np.ndarray, intrinsics, clean_config=None, *, source: s
                   report: dict | None = None) -> np.ndarray:
     """A frame's world cloud: the depth back-projected (:func:`warpose.io.depth_to_points`), then
     cleaned with ``clean_config`` (a :class:`~warpose.clean.CleanConfig`; None: not cleaned)."""
-    from .io import depth_to_points
 
     pts = depth_to_points(depth, intrinsics, source=source)
     if clean_config is None:
         return pts
-    from .clean import clean_cloud
 
     try:
         return clean_cloud(pts, clean_config, report=report)
@@ -513,9 +517,7 @@ def _state_arrays(s: TrackState) -> dict:
 
 def save_state(path: Path, state: TrackState, last_line: str, settings_hash: str) -> None:
     """The tracker's state after frame ``state.frame - 1`` and that frame's line, atomically."""
-    import io as _io
 
-    from .api import write_atomic
 
     buf = _io.BytesIO()
     np.savez(buf, format=np.array(STATE_FORMAT), settings=np.array(settings_hash), last_line=np.array(last_line),
@@ -542,37 +544,6 @@ def load_state(path: Path) -> tuple[TrackState, str, str]:
         raise InputError(f"{path}: cannot read the tracker state ({e}); --force to start the track over") from None
 
 
-def read_track(path) -> list[dict]:
-    """The results of a ``track.jsonl`` (one dict per complete line; a trailing line cut off
-    by a kill is left out).
-
-    Raises:
-        InputError: a line that is not a warpose result.
-    """
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise InputError(f"{p}: track file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{p}: cannot read ({e})") from None
-    lines = text.split("\n")
-    if lines and lines[-1] != "":
-        lines = lines[:-1]  # no newline: cut off part-way
-    out = []
-    for n, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            d = json.loads(line)
-        except json.JSONDecodeError as e:
-            raise InputError(f"{p}:{n}: not JSON ({e})") from None
-        if not isinstance(d, dict) or d.get("format") != "warpose-result/1" or not isinstance(d.get("track"), dict):
-            raise InputError(f"{p}:{n}: not a tracked frame (a warpose result with a \"track\" record)")
-        out.append(d)
-    return out
-
-
 class _Output:
     """The files of one recording's track (see the module docstring) and its resume."""
 
@@ -588,8 +559,6 @@ class _Output:
 
     def resume(self) -> TrackState | None:
         """The state to continue from (None: start at frame 0); trims a cut-off last line."""
-        from .api import write_atomic
-        from .io import to_json
 
         self.folder.mkdir(parents=True, exist_ok=True)
         if self.force or not self.run_path.is_file():
@@ -614,7 +583,6 @@ class _Output:
             text = self.jsonl.read_text()
             raw = [x for x in text.split("\n")[:-1] if x.strip()]  # the last piece: "" or a line cut off part-way
             if not text.endswith("\n") and text:
-                from .api import write_atomic
 
                 write_atomic(self.jsonl, "".join(x + "\n" for x in raw))  # drop the cut-off line
         self.lines = raw
@@ -676,8 +644,6 @@ def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None
     Returns:
         One summary dict per recording (folder, frames, outputs, mean fitness, re-inits, fps).
     """
-    from .io import check_output_folder
-    from .sequence import open_recording
 
     cfg = (config or TrackConfig()).validate()
     skel = load_skeleton(skeleton)
@@ -686,7 +652,6 @@ def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None
     if not (isinstance(usd_points, int) and usd_points >= 0):
         raise OptionError(f"usd_points must be an integer >= 0, got {usd_points!r}")
     if video:
-        from .extras import require
 
         require("video", "the track video (track.mp4; --no-video to go without)")
     recs = [open_recording(x, intrinsics=intrinsics, depth_scale=depth_scale, fps=fps) for x in inputs]
@@ -772,7 +737,6 @@ def _finish(rec, o: _Output, clouds: dict, total: int, skel: Skeleton, clean_con
     """The track's USD, video and plot from its lines (frames of an earlier run re-read and
     cleaned for the USD's cloud). Without ``redo`` (this run tracked no frame of it) an output
     already there is kept."""
-    from .api import InferResult
 
     rows = [json.loads(x) for x in o.lines]
     results = [InferResult.from_dict(d, source=f"{o.jsonl}:{i + 1}") for i, d in enumerate(rows)]
@@ -781,7 +745,6 @@ def _finish(rec, o: _Output, clouds: dict, total: int, skel: Skeleton, clean_con
     usd, video, plot = usd and not keep["track.usda"], video and not keep["track.mp4"], plot and not keep["track.png"]
     outputs += [str(o.folder / name) for name, kept in keep.items() if kept]
     if usd and results:
-        from .usd import export_usd
 
         pts = []
         for i in range(len(results)):
@@ -791,11 +754,9 @@ def _finish(rec, o: _Output, clouds: dict, total: int, skel: Skeleton, clean_con
             pts.append(clouds[i])
         outputs.append(str(export_usd(results, o.folder / "track.usda", points=pts, fps=rec.fps)))
     if video and results:
-        from .video import write_track_video
 
         outputs.append(str(write_track_video(o.folder / "track.mp4", rec, results, fps=rec.fps)))
     if plot and results:
-        from .plot import track_plot
 
         outputs.append(str(track_plot(o.folder / "track.png", rows, title=f"{rec.name}: {skel.name}")))
     modes = [d["track"]["mode"] for d in rows]
@@ -814,6 +775,5 @@ class _CallableModule(type(os)):
         return track(*args, **kwargs)
 
 
-import sys as _sys  # noqa: E402
 
 _sys.modules[__name__].__class__ = _CallableModule

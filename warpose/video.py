@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError, OptionError
+from .extras import require
+from .plot import link_colors, skeleton_pixels
 
 __all__ = ["depth_frame_image", "write_video", "write_track_video", "read_video_frames"]
 
@@ -50,7 +52,6 @@ def depth_frame_image(depth: np.ndarray, result=None, intrinsics=None, *, near: 
     grey = (255.0 * g).astype(np.uint8)
     img = Image.fromarray(np.stack([grey] * 3, axis=-1))
     if result is not None:
-        from .plot import link_colors, skeleton_pixels
 
         start, end, joints = skeleton_pixels(result, intrinsics)
         colors = (255 * link_colors(result.link_names)[:, :3]).astype(int)
@@ -86,7 +87,6 @@ def write_video(path, frames, fps: float = 30.0, *, size: tuple[int, int] | None
         MissingExtraError: PyAV is not installed (the ``video`` extra).
         InputError: no frame, frames of different sizes, or the file cannot be written.
     """
-    from .extras import require
 
     require("video", "the track video (track.mp4)")
     import av
@@ -150,7 +150,6 @@ def write_track_video(path, recording, results: list, *, fps: float | None = Non
 
 def read_video_frames(path) -> tuple[int, int, int]:
     """(frames, width, height) of a video, decoded frame by frame (for checks and tests)."""
-    from .extras import require
 
     require("video", "reading a video")
     import av

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from .. import metrics
+from ..errors import OptionError
 from .common import EXIT_OK, Reporter, add_common, json_text
 
 NAME = "eval"
@@ -44,7 +45,6 @@ def run(args, rep: Reporter) -> int:
 
 def run_track(args, rep: Reporter) -> int:
     """``warpose eval track.jsonl --data RECORDING``: per-frame metrics and recovery after cuts."""
-    from ..errors import OptionError
 
     if len(args.results) != 1:
         raise OptionError("eval of a track: give one track.jsonl (and its recording as --data)")

@@ -8,6 +8,7 @@ from pathlib import Path
 from ..errors import OptionError
 from ..models import import_model, model_kind
 from ..synth import write_dataset
+from ..synth_sequence import SequenceSpec, cut_frames, write_sequence
 from .common import (EXIT_OK, Reporter, add_common, json_text, load_skeleton_arg, nonneg_int, positive_float, positive_int,
                      resolve_device_arg, seed_arg)
 
@@ -71,7 +72,6 @@ def run(args, rep: Reporter) -> int:
 
 def _sequence(args, rep: Reporter, skel, dev, intr, model) -> int:
     """``warpose synth --sequence T [--cut N]``: a synthetic recording (:mod:`warpose.synth_sequence`)."""
-    from ..synth_sequence import SequenceSpec, cut_frames, write_sequence
 
     if args.render != "capsules" or model is not None:
         raise OptionError("--sequence draws the skeleton's capsules; leave --model and --render mesh out")
