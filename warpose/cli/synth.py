@@ -8,7 +8,9 @@ from pathlib import Path
 from ..errors import OptionError
 from ..models import import_model, model_kind
 from ..synth import write_dataset
-from .common import EXIT_OK, Reporter, add_common, json_text, load_skeleton_arg, positive_int, resolve_device_arg, seed_arg
+from ..synth_sequence import SequenceSpec, cut_frames, write_sequence
+from .common import (EXIT_OK, Reporter, add_common, json_text, load_skeleton_arg, nonneg_int, positive_float, positive_int,
+                     resolve_device_arg, seed_arg)
 
 NAME = "synth"
 
@@ -26,6 +28,16 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                    "its skeleton, and its meshes for --render mesh")
     s.add_argument("--render", choices=("capsules", "mesh"), default="capsules",
                    help="ray-trace the skeleton's capsules, or the model's link meshes themselves (needs --model)")
+    s.add_argument("--intrinsics", default=None, help="the virtual camera: a preset (paper, kinect, tum) or a JSON file "
+                   "(default: paper, 640 x 480 over 57 x 48 degrees)")
+    sq = s.add_argument_group("recording (--sequence): smooth random motion, one image per frame, for warpose track")
+    sq.add_argument("--sequence", type=positive_int(1), default=None, metavar="T",
+                    help="write a recording of T frames instead of -n independent images")
+    sq.add_argument("--cut", type=nonneg_int, default=0, metavar="N", help="N sudden jumps to a fresh random pose, "
+                    "spread evenly over the recording (to test recovery)")
+    sq.add_argument("--fps", type=positive_float, default=30.0, help="frames per second of the recording")
+    sq.add_argument("--motion", type=float, default=0.35, help="largest step of a joint between motion keys, a fraction "
+                    "of its range (one key a second)")
     add_common(s, search=False)
     return s
 
@@ -42,11 +54,35 @@ def run(args, rep: Reporter) -> int:
     else:
         skel = load_skeleton_arg(args.skeleton)
     dev = resolve_device_arg(args.device, rep)
+    intr = args.intrinsics or "paper"
+    if args.sequence is not None:
+        return _sequence(args, rep, skel, dev, intr, model)
+    if args.cut:
+        raise OptionError("--cut needs --sequence T (cuts are jumps inside a recording)")
     paths = write_dataset(skel, args.images, args.out, seed=args.seed, noise=args.noise, device=str(dev),
-                                progress=lambda i, n: rep.bar("synth", i, n), render=args.render, model=model)
+                                progress=lambda i, n: rep.bar("synth", i, n), render=args.render, model=model,
+                                intrinsics=intr)
     rep.end_bar()
     if args.json:
         print(json_text({"images": len(paths), "out": str(args.out)}, indent=None))
     else:
         rep.out(f"wrote {len(paths)} synthetic {skel.name} images to {args.out}")
+    return EXIT_OK
+
+
+def _sequence(args, rep: Reporter, skel, dev, intr, model) -> int:
+    """``warpose synth --sequence T [--cut N]``: a synthetic recording (:mod:`warpose.synth_sequence`)."""
+
+    if args.render != "capsules" or model is not None:
+        raise OptionError("--sequence draws the skeleton's capsules; leave --model and --render mesh out")
+    spec = SequenceSpec(frames=args.sequence, fps=args.fps, motion=args.motion,
+                        cuts=cut_frames(args.sequence, args.cut)).validate()
+    paths = write_sequence(skel, spec, args.out, seed=args.seed, intrinsics=intr, noise=args.noise, device=str(dev),
+                           progress=lambda i, n: rep.bar("synth", i, n))
+    rep.end_bar()
+    if args.json:
+        print(json_text({"frames": len(paths), "cuts": list(spec.cuts), "out": str(args.out)}, indent=None))
+    else:
+        cuts = f", cuts at frames {', '.join(map(str, spec.cuts))}" if spec.cuts else ""
+        rep.out(f"wrote a synthetic {skel.name} recording of {len(paths)} frames at {spec.fps:g} fps to {args.out}{cuts}")
     return EXIT_OK

@@ -17,6 +17,7 @@ from __future__ import annotations
 from .draw import SIDE_CMAPS, SIDE_WORDS, facing, link_colors, link_sides
 from .pictures import predictor_histogram, result_figure, result_picture, skeleton_picture
 from .posed import MAX_CLOUD_POINTS, Posed, posed_of, project_points, skeleton_pixels
+from .track import track_plot
 
 __all__ = [
     "result_picture",
@@ -33,4 +34,5 @@ __all__ = [
     "MAX_CLOUD_POINTS",
     "SIDE_CMAPS",
     "SIDE_WORDS",
+    "track_plot",
 ]
