@@ -245,8 +245,10 @@ def _make_result(skel: Skeleton, cfg: SearchConfig, dev, genome, fitness, evals,
     """An InferResult of one image (as :func:`warpose.api.infer_batch` builds it)."""
 
     pose = skel.pose(genome)
-    hyp = [{"genome": np.asarray(g).tolist(), "fitness": float(f), "joint_positions": skel.pose(g).joints().tolist()}
-           for g, f in hypotheses]
+    hypotheses = list(hypotheses)
+    hyp_joints = skel.pose(np.stack([np.asarray(g) for g, _ in hypotheses])).joints() if hypotheses else []
+    hyp = [{"genome": np.asarray(g).tolist(), "fitness": float(f), "joint_positions": j.tolist()}
+           for (g, f), j in zip(hypotheses, hyp_joints)]
     return InferResult(skeleton=skel.name, variant=cfg.variant, seed=int(cfg.seed), device=str(dev),
                        genome=np.asarray(genome, dtype=np.float64), link_names=skel.link_names,
                        link_origin=pose.origin, link_rotation=pose.rotation, link_length=pose.length,

@@ -54,6 +54,17 @@ def validate_points(points, *, source: str = "points") -> np.ndarray:
 MIN_SPREAD = 1e-6
 
 
+def _distinct_lower_bound(a32: np.ndarray) -> int:
+    """A lower bound of the distinct rows of an (N, 3) float32 array, in a 1-D sort: the
+    number of distinct 64-bit hashes of the rows' bits (equal rows hash equal; a collision of
+    two different rows only lowers the count)."""
+    bits = np.ascontiguousarray(a32 + np.float32(0.0)).view(np.uint32).astype(np.uint64)  # +0: -0.0 == 0.0
+    h = bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)
+    h ^= bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F) + (h >> np.uint64(29))
+    h ^= bits[:, 2] * np.uint64(0x165667B19E3779F9) + (h >> np.uint64(31))
+    return len(np.unique(h))
+
+
 def check_spread(points: np.ndarray, *, min_distinct: int = 1, source: str = "points") -> None:
     """Refuse a degenerate cloud: coordinates beyond float32 (the kernels' precision), fewer
     than ``min_distinct`` distinct points in float32, or a spread (sigma of Eq. 1, the RMS
@@ -67,7 +78,10 @@ def check_spread(points: np.ndarray, *, min_distinct: int = 1, source: str = "po
         a32 = a.astype(np.float32)
     if not np.isfinite(a32).all():
         raise InputError(f"{source}: coordinates beyond {float(np.finfo(np.float32).max):.3g} m, outside float32")
-    distinct = len(np.unique(a32, axis=0))
+    if min_distinct > 1 and _distinct_lower_bound(a32) < min_distinct:
+        distinct = len(np.unique(a32, axis=0))  # exact (a row sort): only for a cloud that may fail
+    else:
+        distinct = min_distinct
     if distinct < min_distinct:
         raise InputError(f"{source}: only {distinct} distinct point(s) of {len(a)}; the search needs at least "
                          f"{min_distinct} (a degenerate cloud)")

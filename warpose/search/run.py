@@ -212,14 +212,16 @@ class Search:
         cand = s.candidates.numpy().astype(np.float64)
         exact = s.candidate_caps.exact.numpy().astype(np.float64)
         skel = m.skeleton
+        best_joints = skel.pose(best).joints()  # (B, J, 3): one batched forward kinematics each
+        cand_joints = skel.pose(cand).joints()  # (B, H, J, 3)
         out = []
         for b in range(m.B):
-            kept_joints = [skel.pose(best[b]).joints()]
+            kept_joints = [best_joints[b]]
             chosen = []
             for i in np.argsort(-np.where(np.isnan(exact[b]), -np.inf, exact[b]), kind="stable"):
                 if len(chosen) >= int(cfg.hypotheses):
                     break
-                j = skel.pose(cand[b, i]).joints()
+                j = cand_joints[b, i]
                 if all(np.mean(np.linalg.norm(j - k, axis=1)) > cfg.hypothesis_distance for k in kept_joints):
                     chosen.append((cand[b, i], float(exact[b, i])))
                     kept_joints.append(j)
