@@ -240,13 +240,24 @@ class FrameResult:
 # --------------------------------------------------------------------------- the tracker
 
 
-def _make_result(skel: Skeleton, cfg: SearchConfig, dev, genome, fitness, evals, history, generations, seconds,
-                 points, source, budget, hypotheses=()):
-    """An InferResult of one image (as :func:`warpose.api.infer_batch` builds it)."""
+def _poses(skel: Skeleton, genomes: list) -> list:
+    """The float64 :class:`~warpose.skel.model.Pose` of each genome (G,), in one batched
+    forward kinematics (its Python loop over the links costs milliseconds a call)."""
+    if not genomes:
+        return []
+    p = skel.pose(np.stack([np.asarray(g, dtype=np.float64) for g in genomes]))
+    return [type(p)(p.origin[i], p.rotation[i], p.length[i], p.radius[i], p.root_pos[i], p.root_quat[i])
+            for i in range(len(genomes))]
 
-    pose = skel.pose(genome)
+
+def _make_result(skel: Skeleton, cfg: SearchConfig, dev, genome, fitness, evals, history, generations, seconds,
+                 points, source, budget, hypotheses=(), pose=None, hyp_poses=None):
+    """An InferResult of one image (as :func:`warpose.api.infer_batch` builds it); ``pose``
+    and ``hyp_poses``: the genome's and the hypotheses' poses when computed already."""
+
+    pose = skel.pose(genome) if pose is None else pose
     hypotheses = list(hypotheses)
-    hyp_joints = skel.pose(np.stack([np.asarray(g) for g, _ in hypotheses])).joints() if hypotheses else []
+    hyp_joints = [q.joints() for q in (hyp_poses if hyp_poses is not None else _poses(skel, [g for g, _ in hypotheses]))]
     hyp = [{"genome": np.asarray(g).tolist(), "fitness": float(f), "joint_positions": j.tolist()}
            for (g, f), j in zip(hypotheses, hyp_joints)]
     return InferResult(skeleton=skel.name, variant=cfg.variant, seed=int(cfg.seed), device=str(dev),
@@ -409,12 +420,16 @@ class Tracker:
                 else:
                     runs[i].evals += o.evals
         seconds = time.perf_counter() - t0
+        chosen = [self._temporal(runs[i], pts[i], self.states[idx[i]].best) for i in range(n)]
+        hyps = [runs[i].hypotheses if np.array_equal(chosen[i][0], runs[i].genome) else () for i in range(n)]
+        poses = _poses(self.skeleton, [c[0] for c in chosen] + [g for h in hyps for g, _ in h])
+        hyp_at = np.cumsum([n] + [len(h) for h in hyps])
         out = []
         for i in range(n):
             st = self.states[idx[i]]
             o = runs[i]
             mode = "start" if tracked_fit[i] is None else ("reinit" if lost[i] else "track")
-            genome, fitness, extra = self._temporal(o, pts[i], st.best)
+            genome, fitness, extra = chosen[i]
             st.population, st.age, st.best = o.population.copy(), o.age.copy(), np.asarray(genome, dtype=np.float64)
             st.centroid = np.mean(pts[i], axis=0)
             st.window = ([] if mode != "track" else st.window) + [fitness]
@@ -426,8 +441,8 @@ class Tracker:
             src = sources[i] if sources else None
             res = _make_result(self.skeleton, cfg.search, self.device, genome, fitness, o.evals + extra, o.history,
                                o.generations, seconds, pts[i], src,
-                               cfg.full_budget if mode != "track" else cfg.budget,
-                               hypotheses=o.hypotheses if np.array_equal(genome, o.genome) else ())
+                               cfg.full_budget if mode != "track" else cfg.budget, hypotheses=hyps[i],
+                               pose=poses[i], hyp_poses=poses[hyp_at[i]:hyp_at[i + 1]])
             out.append(FrameResult(result=res, frame=frames[i], time=t, mode=mode, lost=lost[i],
                                    tracked_fitness=tracked_fit[i], reference=refs[i], seconds=seconds,
                                    recording=idx[i], points=pts[i]))

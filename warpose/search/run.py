@@ -212,16 +212,18 @@ class Search:
         cand = s.candidates.numpy().astype(np.float64)
         exact = s.candidate_caps.exact.numpy().astype(np.float64)
         skel = m.skeleton
-        best_joints = skel.pose(best).joints()  # (B, J, 3): one batched forward kinematics each
-        cand_joints = skel.pose(cand).joints()  # (B, H, J, 3)
+        best_joints = skel.pose(best).joints()  # (B, J, 3)
+        order = np.argsort(-np.where(np.isnan(exact), -np.inf, exact), axis=1, kind="stable")
+        first = min(m.H, 4 * int(cfg.hypotheses))  # the best few candidates' joints in one batched call
+        head = skel.pose(cand[np.arange(m.B)[:, None], order[:, :first]]).joints()  # (B, first, J, 3)
         out = []
         for b in range(m.B):
             kept_joints = [best_joints[b]]
             chosen = []
-            for i in np.argsort(-np.where(np.isnan(exact[b]), -np.inf, exact[b]), kind="stable"):
+            for r, i in enumerate(order[b]):
                 if len(chosen) >= int(cfg.hypotheses):
                     break
-                j = cand_joints[b, i]
+                j = head[b, r] if r < first else skel.pose(cand[b, i]).joints()
                 if all(np.mean(np.linalg.norm(j - k, axis=1)) > cfg.hypothesis_distance for k in kept_joints):
                     chosen.append((cand[b, i], float(exact[b, i])))
                     kept_joints.append(j)
