@@ -8,14 +8,13 @@ for its type, so a hand-edited file is refused with the field it got wrong.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
-from .io import read_json, to_json, write_atomic
+from .io import read_json, read_json_lines, to_json, write_atomic
 from .record import PoseRecord
 
 __all__ = ["InferResult", "RESULT_FORMAT", "FILE_ORDER", "read_track"]
@@ -178,23 +177,8 @@ def read_track(path) -> list[dict]:
         InputError: a line that is not a warpose result.
     """
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise InputError(f"{p}: track file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{p}: cannot read ({e})") from None
-    lines = text.split("\n")
-    if lines and lines[-1] != "":
-        lines = lines[:-1]  # no newline: cut off part-way
     out = []
-    for n, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            d = json.loads(line)
-        except json.JSONDecodeError as e:
-            raise InputError(f"{p}:{n}: not JSON ({e})") from None
+    for n, d in read_json_lines(p, "track", complete_only=True):
         if not isinstance(d, dict) or d.get("format") != "warpose-result/1" or not isinstance(d.get("track"), dict):
             raise InputError(f"{p}:{n}: not a tracked frame (a warpose result with a \"track\" record)")
         out.append(d)

@@ -39,7 +39,7 @@ import numpy as np
 from .camera import Intrinsics, load_intrinsics
 from .clean import CleanConfig, clean_cloud
 from .errors import InputError, OptionError
-from .io import depth_to_points, load_cloud, read_depth_png
+from .io import depth_to_points, load_cloud, read_depth_png, read_json_lines
 from .plot import facing, link_colors
 from .plot import posed_of as posed
 from .skeleton import load_skeleton, skeleton_from_dict
@@ -112,17 +112,7 @@ def load_frames(target) -> list[Frame]:
         for f in files:
             frames.append(Frame(_check_result(_read_json(f), str(f)), str(f), f.parent))
     elif p.suffix.lower() == ".jsonl":
-        try:
-            lines = p.read_text().splitlines()
-        except (OSError, UnicodeDecodeError) as e:
-            raise InputError(f"{p}: cannot read ({e})") from None
-        for n, line in enumerate(lines, 1):
-            if not line.strip():
-                continue
-            try:
-                d = json.loads(line)
-            except json.JSONDecodeError as e:
-                raise InputError(f"{p}:{n}: not JSON ({e})") from None
+        for n, d in read_json_lines(p, "results"):
             frames.append(Frame(_check_result(d, f"{p}:{n}"), f"{p}:{n}", p.parent))
         if not frames:
             raise InputError(f"{p}: holds no result (one result JSON per line)")

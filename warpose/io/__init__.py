@@ -37,7 +37,7 @@ from .clouds import (
     write_point_cloud,
 )
 from .depth import depth_to_points, read_depth_png, write_depth_png
-from .files import atomic_write, check_output_file, check_output_folder, read_json, to_json, write_atomic
+from .files import atomic_write, check_output_file, check_output_folder, read_json, read_json_lines, to_json, write_atomic
 
 __all__ = [
     "POINT_CLOUD_EXTENSIONS",
@@ -56,6 +56,7 @@ __all__ = [
     "write_atomic",
     "to_json",
     "read_json",
+    "read_json_lines",
     "MIN_SPREAD",
 ]
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["atomic_write", "write_atomic", "check_output_folder", "check_output_file", "to_json", "read_json",
+__all__ = ["atomic_write", "write_atomic", "check_output_folder", "check_output_file", "to_json", "read_json", "read_json_lines",
            "existing_file"]
 
 
@@ -203,3 +203,36 @@ def read_json(path, what: str):
         raise InputError(f"{p}: {what} file not found") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise InputError(f"{p}: cannot read {what} JSON ({e})") from None
+
+
+def read_json_lines(path, what: str, *, complete_only: bool = False) -> list[tuple[int, object]]:
+    """The JSON value of every non-blank line of a JSON-lines file, with its line number.
+
+    Args:
+        path: the file.
+        what: what the file is (``track``, ``results``), for the messages.
+        complete_only: leave out a last line without its newline (a writer killed part-way).
+
+    Raises:
+        InputError: ``{path}: {what} file not found``, an unreadable file, or
+            ``{path}:{line}: not JSON (...)``.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise InputError(f"{p}: {what} file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{p}: cannot read ({e})") from None
+    lines = text.split("\n")
+    if lines and lines[-1] != "" and complete_only:
+        lines = lines[:-1]
+    out = []
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            out.append((n, json.loads(line)))
+        except json.JSONDecodeError as e:
+            raise InputError(f"{p}:{n}: not JSON ({e})") from None
+    return out
