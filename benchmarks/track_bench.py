@@ -59,6 +59,8 @@ def main(argv=None) -> int:
     ap.add_argument("--recordings", type=int, default=16, help="recordings tracked at once (0: skip)")
     ap.add_argument("--population", type=int, default=256)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--track-steps", type=int, default=None, help="hill-climb steps a generation in tracked frames "
+                    "(TrackConfig.track_steps; default: the search's)")
     ap.add_argument("--out", type=Path, default=None, help="write the measurements as JSON here")
     ap.add_argument("--reuse-single", type=Path, default=None, help="take the single-image baseline from an earlier "
                     "--out JSON of the same recording, frames and budgets (it does not depend on the tracker)")
@@ -74,7 +76,7 @@ def main(argv=None) -> int:
     dev = resolve_device(args.device)
     spec = SequenceSpec(frames=args.frames, cuts=cut_frames(args.frames, args.cuts))
     cfg = TrackConfig(search=SearchConfig(population=args.population, seed=args.seed), budget=args.budget,
-                      full_budget=args.full_budget)
+                      full_budget=args.full_budget, track_steps=args.track_steps)
     t0 = time.perf_counter()
     seq = render_sequence(args.skeleton, spec, seed=args.seed, device=str(dev))
     skel = seq.skeleton
@@ -151,7 +153,7 @@ def main(argv=None) -> int:
                  "tracked_frames_per_second": n_tracked / secs_tracked if secs_tracked else None}
 
     out = {"device": _device_name(dev), "skeleton": args.skeleton, "frames": args.frames, "cuts": list(spec.cuts),
-           "budget": args.budget, "full_budget": args.full_budget, "single_budget": args.single_budget,
+           "budget": args.budget, "track_steps": args.track_steps, "full_budget": args.full_budget, "single_budget": args.single_budget,
            "population": args.population, "seed": args.seed, "single_frames": frames, "rows": rows,
            "single_rows": {str(f): list(v) for f, v in single.items()},
            "single_reused_from": str(args.reuse_single) if args.reuse_single else None,

@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -167,9 +168,25 @@ def test_the_temporal_term_chooses_the_hypothesis_nearest_the_previous_pose(seq2
 def test_bad_tracker_settings_are_one_option_error_each():
     for kw, what in ((dict(fresh_fraction=1.0), "fresh fraction"), (dict(loss_factor=0.9), "loss factor"),
                      (dict(loss_window=0), "loss window"), (dict(temporal_weight=-1.0), "temporal weight"),
-                     (dict(budget=0.0), "budget"), (dict(temporal_candidates=99), "temporal candidates")):
+                     (dict(budget=0.0), "budget"), (dict(temporal_candidates=99), "temporal candidates"),
+                     (dict(track_steps=0), "track steps"), (dict(track_steps=2.5), "track steps")):
         with pytest.raises(OptionError, match=what):
             TrackConfig(**{**CFG.__dict__, **kw}).validate()
+
+
+def test_track_steps_set_the_tracked_frames_hill_climb_and_leave_the_full_search_alone(seq20):
+    # more steps a generation: fewer generations for the same budget in a tracked frame; the
+    # first frame's full search is the same as without the option
+    frames = seq20.points[:3]
+    cfg = replace(CFG, budget=4e5)
+    plain = list(track(frames, "spider", config=cfg, device="cpu"))
+    longer = list(track(frames, "spider", config=replace(cfg, track_steps=2 * cfg.search.hill_climb_steps), device="cpu"))
+    assert plain[0].result.generations == longer[0].result.generations
+    np.testing.assert_array_equal(plain[0].result.genome, longer[0].result.genome)
+    for a, b in zip(plain[1:], longer[1:]):
+        assert a.mode == b.mode == "track"
+        assert b.result.generations < a.result.generations
+        assert b.result.evals <= cfg.budget + len(frames[1]) and np.isfinite(b.fitness)  # + the carried elite's scoring
 
 
 # --------------------------------------------------------------------------- synthetic recordings

@@ -113,6 +113,10 @@ class TrackConfig:
         loss_window: frames since the last full search whose median fitness is the reference.
         temporal_weight: weight of the temporal term (0: off; see the module docstring).
         temporal_candidates: hypotheses of the population the temporal term chooses among.
+        track_steps: hill-climb steps per individual and generation in a tracked frame (None:
+            the search's ``hill_climb_steps``). More steps make fewer, longer generations for
+            the same budget: on a GPU a generation costs a few launches' latency whatever it
+            holds, so a tracked frame's time falls with its generation count.
     """
 
     search: SearchConfig = field(default_factory=SearchConfig)
@@ -123,6 +127,7 @@ class TrackConfig:
     loss_window: int = 10
     temporal_weight: float = 0.0
     temporal_candidates: int = 16
+    track_steps: int | None = None
 
     def validate(self) -> "TrackConfig":
         def number(x):
@@ -145,6 +150,8 @@ class TrackConfig:
             (integer(self.temporal_candidates, 0) and self.temporal_candidates <= search.population,
              f"temporal candidates must be an integer in 0..population ({search.population}), "
              f"got {self.temporal_candidates!r}"),
+            (self.track_steps is None or integer(self.track_steps, 1),
+             f"track steps must be an integer >= 1 (or None: the search's), got {self.track_steps!r}"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -317,9 +324,11 @@ class Tracker:
 
     # -- searches ---------------------------------------------------------------------------
     def _search(self, clouds: list, budget: float, streams: list, initial=None, initial_age=None,
-                initial_elite=None) -> list:
+                initial_elite=None, steps: int | None = None) -> list:
 
         cfg = replace(self.config.search, budget=float(budget))
+        if steps is not None:
+            cfg = replace(cfg, hill_climb_steps=int(steps))
         out = []
         for a, b in plan_chunks(self.skeleton, cfg, [len(c) for c in clouds], self.device):
             o = run_search(self.skeleton, clouds[a:b], cfg, self.device, streams=streams[a:b], keep_population=True,
@@ -402,7 +411,7 @@ class Tracker:
             got = self._search([pts[i] for i in carry], cfg.budget, [2 * frames[i] for i in carry],
                                initial=np.stack([s[0] for s in seeded]), initial_age=np.stack([s[1] for s in seeded]),
                                initial_elite=np.stack([s[0][len(s[0]) - self.config.n_fresh() - 1] for s in seeded])
-                               if cfg.search.elite else None)
+                               if cfg.search.elite else None, steps=cfg.track_steps)
             for i, o in zip(carry, got):
                 runs[i] = o
                 tracked_fit[i] = o.fitness

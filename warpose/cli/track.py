@@ -35,6 +35,8 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     tg.add_argument("--variant", default="CEV", help="CEV, REV, CHV or CEL (Table 1 of the paper)")
     tg.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and "
                     "generation (default: the engine's)")
+    tg.add_argument("--track-steps", type=positive_int(1), default=None, help="hill-climbing steps per individual and "
+                    "generation in a tracked frame (default: the search's): fewer, longer generations, faster on a GPU")
     tg.add_argument("--seed", type=seed_arg, default=0, help="random seed, 0..2**32-1")
     tg.add_argument("--fresh", type=float, default=0.1, help="share of the carried population replaced by fresh random "
                     "individuals each frame")
@@ -77,7 +79,7 @@ def run(args, rep: Reporter) -> int:
         raise OptionError("--variant Static does not search; track with CEV, REV, CHV or CEL")
     cfg = TrackConfig(search=replace(search, budget=args.budget), budget=args.budget, full_budget=args.full_budget,
                       fresh_fraction=args.fresh, loss_factor=args.loss_factor, loss_window=args.loss_window,
-                      temporal_weight=args.temporal_weight).validate()
+                      temporal_weight=args.temporal_weight, track_steps=args.track_steps).validate()
     clean_cfg = clean_config(args) if args.clean == "on" else None
     dev = resolve_device_arg(args.device, rep)
     t0 = time.perf_counter()
