@@ -114,9 +114,9 @@ class TrackConfig:
         temporal_weight: weight of the temporal term (0: off; see the module docstring).
         temporal_candidates: hypotheses of the population the temporal term chooses among.
         track_steps: hill-climb steps per individual and generation in a tracked frame (None:
-            the search's ``hill_climb_steps``). More steps make fewer, longer generations for
-            the same budget: on a GPU a generation costs a few launches' latency whatever it
-            holds, so a tracked frame's time falls with its generation count.
+            the search's ``hill_climb_steps``): more steps make fewer, longer generations for
+            the same budget. Measured on an H200 (README, Tracking), 16, 32 and 64 steps track
+            at the same frame rate: a tracked frame's time is not its generation count.
     """
 
     search: SearchConfig = field(default_factory=SearchConfig)

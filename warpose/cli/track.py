@@ -36,7 +36,7 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     tg.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and "
                     "generation (default: the engine's)")
     tg.add_argument("--track-steps", type=positive_int(1), default=None, help="hill-climbing steps per individual and "
-                    "generation in a tracked frame (default: the search's): fewer, longer generations, faster on a GPU")
+                    "generation in a tracked frame (default: the search's): fewer, longer generations")
     tg.add_argument("--seed", type=seed_arg, default=0, help="random seed, 0..2**32-1")
     tg.add_argument("--fresh", type=float, default=0.1, help="share of the carried population replaced by fresh random "
                     "individuals each frame")
