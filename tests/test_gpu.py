@@ -44,15 +44,6 @@ def test_graph_replay_equals_eager_launches(variant):
     np.testing.assert_array_equal(eager.fitness, replayed.fitness)
     np.testing.assert_array_equal(eager.evals, replayed.evals)
     assert eager.history == replayed.history
-    # a second search of the same kinds (a tracker's next frame) captures its first
-    # generation at once, the modules being loaded: the same result again
-    again = Search(skel, clouds, cfg, "cuda:0", policy=LaunchPolicy("cuda:0", use_graphs=True))
-    second = again.run()
-    assert not again.policy._seen, "the second search ran a generation eagerly"
-    assert again.policy._graphs
-    np.testing.assert_array_equal(eager.genome, second.genome)
-    np.testing.assert_array_equal(eager.fitness, second.fitness)
-    assert eager.history == second.history
 
 
 def test_batch_independence_on_cuda():

@@ -2,10 +2,8 @@
 
 * CUDA: blocks of ``block_dim`` threads for the block kernels, and CUDA graphs. A sequence
   of launches (one generation of a given kind and buffer parity) runs eagerly the first
-  time its kind runs in this process (which loads the modules it launches), and is captured
-  the first time after that, then replayed without synchronising: the host does not read
-  the device inside the search. A later search of the same kind (a tracker's next frame)
-  captures at once, without loading modules again: a short search is mostly its captures.
+  time (which loads the modules), is captured the second time and replayed after that
+  without synchronising: the host does not read the device inside the search.
 * CPU: Warp runs a launch on one core and releases the GIL, so the hill-climb (nearly all
   the work) is cut by rows into one launch per core, each on its own compiled copy of the
   kernel (Warp's CPU tiles keep their storage in a module-wide variable).
@@ -21,8 +19,6 @@ import warp as wp
 __all__ = ["LaunchPolicy", "cpu_threads"]
 
 _POOLS: dict = {}
-#: (device, kind) of the launch sequences run eagerly in this process: their modules are loaded.
-_LOADED: set = set()
 
 
 def cpu_threads() -> int:
@@ -56,9 +52,6 @@ class LaunchPolicy:
         max_registers: register cap of the hill-climb on CUDA (``WARPOSE_MAX_REGISTERS``, 0: none).
         threads: CPU launches in parallel (1 on CUDA).
         use_graphs: capture and replay CUDA graphs (``WARPOSE_GRAPHS=0`` turns them off).
-        share_loaded: capture a kind of sequence at once when an earlier search of this
-            process ran it (``WARPOSE_GRAPHS=per-search``: every search runs each kind eagerly
-            first, as before 2026-12-16, for comparison).
     """
 
     def __init__(self, device, *, block_dim: int | None = None, use_graphs: bool | None = None):
@@ -69,7 +62,6 @@ class LaunchPolicy:
         self.threads = cpu_threads() if self.device.is_cpu else 1
         if use_graphs is None:
             use_graphs = os.environ.get("WARPOSE_GRAPHS", "1") != "0"
-        self.share_loaded = os.environ.get("WARPOSE_GRAPHS", "1") != "per-search"
         self.use_graphs = bool(use_graphs) and self.device.is_cuda
         self._graphs: dict = {}
         self._seen: set = set()
@@ -88,14 +80,11 @@ class LaunchPolicy:
             for f in _pool(len(fns)).map(lambda fn: fn(), fns):
                 pass
 
-    def run(self, key, fn, kind=None) -> bool:
+    def run(self, key, fn) -> bool:
         """Run ``fn`` (a function that only launches, whatever Python state it changes it
         changes the same way every time): eagerly, or through a CUDA graph captured for
-        ``key`` (the kind of generation and the buffer parity). ``kind`` (hashable, default
-        ``key``) names the kernels ``fn`` launches across searches: once a sequence of that
-        kind ran eagerly in this process, its modules are loaded and a new key of the kind is
-        captured at once. Returns whether ``fn`` itself ran (False: a graph was replayed, and
-        the caller repeats fn's Python-side changes)."""
+        ``key`` (the kind of generation and the buffer parity). Returns whether ``fn`` itself
+        ran (False: a graph was replayed, and the caller repeats fn's Python-side changes)."""
         if not self.use_graphs:
             fn()
             return True
@@ -103,13 +92,11 @@ class LaunchPolicy:
         if graph is not None:
             wp.capture_launch(graph)
             return False
-        loaded = (self.device.alias, key if kind is None else kind)
-        if key not in self._seen and not (self.share_loaded and loaded in _LOADED):  # first: eagerly, loading modules
+        if key not in self._seen:  # first time: eagerly, which loads the modules
             self._seen.add(key)
             fn()
-            _LOADED.add(loaded)
             return True
-        with wp.ScopedCapture(device=self.device, force_module_load=False) as cap:
+        with wp.ScopedCapture(device=self.device) as cap:
             fn()
         self._graphs[key] = cap.graph
         wp.capture_launch(cap.graph)

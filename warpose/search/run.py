@@ -130,15 +130,9 @@ class Search:
         """Generation g's launches (replayed from a CUDA graph where one was captured)."""
         m, s = self.model, self.state
         plan = self.schedule.plan(g)
-        ran = self.policy.run((plan, s.genome.ptr), lambda: st.step(m, s, self.policy, self.cfg, plan), kind=self._kind(plan))
+        ran = self.policy.run((plan, s.genome.ptr), lambda: st.step(m, s, self.policy, self.cfg, plan))
         if not ran and m.variant.genetic:
             s.swap()
-
-    def _kind(self, plan) -> tuple:
-        """What decides the kernels a generation of ``plan`` launches (:meth:`LaunchPolicy.run`)."""
-        m, cfg, pol = self.model, self.cfg, self.policy
-        return ("generation", plan, m.variant, bool(cfg.elite), cfg.polish_fraction > 0, m.max_links, m.max_genome,
-                pol.block_dim, pol.refine_block_dim, pol.max_registers)
 
     def stop_at(self, generations: int) -> None:
         """Stop every image after ``generations`` generations (a time limit)."""
