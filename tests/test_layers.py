@@ -7,8 +7,8 @@ Read from the source (the AST of every file), so a lazy import cannot hide an ed
   the package's lazy face, ``warpose.__getattr__``); inside a function only the heavy optional
   packages are imported (and Warp's private modules, behind a version guard);
 * each module belongs to one layer (:data:`LAYERS`) and imports only the layers :data:`MAY_IMPORT`
-  allows it: kernels -> search -> api -> jobs -> cli, with the inputs and models below them and
-  the outputs (usd, plot, view) beside them;
+  allows it: kernels -> search -> api -> jobs -> distributed -> cli, with the inputs and models
+  below them and the outputs (usd, plot, view) beside them;
 * the graph of warpose's own imports is acyclic, and every module imports;
 * the modules below Warp (skeletons, geometry, files, results, metrics, pictures, USD) run where
   Warp is not even imported;
@@ -46,6 +46,7 @@ LAYERS = {
     "warpose.api": "api",
     "warpose.usd": "outputs", "warpose.plot": "outputs", "warpose.view": "outputs", "warpose.blender_addon": "outputs",
     "warpose.jobs": "jobs",
+    "warpose.distributed": "distributed",
     "warpose.synth": "evaluation", "warpose.metrics": "evaluation", "warpose.paper": "evaluation",
     "warpose.bench": "evaluation",
     "warpose.cli": "cli",
@@ -60,12 +61,13 @@ MAY_IMPORT = {
     "api": _BELOW_WARP | {"kernels", "runtime", "search", "api"},
     "outputs": _BELOW_WARP | {"outputs"},  # beside the search: pictures and files of results
     "jobs": _BELOW_WARP | {"runtime", "search", "api", "outputs", "jobs"},
+    "distributed": _BELOW_WARP | {"runtime", "search", "api", "outputs", "jobs", "distributed"},  # jobs over Ray
     "evaluation": _BELOW_WARP | {"kernels", "runtime", "search", "api", "outputs", "jobs", "evaluation"},
-    "cli": _BELOW_WARP | {"kernels", "runtime", "search", "api", "outputs", "jobs", "evaluation", "cli"},
+    "cli": _BELOW_WARP | {"kernels", "runtime", "search", "api", "outputs", "jobs", "distributed", "evaluation", "cli"},
 }
 #: What a function may import (the heavy optional packages, at the top of the function that needs them).
 LAZY_OK = {"open3d", "pxr", "matplotlib", "mpl_toolkits", "ray", "trimesh", "mujoco", "viser", "PIL", "torch", "scipy",
-           "bpy", "pybullet", "dm_control", "tomli"}
+           "bpy", "pybullet", "dm_control", "tomli", "fsspec", "s3fs"}
 #: Warp's private modules, read behind a guard against other Warp versions (warpose.device, .kernel_cache).
 LAZY_OK_PREFIXES = ("warp._src",)
 #: Modules that must run without Warp.

@@ -7,7 +7,7 @@ The extras are the genuinely optional, heavy integrations:
 ========  =====================================================  ==========================
 extra     what needs it                                          packages
 ========  =====================================================  ==========================
-ray       scale-out over a Ray cluster                           ray
+ray       scale-out over a Ray cluster (``--ray``)              ray[data], fsspec
 models    skeletons from URDF / MJCF robot models                trimesh, mujoco
 test      the test suite (browser test of ``warpose view``)      pytest, hypothesis, wheel,
                                                                  playwright

@@ -7,10 +7,11 @@ Parsing and printing only: the pipeline (resume, batching, failures, outputs) is
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+import json
 
 from ..clean import CleanConfig
-from ..errors import InputError
+from ..distributed import DEFAULT_RETRIES, Progress, infer_dataset, is_uri, local_path, looks_like_address
+from ..errors import InputError, OptionError
 from ..jobs import (
     RUN_MANIFEST,
     Input,
@@ -31,6 +32,7 @@ from .common import (
     clean_config,
     json_text,
     load_skeleton_arg,
+    nonneg_int,
     positive_float,
     positive_int,
     resolve_device_arg,
@@ -46,9 +48,9 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                        description="Infer the pose of a skeleton for each input: 16-bit depth PNG, PLY, PCD, XYZ or NPY "
                        "point clouds, folders or glob patterns of them. Writes per input NAME_result.json, NAME.png "
                        "(picture) and NAME.usda (when usd-core is installed).")
-    i.add_argument("inputs", nargs="+", help="input files, folders or glob patterns")
+    i.add_argument("inputs", nargs="*", help="input files, folders or glob patterns (with --ray also URIs: s3://bucket/frames/)")
     add_common(i)
-    i.add_argument("--out", type=Path, default=Path("warpose-out"), help="output folder")
+    i.add_argument("--out", default="warpose-out", help="output folder (with --ray also a file:// or fsspec URI: s3://bucket/run1)")
     i.add_argument("--intrinsics", default=None, help="camera intrinsics for depth PNGs: a preset (kinect, primesense, tum, "
                    "paper) or a JSON file (default: the intrinsics.json beside the images, as warpose synth writes, else kinect)")
     i.add_argument("--depth-scale", type=positive_float, default=LoadOptions().depth_scale, help="depth PNG units per meter (1000 Kinect/RealSense, 5000 TUM)")
@@ -66,17 +68,50 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     i.add_argument("--no-usd", action="store_true", help="do not write NAME.usda per input")
     i.add_argument("--no-picture", action="store_true", help="do not draw NAME.png")
     i.add_argument("--histogram", action="store_true", help="also draw the predictor point-selection histogram (Fig. 8)")
+    r = i.add_argument_group("scale out (Ray; pip install 'warpose[ray]')")
+    r.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run over Ray: one worker a GPU, or a CPU core where there is no GPU; no ADDRESS starts a local "
+                   "Ray instance, auto joins the cluster running here, HOST:PORT or ray://HOST:PORT that one")
+    r.add_argument("--workers", type=positive_int(1), default=None, help="with --ray: workers (default: every GPU, else every CPU core)")
+    r.add_argument("--retries", type=nonneg_int, default=DEFAULT_RETRIES, help="with --ray: tries of a batch whose worker raised or died, beyond the first")
+    r.add_argument("--storage-options", default=None, metavar="JSON", help="with --ray: options of the URIs' file system as JSON "
+                   '(fsspec\'s, e.g. {"client_kwargs": {"endpoint_url": "http://host:9000"}}; default: its own, AWS_* variables)')
     i.add_argument("--force", action="store_true", help="redo inputs whose result already exists, and resume a folder whose "
                    f"recorded settings ({RUN_MANIFEST}) differ")
     return i
 
 
+def _ray_option(args) -> None:
+    """``--ray`` takes an optional address: a word after it that is no address is an input
+    (``warpose infer --ray a.png``)."""
+    if args.ray is not None and not looks_like_address(args.ray):
+        args.inputs.insert(0, args.ray)
+        args.ray = "local"
+    if not args.inputs:
+        raise OptionError("the following arguments are required: inputs (see 'warpose infer --help')")
+    if args.ray is None:
+        for flag, value in (("--workers", args.workers), ("--storage-options", args.storage_options)):
+            if value is not None:
+                raise OptionError(f"{flag} is an option of --ray: add --ray (a local Ray instance) or leave it out")
+        if is_uri(args.out) and local_path(args.out) is None:
+            raise OptionError(f"--out {args.out}: a URI output folder needs --ray (or give a local folder)")
+        for x in args.inputs:
+            if is_uri(x) and local_path(x) is None:
+                raise OptionError(f"{x}: a URI input needs --ray (or give a local file)")
+
+
 def run(args, rep: Reporter) -> int:
+    _ray_option(args)
     skel = load_skeleton_arg(args.skeleton)
-    dev = resolve_device_arg(args.device, rep)
     cfg = search_config(args)  # options of the whole run are checked once, before any input
     load = LoadOptions(intrinsics=args.intrinsics, depth_scale=args.depth_scale, clean=args.clean,
                        clean_config=clean_config(args))
+    outputs = Outputs(picture=not args.no_picture, histogram=args.histogram, usd=not args.no_usd,
+                      stage="poses.usda" if args.usd else None)
+    if args.ray is not None:
+        return _run_ray(args, rep, skel, cfg, load, outputs)
+    args.out = local_path(args.out)
+    dev = resolve_device_arg(args.device, rep)
     files, missing = expand_inputs(args.inputs)
     for warning in truth_skeleton_warnings(files, skel.name):
         rep.info(warning)
@@ -84,8 +119,6 @@ def run(args, rep: Reporter) -> int:
     names = output_names(files)
     inputs = [Input(name=pattern, error=why) for pattern, why in missing]
     inputs += [Input.file(f, name=names[f], color=color) for f in files]
-    outputs = Outputs(picture=not args.no_picture, histogram=args.histogram, usd=not args.no_usd,
-                      stage="poses.usda" if args.usd else None)
     jobs = run_inputs(inputs, skel, cfg, args.out, force=args.force, batch_size=args.batch_size, device=dev, load=load,
                       outputs=outputs, settings=run_settings(skel, cfg, dev, load), log=rep.info,
                       progress=lambda label, done, total: rep.bar(label, done, total))
@@ -117,6 +150,71 @@ def run(args, rep: Reporter) -> int:
                     f"-> {job.result_path}")
     if args.json:
         print(json_text({"results": done, "failed": failures}))
+    if failures:
+        rep.info(f"warpose: {len(failures)} input(s) failed, {len(done)} done")
+        return EXIT_FAILED_INPUTS
+    return EXIT_OK
+
+
+def _storage_options(text: str | None) -> dict:
+    if text is None:
+        return {}
+    try:
+        opts = json.loads(text)
+    except ValueError as e:
+        raise OptionError(f"--storage-options: not JSON ({e})") from None
+    if not isinstance(opts, dict):
+        raise OptionError("--storage-options: give a JSON object of the file system's options")
+    return opts
+
+
+def _run_ray(args, rep: Reporter, skel, cfg, load, outputs) -> int:
+    """``warpose infer --ray``: :func:`warpose.distributed.infer_dataset`, one progress bar for
+    the whole job, a line per result, the per-worker throughput table at the end."""
+    if args.color:
+        raise OptionError("--color is for a single input: leave out --ray")
+    local = [x for x in args.inputs if not is_uri(x) or local_path(x) is not None]
+    files, _ = expand_inputs([str(local_path(x)) for x in local])
+    for warning in truth_skeleton_warnings(files, skel.name):
+        rep.info(warning)
+    single = len(args.inputs) == 1 and len(files) <= 1 and not any(c in args.inputs[0] for c in "*?[")
+
+    def progress(p: Progress):
+        rep.bar(p.line(width=0).replace("[] ", ""), p.finished, p.total or p.finished,
+                force=p.total is not None and p.finished == p.total)
+
+    summary = infer_dataset(args.inputs, skel, config=cfg, out=args.out, address=args.ray, device=args.device,
+                            workers=args.workers, batch_size=args.batch_size, load=load, outputs=outputs,
+                            force=args.force, storage_options=_storage_options(args.storage_options),
+                            retries=args.retries, progress=progress, log=rep.info)
+    rep.end_bar()
+    done, failures = [], []
+    for r in summary.items:
+        if r.status == "failed":
+            failures.append({"input": r.label, "error": r.error})
+            if single:
+                raise InputError(r.error)
+            rep.info(f"warpose: error: {r.error}")
+        elif r.status == "skipped":
+            done.append({"input": r.label, "result": r.result_path, "skipped": True})
+        else:
+            for note in r.notes:
+                rep.info(f"{r.label}: {note}")
+            meta = {"input": r.label, "result": r.result_path, "outputs": list(r.outputs.values()),
+                    "fitness": r.fitness, "evals": r.evals, "points": r.points, "seconds": r.seconds,
+                    "worker": r.worker}
+            if r.clean is not None:
+                meta["clean"] = r.clean
+            if r.intrinsics_from is not None:
+                meta["intrinsics"] = r.intrinsics_from
+            done.append(meta)
+            rep.out(f"{r.label}: fitness {r.fitness:.4f}, {r.evals:.3g} evaluations, {r.points} points -> {r.result_path}")
+    rep.info(summary.table())
+    rep.info(summary.text().splitlines()[0])
+    if args.json:
+        d = summary.to_dict()
+        print(json_text({"results": done, "failed": failures, "workers": d["workers"], "seconds": d["seconds"],
+                         "passes": d["passes"]}))
     if failures:
         rep.info(f"warpose: {len(failures)} input(s) failed, {len(done)} done")
         return EXIT_FAILED_INPUTS
