@@ -1,7 +1,7 @@
 """The ``warpose`` command line: one module a command, each with ``NAME``, ``add_parser(sub,
 fmt)`` (its options) and ``run(args, rep)`` (parse, call the library, print), and nothing else.
 
-Subcommands: ``demo`` (the built-in default job), ``infer``, ``synth``, ``eval``, ``paper``,
+Subcommands: ``demo`` (the built-in default job), ``infer``, ``track``, ``synth``, ``eval``, ``paper``,
 ``skeleton``, ``export``, ``bench``, ``view``. Every failure the user can fix is one line on stderr,
 ``warpose: error: ...``, and a non-zero exit code (2 bad input or option, 1 some inputs of a
 batch failed, 130 interrupted).
@@ -16,14 +16,14 @@ import sys
 
 from .. import __version__
 from ..errors import WarposeError
-from . import bench, demo, evaluate, export, infer, paper, skeleton, synth, view
+from . import bench, demo, evaluate, export, infer, paper, skeleton, synth, track, view
 from .common import EXIT_ERROR, EXIT_FAILED_INPUTS, EXIT_INTERRUPTED, EXIT_OK, HelpFormatter, Parser, Reporter, one_line
 
 __all__ = ["main", "build_parser", "COMMANDS", "MODULES", "EXIT_OK", "EXIT_FAILED_INPUTS", "EXIT_ERROR",
            "EXIT_INTERRUPTED"]
 
 #: The commands, in the order ``warpose --help`` lists them.
-MODULES = (demo, infer, synth, evaluate, paper, skeleton, export, bench, view)
+MODULES = (demo, infer, track, synth, evaluate, paper, skeleton, export, bench, view)
 #: Command name -> handler ``run(args, rep) -> exit code``.
 COMMANDS = {m.NAME: m.run for m in MODULES}
 

@@ -1,0 +1,99 @@
+"""``warpose track``: a pose per frame of depth recordings (the work is :func:`warpose.track.run_track`)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from ..errors import OptionError
+from ..track import TrackConfig, run_track
+from .common import (EXIT_OK, Reporter, add_common, budget_arg, clean_config, json_text, load_skeleton_arg,
+                     nonneg_int, positive_float, positive_int, resolve_device_arg, search_config, seed_arg)
+
+NAME = "track"
+
+
+def add_parser(sub, fmt) -> argparse.ArgumentParser:
+    t = sub.add_parser(NAME, help="track a depth recording: one pose per frame, an animated USD, a video",
+                       formatter_class=fmt,
+                       description="Track the pose of a skeleton through depth recordings: a folder or glob of depth "
+                       "PNGs (name order), a TUM RGB-D folder (depth.txt), a RealSense .bag or an .npy stack (T, H, W). "
+                       "The first frame is a full search; every later frame starts from the previous frame's population "
+                       "at a small budget; a frame whose fitness falls well below the recent frames' gets a full search "
+                       "again. Writes track.jsonl (one result per line, resumable: rerun the command after a kill), "
+                       "track.usda, track.mp4 and track.png; several recordings are tracked at once, one sub-folder each.")
+    t.add_argument("inputs", nargs="+", help="recordings: folders, glob patterns, .bag or .npy files")
+    t.add_argument("--out", type=Path, default=Path("warpose-track"), help="output folder")
+    tg = t.add_argument_group("tracking")
+    tg.add_argument("--skeleton", default="humanoid", help="skeleton preset, file or model (.urdf, MJCF .xml, .usd*)")
+    tg.add_argument("--budget", type=budget_arg, default=1e7, help="fitness evaluations per tracked frame")
+    tg.add_argument("--full-budget", type=budget_arg, default=1e9, help="evaluations of a full search (the first frame "
+                    "and a frame where the track was lost)")
+    tg.add_argument("--population", type=positive_int(2), default=256, help="population size after selection")
+    tg.add_argument("--variant", default="CEV", help="CEV, REV, CHV or CEL (Table 1 of the paper)")
+    tg.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and "
+                    "generation (default: the engine's)")
+    tg.add_argument("--seed", type=seed_arg, default=0, help="random seed, 0..2**32-1")
+    tg.add_argument("--fresh", type=float, default=0.1, help="share of the carried population replaced by fresh random "
+                    "individuals each frame")
+    tg.add_argument("--loss-factor", type=float, default=1.5, help="a frame is lost when its fitness is below this "
+                    "times the reference: the better of the recent frames' median and the last full search's "
+                    "(fitness <= 0); inf: never re-search")
+    tg.add_argument("--loss-window", type=positive_int(1), default=10, help="recent frames of the loss test's median")
+    tg.add_argument("--temporal-weight", type=float, default=0.0, help="temporal term: choose among the frame's best "
+                    "hypotheses by fitness - W x mean joint move [m] / sigma (0: off, the paper's fitness alone)")
+    tg.add_argument("--frames", type=positive_int(1), default=None, help="track only the first N frames")
+    ti = t.add_argument_group("input and clean-up")
+    ti.add_argument("--intrinsics", default=None, help="camera intrinsics: a preset (kinect, primesense, tum, paper) or a "
+                    "JSON file (default: intrinsics.json beside the frames, tum for a TUM folder, a .bag's own, else kinect)")
+    ti.add_argument("--depth-scale", type=positive_float, default=None, help="depth units per meter (default 1000; TUM "
+                    "5000; a .bag's own)")
+    ti.add_argument("--fps", type=positive_float, default=None, help="frames per second (default: the recording's, else 30)")
+    ti.add_argument("--clean", choices=("on", "off"), default="on", help="background removal and clean-up of every frame "
+                    "(as warpose infer)")
+    ti.add_argument("--min-range", type=float, default=0.3, help="clean-up: nearest distance kept [m]")
+    ti.add_argument("--max-range", type=float, default=5.0, help="clean-up: farthest distance kept [m]")
+    ti.add_argument("--voxel", type=float, default=0.01, help="clean-up: voxel down-sampling size [m], 0 off")
+    ti.add_argument("--no-floor", action="store_true", help="clean-up: keep the floor plane")
+    ti.add_argument("--no-walls", action="store_true", help="clean-up: keep wall planes")
+    ti.add_argument("--no-outliers", action="store_true", help="clean-up: skip statistical outlier removal")
+    ti.add_argument("--no-cluster", action="store_true", help="clean-up: keep all clusters, not just the largest")
+    to = t.add_argument_group("outputs")
+    to.add_argument("--no-usd", action="store_true", help="do not write track.usda")
+    to.add_argument("--no-video", action="store_true", help="do not write track.mp4 (it needs the video extra)")
+    to.add_argument("--no-plot", action="store_true", help="do not draw track.png")
+    to.add_argument("--usd-points", type=nonneg_int, default=4096, help="most cloud points per frame in track.usda (0: all)")
+    to.add_argument("--force", action="store_true", help="start over, discarding a track the folder holds")
+    add_common(t, search=False)
+    return t
+
+
+def run(args, rep: Reporter) -> int:
+    skel = load_skeleton_arg(args.skeleton)
+    search = search_config(args)
+    if search.variant == "Static":
+        raise OptionError("--variant Static does not search; track with CEV, REV, CHV or CEL")
+    cfg = TrackConfig(search=replace(search, budget=args.budget), budget=args.budget, full_budget=args.full_budget,
+                      fresh_fraction=args.fresh, loss_factor=args.loss_factor, loss_window=args.loss_window,
+                      temporal_weight=args.temporal_weight).validate()
+    clean_cfg = clean_config(args) if args.clean == "on" else None
+    dev = resolve_device_arg(args.device, rep)
+    t0 = time.perf_counter()
+    summaries = run_track(args.inputs, args.out, skel, cfg, device=str(dev), clean_config=clean_cfg,
+                          intrinsics=args.intrinsics, depth_scale=args.depth_scale, fps=args.fps, frames=args.frames,
+                          force=args.force, usd=not args.no_usd, video=not args.no_video, plot=not args.no_plot,
+                          usd_points=args.usd_points,
+                          progress=lambda done, total, fps: rep.bar(f"track {done}/{total} frames, {fps:.2f} frames/s",
+                                                                    done, total),
+                          log=lambda msg: rep.info(f"warpose: {msg}"))
+    rep.end_bar()
+    if args.json:
+        print(json_text({"recordings": summaries, "seconds": time.perf_counter() - t0}))
+    else:
+        for s in summaries:
+            speed = f", {s['frames_per_second']:.2f} frames/s" if s.get("frames_per_second") else ""
+            rep.out(f"{s['recording']}: {s['frames']} frames tracked ({s['reinits']} re-initialised after a track loss"
+                    f"{speed}), mean fitness {s['mean_fitness']:.4f} -> {', '.join(s['outputs'])}")
+    return EXIT_OK
