@@ -313,3 +313,46 @@ def test_addresses_and_options_are_checked_before_any_work(tmp_path, capsys):
     assert cli.main(["infer", "--ray", "--out", str(tmp_path / "o"), "--quiet"]) == 2
     assert "required: inputs" in capsys.readouterr().err
     assert Location.of("file:///tmp/x").local == Path("/tmp/x") and Location.of("s3://b/p/").uri == "s3://b/p"
+
+
+def test_track_over_ray_equals_the_plain_track(tmp_path, capsys):
+    """Two tiny synthetic recordings through ``warpose track --ray`` (one a worker) give the lines
+    of the plain ``warpose track`` of both (the wall-clock fields aside), in the same folders."""
+    from warpose.camera import Intrinsics
+    from warpose.synth_sequence import SequenceSpec, write_sequence
+    from warpose.track import read_track
+
+    small = Intrinsics.from_fov(160, 120, 57.0, 48.0)
+    recs = []
+    for k in range(2):
+        recs.append(tmp_path / f"rec{k}")
+        write_sequence("spider", SequenceSpec(frames=4, key_every=10, motion=0.2, turn=0.3, wander=0.08), recs[-1],
+                       seed=10 + k, intrinsics=small)
+    flags = ["--skeleton", "spider", "--population", "32", "--budget", "2e5", "--full-budget", "1e6", "--clean", "off",
+             "--device", "cpu", "--no-video", "--no-usd", "--no-plot", "--quiet"]
+    assert cli.main(["track", *map(str, recs), "--out", str(tmp_path / "plain"), *flags]) == 0
+    capsys.readouterr()
+    assert cli.main(["track", *map(str, recs), "--ray", "--out", str(tmp_path / "ray"), *flags, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert len(report["recordings"]) == 2 and not report["failed"] and report["workers"]
+
+    def stable(row):
+        """A line without its wall-clock fields and ``track.recording``, the recording's place
+        among those one process tracks (0 and 1 in the plain run; --ray tracks each alone)."""
+        row = dict(row, track=dict(row["track"]))
+        row.pop("seconds")
+        row["track"].pop("seconds")
+        row["track"].pop("recording")
+        return row
+
+    for k in range(2):
+        plain = read_track(tmp_path / "plain" / f"rec{k}" / "track.jsonl")
+        ray_rows = read_track(tmp_path / "ray" / f"rec{k}" / "track.jsonl")
+        assert len(plain) == 4 and [stable(r) for r in ray_rows] == [stable(r) for r in plain]
+    # a missing recording among others fails alone, named
+    assert cli.main(["track", str(recs[0]), str(tmp_path / "gone"), "--ray", "--out", str(tmp_path / "r2"),
+                     *flags, "--json"]) == 1
+    report = json.loads(capsys.readouterr().out)
+    assert [f["input"] for f in report["failed"]] == [str(tmp_path / "gone")]
+    assert "recording not found" in report["failed"][0]["error"] and len(report["recordings"]) == 1
+    assert read_track(tmp_path / "r2" / "rec0" / "track.jsonl")

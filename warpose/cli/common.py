@@ -16,6 +16,7 @@ import numpy as np
 
 from ..clean import CleanConfig
 from ..device import resolve_device
+from ..distributed.cluster import looks_like_address
 from ..errors import OptionError, SkeletonError
 from ..io import to_json
 from ..jobs import with_config
@@ -25,7 +26,7 @@ from ..search.config import MAX_BUDGET, MAX_SEED
 from ..skeleton import load_skeleton
 
 __all__ = ["Reporter", "Parser", "HelpFormatter", "add_common", "search_config", "clean_config", "load_skeleton_arg",
-           "resolve_device_arg", "json_text", "one_line", "fmt_evals", "budget_arg", "seed_arg", "device_arg",
+           "resolve_device_arg", "ray_inputs", "json_text", "one_line", "fmt_evals", "budget_arg", "seed_arg", "device_arg",
            "positive_int", "nonneg_int", "positive_float", "DEFAULTS", "EXIT_OK", "EXIT_FAILED_INPUTS", "EXIT_ERROR",
            "EXIT_INTERRUPTED"]
 
@@ -211,6 +212,19 @@ def add_common(p: argparse.ArgumentParser, *, search: bool = True) -> None:
         s.add_argument("--hypotheses", type=nonneg_int, default=None, help="runner-up poses kept in the result, each "
                        f"differing from the result and the others (default: the engine's, {DEFAULTS.hypotheses}; 0: none)")
         s.add_argument("--seed", type=seed_arg, default=DEFAULTS.seed, help="random seed, 0..2**32-1 (same seed, inputs and device give the same result)")
+
+
+def ray_inputs(args, command: str) -> None:
+    """``--ray [ADDRESS]`` of ``infer`` and ``track``: a word after ``--ray`` that is no Ray
+    address is the first input (``warpose infer --ray a.png``); the inputs are required."""
+    from_ray = getattr(args, "ray", None)
+    if from_ray is not None and not looks_like_address(from_ray):
+        args.inputs.insert(0, from_ray)
+        args.ray = "local"
+    if not args.inputs:
+        raise OptionError(f"the following arguments are required: inputs (see 'warpose {command} --help')")
+    if getattr(args, "ray", None) is None and getattr(args, "workers", None) is not None:
+        raise OptionError("--workers is an option of --ray: add --ray (a local Ray instance) or leave it out")
 
 
 def json_text(obj, indent: int | None = 1) -> str:

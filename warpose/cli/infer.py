@@ -10,7 +10,7 @@ import argparse
 import json
 
 from ..clean import CleanConfig
-from ..distributed import DEFAULT_RETRIES, Progress, infer_dataset, is_uri, local_path, looks_like_address
+from ..distributed import DEFAULT_RETRIES, Progress, infer_dataset, is_uri, local_path
 from ..errors import InputError, OptionError
 from ..jobs import (
     RUN_MANIFEST,
@@ -35,6 +35,7 @@ from .common import (
     nonneg_int,
     positive_float,
     positive_int,
+    ray_inputs,
     resolve_device_arg,
     search_config,
 )
@@ -82,17 +83,11 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
 
 
 def _ray_option(args) -> None:
-    """``--ray`` takes an optional address: a word after it that is no address is an input
-    (``warpose infer --ray a.png``)."""
-    if args.ray is not None and not looks_like_address(args.ray):
-        args.inputs.insert(0, args.ray)
-        args.ray = "local"
-    if not args.inputs:
-        raise OptionError("the following arguments are required: inputs (see 'warpose infer --help')")
+    """``--ray [ADDRESS]`` (:func:`~warpose.cli.common.ray_inputs`), and what only --ray takes."""
+    ray_inputs(args, NAME)
     if args.ray is None:
-        for flag, value in (("--workers", args.workers), ("--storage-options", args.storage_options)):
-            if value is not None:
-                raise OptionError(f"{flag} is an option of --ray: add --ray (a local Ray instance) or leave it out")
+        if args.storage_options is not None:
+            raise OptionError("--storage-options is an option of --ray: add --ray (a local Ray instance) or leave it out")
         if is_uri(args.out) and local_path(args.out) is None:
             raise OptionError(f"--out {args.out}: a URI output folder needs --ray (or give a local folder)")
         for x in args.inputs:

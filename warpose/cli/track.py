@@ -7,10 +7,13 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from ..errors import OptionError
+from ..distributed import DEFAULT_RETRIES
+from ..distributed.track import track_recordings
+from ..errors import InputError, OptionError
 from ..track import TrackConfig, run_track
-from .common import (EXIT_OK, Reporter, add_common, budget_arg, clean_config, json_text, load_skeleton_arg,
-                     nonneg_int, positive_float, positive_int, resolve_device_arg, search_config, seed_arg)
+from .common import (EXIT_FAILED_INPUTS, EXIT_OK, Reporter, add_common, budget_arg, clean_config, json_text,
+                     load_skeleton_arg, nonneg_int, positive_float, positive_int, ray_inputs, resolve_device_arg,
+                     search_config, seed_arg)
 
 NAME = "track"
 
@@ -24,7 +27,7 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                        "at a small budget; a frame whose fitness falls well below the recent frames' gets a full search "
                        "again. Writes track.jsonl (one result per line, resumable: rerun the command after a kill), "
                        "track.usda, track.mp4 and track.png; several recordings are tracked at once, one sub-folder each.")
-    t.add_argument("inputs", nargs="+", help="recordings: folders, glob patterns, .bag or .npy files")
+    t.add_argument("inputs", nargs="*", help="recordings: folders, glob patterns, .bag or .npy files")
     t.add_argument("--out", type=Path, default=Path("warpose-track"), help="output folder")
     tg = t.add_argument_group("tracking")
     tg.add_argument("--skeleton", default="humanoid", help="skeleton preset, file or model (.urdf, MJCF .xml, .usd*)")
@@ -66,11 +69,18 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     to.add_argument("--no-plot", action="store_true", help="do not draw track.png")
     to.add_argument("--usd-points", type=nonneg_int, default=4096, help="most cloud points per frame in track.usda (0: all)")
     to.add_argument("--force", action="store_true", help="start over, discarding a track the folder holds")
+    r = t.add_argument_group("scale out (Ray; pip install 'warpose[ray]')")
+    r.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="track over Ray, one recording a worker (a GPU each, or a CPU core where there is no GPU); no "
+                   "ADDRESS starts a local Ray instance, auto joins the cluster running here, HOST:PORT or ray://HOST:PORT that one")
+    r.add_argument("--workers", type=positive_int(1), default=None, help="with --ray: workers (default: every GPU, else every CPU core)")
+    r.add_argument("--retries", type=nonneg_int, default=DEFAULT_RETRIES, help="with --ray: tries of a recording whose worker raised or died, beyond the first")
     add_common(t, search=False)
     return t
 
 
 def run(args, rep: Reporter) -> int:
+    ray_inputs(args, NAME)
     skel = load_skeleton_arg(args.skeleton)
     search = search_config(args)
     if search.variant == "Static":
@@ -79,6 +89,8 @@ def run(args, rep: Reporter) -> int:
                       fresh_fraction=args.fresh, loss_factor=args.loss_factor, loss_window=args.loss_window,
                       temporal_weight=args.temporal_weight).validate()
     clean_cfg = clean_config(args) if args.clean == "on" else None
+    if args.ray is not None:
+        return _run_ray(args, rep, skel, cfg, clean_cfg)
     dev = resolve_device_arg(args.device, rep)
     t0 = time.perf_counter()
     summaries = run_track(args.inputs, args.out, skel, cfg, device=str(dev), clean_config=clean_cfg,
@@ -93,7 +105,42 @@ def run(args, rep: Reporter) -> int:
         print(json_text({"recordings": summaries, "seconds": time.perf_counter() - t0}))
     else:
         for s in summaries:
-            speed = f", {s['frames_per_second']:.2f} frames/s" if s.get("frames_per_second") else ""
-            rep.out(f"{s['recording']}: {s['frames']} frames tracked ({s['reinits']} re-initialised after a track loss"
-                    f"{speed}), mean fitness {s['mean_fitness']:.4f} -> {', '.join(s['outputs'])}")
+            _say(rep, s)
+    return EXIT_OK
+
+
+def _say(rep: Reporter, s: dict) -> None:
+    speed = f", {s['frames_per_second']:.2f} frames/s" if s.get("frames_per_second") else ""
+    rep.out(f"{s['recording']}: {s['frames']} frames tracked ({s['reinits']} re-initialised after a track loss"
+            f"{speed}), mean fitness {s['mean_fitness']:.4f} -> {', '.join(s['outputs'])}")
+
+
+def _run_ray(args, rep: Reporter, skel, cfg, clean_cfg) -> int:
+    """``warpose track --ray``: :func:`warpose.distributed.track.track_recordings`, one recording a
+    worker; a line per recording, the per-worker table, what failed and why."""
+    t0 = time.perf_counter()
+    summary = track_recordings(args.inputs, args.out, skel, cfg, address=args.ray, device=args.device,
+                               workers=args.workers, retries=args.retries, clean_config=clean_cfg,
+                               intrinsics=args.intrinsics, depth_scale=args.depth_scale, fps=args.fps,
+                               frames=args.frames, force=args.force, usd=not args.no_usd, video=not args.no_video,
+                               plot=not args.no_plot, usd_points=args.usd_points,
+                               progress=lambda p: rep.bar(p.line(width=0).replace("[] ", "").replace("items", "recordings", 1),
+                                                          p.finished, p.total or p.finished))
+    rep.end_bar()
+    done = [r.value for r in summary.items if r.status == "done"]
+    failures = [{"input": r.label, "error": r.error} for r in summary.failed]
+    if len(args.inputs) == 1 and failures:
+        raise InputError(failures[0]["error"])
+    for f in failures:
+        rep.info(f"warpose: error: {f['error']}")
+    rep.info(summary.table())
+    if args.json:
+        print(json_text({"recordings": done, "failed": failures, "seconds": time.perf_counter() - t0,
+                         "workers": summary.to_dict()["workers"]}))
+    else:
+        for s in done:
+            _say(rep, s)
+    if failures:
+        rep.info(f"warpose: {len(failures)} recording(s) failed, {len(done)} done")
+        return EXIT_FAILED_INPUTS
     return EXIT_OK

@@ -1,0 +1,99 @@
+"""``warpose track --ray``: recordings tracked over a Ray cluster, one recording a worker.
+
+Each recording is one item of :func:`~warpose.distributed.job.map_items`: a
+:class:`~warpose.distributed.worker.CallWorker` runs :func:`warpose.track.run_track` on it alone,
+into the folder the plain ``warpose track`` gives it (the output folder itself for one
+recording, else a sub-folder named after the recording). A recording tracks the same alone or
+among others (its frames' random streams are its own), so the lines equal the plain run's; a
+rerun resumes each recording where its folder stops, as ``warpose track`` does.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import InputError
+from ..extras import require
+from ..io import check_output_folder
+from ..sequence import recording_kind
+from ..track import TrackConfig, run_track
+from .job import DEFAULT_RETRIES, JobSummary, map_items
+
+__all__ = ["track_recordings", "TrackOne", "recording_folders"]
+
+
+def _name(source: str) -> str:
+    """The output name of a recording, as :attr:`warpose.sequence.Recording.name` gives it
+    (without opening it: a .bag is copied whole when opened)."""
+    try:
+        kind = recording_kind(source)
+    except InputError:
+        kind = "png"
+    p = Path(str(source).rstrip("/"))
+    stem = p.stem if kind in ("bag", "npy") else p.name
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", stem.replace("*", "")) or "recording"
+
+
+def recording_folders(inputs: list, out) -> list[Path]:
+    """The folder of each recording: ``out`` for one, else ``out/NAME`` (``NAME_1``, ``NAME_2``
+    where two share a name), as ``warpose track`` names them."""
+    out = Path(out)
+    if len(inputs) == 1:
+        return [out]
+    names = [_name(str(x)) for x in inputs]
+    seen: dict = {}
+    for n in names:
+        seen[n] = seen.get(n, 0) + 1
+    count: dict = {}
+    folders = []
+    for n in names:
+        if seen[n] > 1:
+            count[n] = count.get(n, 0) + 1
+            n = f"{n}_{count[n]}"
+        folders.append(out / n)
+    return folders
+
+
+@dataclass
+class TrackOne:
+    """``run_track`` of one (recording, folder) item on a worker's device (picklable)."""
+
+    skeleton: object
+    config: TrackConfig
+    options: dict
+
+    def __call__(self, item, device: str) -> dict:
+        source, folder = item
+        return run_track([source], folder, self.skeleton, self.config, device=device, **self.options)[0]
+
+
+def track_recordings(inputs: list, out, skeleton="humanoid", config: TrackConfig | None = None, *,
+                     address: str | None = None, device: str | None = None, workers: int | None = None,
+                     retries: int = DEFAULT_RETRIES, num_cpus: int | None = None, progress=None,
+                     **options) -> JobSummary:
+    """Track every recording in its own worker (``warpose track --ray``).
+
+    Args:
+        inputs: recordings (folders, glob patterns, .bag or .npy files) as ``warpose track`` takes them.
+        out: the output folder (a sub-folder a recording where there are several).
+        skeleton, config: as :func:`warpose.track.run_track`'s.
+        address, device, workers, retries, num_cpus, progress: as
+            :func:`~warpose.distributed.infer_dataset`'s.
+        options: the other keyword arguments of :func:`warpose.track.run_track` (clean_config,
+            intrinsics, depth_scale, fps, frames, force, usd, video, plot, usd_points).
+
+    Returns:
+        The :class:`~warpose.distributed.JobSummary`: each item's ``value`` is the recording's
+        summary dict (as ``run_track`` returns), a recording that failed says why.
+    """
+    cfg = (config or TrackConfig()).validate()
+    if options.get("video", True):
+        require("video", "the track video (track.mp4; --no-video to go without)")
+    check_output_folder(Path(out))
+    folders = recording_folders(list(inputs), out)
+    items = [(str(x), str(f)) for x, f in zip(inputs, folders)]
+    names = [str(x) for x in inputs]
+    return map_items(items, TrackOne(skeleton, cfg, dict(options)), names=names, address=address, device=device,
+                     workers=workers, retries=retries, num_cpus=num_cpus, progress=progress)
