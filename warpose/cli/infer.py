@@ -175,7 +175,7 @@ def _run_ray(args, rep: Reporter, skel, cfg, load, outputs) -> int:
     single = len(args.inputs) == 1 and len(files) <= 1 and not any(c in args.inputs[0] for c in "*?[")
 
     def progress(p: Progress):
-        rep.bar(p.line(width=0).replace("[] ", ""), p.finished, p.total or p.finished,
+        rep.bar(p.line(width=0), p.finished, p.total or p.finished,
                 force=p.total is not None and p.finished == p.total)
 
     summary = infer_dataset(args.inputs, skel, config=cfg, out=args.out, address=args.ray, device=args.device,

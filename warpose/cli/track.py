@@ -124,7 +124,7 @@ def _run_ray(args, rep: Reporter, skel, cfg, clean_cfg) -> int:
                                intrinsics=args.intrinsics, depth_scale=args.depth_scale, fps=args.fps,
                                frames=args.frames, force=args.force, usd=not args.no_usd, video=not args.no_video,
                                plot=not args.no_plot, usd_points=args.usd_points,
-                               progress=lambda p: rep.bar(p.line(width=0).replace("[] ", "").replace("items", "recordings", 1),
+                               progress=lambda p: rep.bar(p.line(width=0, what="recordings"),
                                                           p.finished, p.total or p.finished))
     rep.end_bar()
     done = [r.value for r in summary.items if r.status == "done"]

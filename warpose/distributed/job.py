@@ -152,17 +152,18 @@ class Progress:
         """Inputs searched per second (skipped ones not counted)."""
         return self.done / self.seconds if self.seconds > 0 else 0.0
 
-    def line(self, width: int = 24) -> str:
-        """One line: items done, items per second, and each worker's items per second."""
+    def line(self, width: int = 24, what: str = "items") -> str:
+        """One line: items done (after a bar of ``width`` characters, none for 0), items per
+        second, and each worker's items per second."""
         frac = (self.finished / self.total if self.total else 1.0) if self.total is not None else None
         head = f"{self.finished}/{self.total}" if self.total is not None else f"{self.finished}"
-        if frac is not None:
+        if frac is not None and width > 0:
             fill = int(round(min(1.0, frac) * width))
             head = f"[{'#' * fill}{'.' * (width - fill)}] {head}"
         tail = f", {self.failed} failed" if self.failed else ""
         per = ", ".join(f"{w}: {n / self.seconds:.2f}/s" if self.seconds > 0 else f"{w}: 0/s"
                         for w, n in sorted(self.workers.items()))
-        return f"items {head}{tail}, {self.rate:.2f} items/s" + (f" ({per})" if per else "")
+        return f"{what} {head}{tail}, {self.rate:.2f} {what}/s" + (f" ({per})" if per else "")
 
 
 @dataclass
