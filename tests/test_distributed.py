@@ -160,12 +160,17 @@ class FailsOn0002(SearchWorker):
 def test_bad_inputs_and_a_batch_failing_every_try_are_reported_with_why_and_the_rest_finish(data, tmp_path):
     bad = tmp_path / "broken.ply"
     bad.write_text("ply\nthis is no point cloud\n")
-    inputs = [*map(str, data["files"]), str(bad), str(tmp_path / "missing.ply"), str(tmp_path / "none-*.ply")]
+    twin = tmp_path / "twin" / data["files"][0].name  # the same output name as an input before it
+    twin.parent.mkdir()
+    twin.write_bytes(data["files"][0].read_bytes())
+    inputs = [*map(str, data["files"]), str(bad), str(tmp_path / "missing.ply"), str(tmp_path / "none-*.ply"),
+              str(twin)]
     s = infer_dataset(inputs, "humanoid", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES,
                       worker_cls=FailsOn0002, retries=1)
     why = dict(s.failures())
     assert set(why) == {str(bad), str(tmp_path / "missing.ply"), str(tmp_path / "none-*.ply"),
-                        str(data["files"][2])}, s.text()
+                        str(data["files"][2]), str(twin)}, s.text()
+    assert "would be named 0000_cloud" in why[str(twin)]
     assert "broken.ply" in why[str(bad)]
     assert "file not found" in why[str(tmp_path / "missing.ply")]
     assert "matches no file" in why[str(tmp_path / "none-*.ply")]

@@ -286,23 +286,28 @@ def _input_rows(given, storage_options=None) -> tuple[list[dict], list[tuple[str
             if key not in seen:
                 seen.add(key)
                 entries.append(("file", f))
-    stems: dict[str, int] = {}
+    exts: dict[str, set] = {}  # stem -> the extensions of the inputs of that stem
     for kind, e in entries:
         if kind != "input":
-            s = _stem_ext(str(e))[0]
-            stems[s] = stems.get(s, 0) + 1
-    rows = []
+            stem, ext = _stem_ext(str(e))
+            exts.setdefault(stem, set()).add(ext)
+    rows, used = [], {}
     for kind, e in entries:
         if kind == "input":
             inp, read = e, (str(e.path) if e.path is not None else "")
         else:
             stem, ext = _stem_ext(str(e))
-            name = stem if stems[stem] == 1 else f"{stem}_{ext}"
+            name = stem if len(exts[stem]) == 1 else f"{stem}_{ext}"  # x.ply and x.png: x_ply and x_png
             if kind == "file":
                 inp, read = Input.file(e, name=name), str(e)
             else:
                 inp, read = Input(name=name, source=e, title=PurePosixPath(e).name), e
         label = inp.label if kind != "uri" else e
+        if inp.name in used:  # two inputs would write the same files
+            missing.append((label, f"its outputs would be named {inp.name}, as those of {used[inp.name]}; "
+                                   "give the two another name or run them apart"))
+            continue
+        used[inp.name] = label
         rows.append({"name": inp.name, "label": label, "input": pickle.dumps(inp), "read": read})
     return rows, missing
 
