@@ -290,6 +290,19 @@ def test_a_users_ray_dataset(data, tmp_path):
         _same(got[k], want[k], varies=("seconds",))
 
 
+def test_a_dataset_of_file_contents_read_by_ray_data(data, tmp_path):
+    """Rows of ``read_binary_files`` (the file's bytes and its path), read in Ray tasks beside
+    the workers: the depth PNG finds the intrinsics.json beside its path."""
+    files = [data["files"][1], data["files"][5]]
+    ds = ray.data.read_binary_files([str(f) for f in files], include_paths=True)
+    s = infer_dataset(ds, "humanoid", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES)
+    assert s.ok and len(s.done) == 2, s.text()
+    want, got = _results(data["plain"]), _results(tmp_path / "out")
+    assert sorted(got) == sorted(f.stem + "_result.json" for f in files)
+    for k in got:
+        _same(got[k], want[k], varies=("seconds",))
+
+
 def test_the_command_line(data, tmp_path, capsys):
     files = list(map(str, data["files"][:2]))
     flags = [f for f in FLAGS if f != "--quiet"]
