@@ -257,6 +257,32 @@ def resolve_device_arg(name, rep: "Reporter | None" = None):
     return dev
 
 
+def add_clean_options(group) -> None:
+    """The clean-up options of ``infer`` and ``track`` (their ``--clean`` switch is each command's own)."""
+    d = CleanConfig()
+    group.add_argument("--min-range", type=float, default=d.min_range, help="clean-up: nearest distance kept [m]")
+    group.add_argument("--max-range", type=float, default=d.max_range, help="clean-up: farthest distance kept [m]")
+    group.add_argument("--voxel", type=float, default=d.voxel_size, help="clean-up: voxel down-sampling size [m], 0 off")
+    group.add_argument("--no-floor", action="store_true", help="clean-up: keep the floor plane")
+    group.add_argument("--no-walls", action="store_true", help="clean-up: keep wall planes")
+    group.add_argument("--no-outliers", action="store_true", help="clean-up: skip statistical outlier removal")
+    group.add_argument("--no-cluster", action="store_true", help="clean-up: keep all clusters, not just the largest")
+
+
+def add_ray_options(parser, *, item: str, what: str, retries: int, storage: bool = False) -> None:
+    """The ``--ray`` options of ``infer`` and ``track``: ``item`` is what one worker's try is
+    (a batch, a recording), ``what`` the help's opening words."""
+    r = parser.add_argument_group("scale out (Ray; pip install 'warpose[ray]')")
+    r.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help=f"{what}; no ADDRESS starts a local Ray instance, auto joins the cluster running here, "
+                   "HOST:PORT or ray://HOST:PORT that one")
+    r.add_argument("--workers", type=positive_int(1), default=None, help="with --ray: workers (default: every GPU, else every CPU core)")
+    r.add_argument("--retries", type=nonneg_int, default=retries, help=f"with --ray: tries of a {item} whose worker raised or died, beyond the first")
+    if storage:
+        r.add_argument("--storage-options", default=None, metavar="JSON", help="with --ray: options of the URIs' file system as JSON "
+                       '(fsspec\'s, e.g. {"client_kwargs": {"endpoint_url": "http://host:9000"}}; default: its own, AWS_* variables)')
+
+
 def clean_config(args):
     """The CleanConfig of ``warpose infer``'s clean-up options (OptionError if one is out of range)."""
     try:

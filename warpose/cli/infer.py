@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..clean import CleanConfig
 from ..distributed import DEFAULT_RETRIES, Progress, infer_dataset, is_uri, local_path
 from ..errors import InputError, OptionError
 from ..jobs import (
@@ -28,11 +27,12 @@ from .common import (
     EXIT_FAILED_INPUTS,
     EXIT_OK,
     Reporter,
+    add_clean_options,
     add_common,
+    add_ray_options,
     clean_config,
     json_text,
     load_skeleton_arg,
-    nonneg_int,
     positive_float,
     positive_int,
     ray_inputs,
@@ -41,7 +41,6 @@ from .common import (
 )
 
 NAME = "infer"
-CLEAN = CleanConfig()  # the clean-up's defaults, shown by --help
 
 
 def add_parser(sub, fmt) -> argparse.ArgumentParser:
@@ -57,26 +56,14 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     i.add_argument("--depth-scale", type=positive_float, default=LoadOptions().depth_scale, help="depth PNG units per meter (1000 Kinect/RealSense, 5000 TUM)")
     i.add_argument("--color", default=None, help="optional colour image for the picture (single input)")
     i.add_argument("--clean", choices=("auto", "on", "off"), default="auto", help="background removal and clean-up; auto: on for depth images, off for point clouds")
-    i.add_argument("--min-range", type=float, default=CLEAN.min_range, help="clean-up: nearest distance kept [m]")
-    i.add_argument("--max-range", type=float, default=CLEAN.max_range, help="clean-up: farthest distance kept [m]")
-    i.add_argument("--voxel", type=float, default=CLEAN.voxel_size, help="clean-up: voxel down-sampling size [m], 0 off")
-    i.add_argument("--no-floor", action="store_true", help="clean-up: keep the floor plane")
-    i.add_argument("--no-walls", action="store_true", help="clean-up: keep wall planes")
-    i.add_argument("--no-outliers", action="store_true", help="clean-up: skip statistical outlier removal")
-    i.add_argument("--no-cluster", action="store_true", help="clean-up: keep all clusters, not just the largest")
+    add_clean_options(i)
     i.add_argument("--batch-size", type=positive_int(1), default=None, help="images searched at once along the kernels' batch axis (default: 16 on CUDA, 1 on CPU)")
     i.add_argument("--usd", action="store_true", help="also write one USD stage of all inputs as time samples (out/poses.usda)")
     i.add_argument("--no-usd", action="store_true", help="do not write NAME.usda per input")
     i.add_argument("--no-picture", action="store_true", help="do not draw NAME.png")
     i.add_argument("--histogram", action="store_true", help="also draw the predictor point-selection histogram (Fig. 8)")
-    r = i.add_argument_group("scale out (Ray; pip install 'warpose[ray]')")
-    r.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                   help="run over Ray: one worker a GPU, or a CPU core where there is no GPU; no ADDRESS starts a local "
-                   "Ray instance, auto joins the cluster running here, HOST:PORT or ray://HOST:PORT that one")
-    r.add_argument("--workers", type=positive_int(1), default=None, help="with --ray: workers (default: every GPU, else every CPU core)")
-    r.add_argument("--retries", type=nonneg_int, default=DEFAULT_RETRIES, help="with --ray: tries of a batch whose worker raised or died, beyond the first")
-    r.add_argument("--storage-options", default=None, metavar="JSON", help="with --ray: options of the URIs' file system as JSON "
-                   '(fsspec\'s, e.g. {"client_kwargs": {"endpoint_url": "http://host:9000"}}; default: its own, AWS_* variables)')
+    add_ray_options(i, item="batch", retries=DEFAULT_RETRIES, storage=True,
+                    what="run over Ray: one worker a GPU, or a CPU core where there is no GPU")
     i.add_argument("--force", action="store_true", help="redo inputs whose result already exists, and resume a folder whose "
                    f"recorded settings ({RUN_MANIFEST}) differ")
     return i

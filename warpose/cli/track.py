@@ -11,7 +11,7 @@ from ..distributed import DEFAULT_RETRIES
 from ..distributed.track import track_recordings
 from ..errors import InputError, OptionError
 from ..track import TrackConfig, run_track
-from .common import (EXIT_FAILED_INPUTS, EXIT_OK, Reporter, add_common, budget_arg, clean_config, json_text,
+from .common import (EXIT_FAILED_INPUTS, EXIT_OK, Reporter, add_clean_options, add_common, add_ray_options, budget_arg, clean_config, json_text,
                      load_skeleton_arg, nonneg_int, positive_float, positive_int, ray_inputs, resolve_device_arg,
                      search_config, seed_arg)
 
@@ -58,25 +58,15 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     ti.add_argument("--fps", type=positive_float, default=None, help="frames per second (default: the recording's, else 30)")
     ti.add_argument("--clean", choices=("on", "off"), default="on", help="background removal and clean-up of every frame "
                     "(as warpose infer)")
-    ti.add_argument("--min-range", type=float, default=0.3, help="clean-up: nearest distance kept [m]")
-    ti.add_argument("--max-range", type=float, default=5.0, help="clean-up: farthest distance kept [m]")
-    ti.add_argument("--voxel", type=float, default=0.01, help="clean-up: voxel down-sampling size [m], 0 off")
-    ti.add_argument("--no-floor", action="store_true", help="clean-up: keep the floor plane")
-    ti.add_argument("--no-walls", action="store_true", help="clean-up: keep wall planes")
-    ti.add_argument("--no-outliers", action="store_true", help="clean-up: skip statistical outlier removal")
-    ti.add_argument("--no-cluster", action="store_true", help="clean-up: keep all clusters, not just the largest")
+    add_clean_options(ti)
     to = t.add_argument_group("outputs")
     to.add_argument("--no-usd", action="store_true", help="do not write track.usda")
     to.add_argument("--no-video", action="store_true", help="do not write track.mp4 (it needs the video extra)")
     to.add_argument("--no-plot", action="store_true", help="do not draw track.png")
     to.add_argument("--usd-points", type=nonneg_int, default=4096, help="most cloud points per frame in track.usda (0: all)")
     to.add_argument("--force", action="store_true", help="start over, discarding a track the folder holds")
-    r = t.add_argument_group("scale out (Ray; pip install 'warpose[ray]')")
-    r.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                   help="track over Ray, one recording a worker (a GPU each, or a CPU core where there is no GPU); no "
-                   "ADDRESS starts a local Ray instance, auto joins the cluster running here, HOST:PORT or ray://HOST:PORT that one")
-    r.add_argument("--workers", type=positive_int(1), default=None, help="with --ray: workers (default: every GPU, else every CPU core)")
-    r.add_argument("--retries", type=nonneg_int, default=DEFAULT_RETRIES, help="with --ray: tries of a recording whose worker raised or died, beyond the first")
+    add_ray_options(t, item="recording", retries=DEFAULT_RETRIES,
+                    what="track over Ray, one recording a worker (a GPU each, or a CPU core where there is no GPU)")
     add_common(t, search=False)
     return t
 
