@@ -388,19 +388,6 @@ BAD_URDF = {
 }
 
 
-@pytest.mark.parametrize("case", sorted(BAD_URDF))
-def test_bad_urdf_is_refused_with_one_line_naming_the_element(tmp_path, case):
-    text, parts = BAD_URDF[case]
-    p = tmp_path / "bad.urdf"
-    p.write_text(text)
-    with pytest.raises(SkeletonError) as e:
-        import_model(p)
-    msg = str(e.value)
-    assert "\n" not in msg and str(p) in msg
-    for part in parts:
-        assert part in msg, (part, msg)
-
-
 BAD_MJCF = {
     "missing mesh": ("""<mujoco><asset><mesh name="m" file="nope.stl"/></asset><worldbody>
         <body name="b"><freejoint/><geom type="mesh" mesh="m"/></body></worldbody></mujoco>""", ["nope.stl"]),
@@ -416,10 +403,14 @@ BAD_MJCF = {
 }
 
 
-@pytest.mark.parametrize("case", sorted(BAD_MJCF))
-def test_bad_mjcf_is_refused_with_one_line_naming_the_element(tmp_path, case):
-    text, parts = BAD_MJCF[case]
-    p = tmp_path / "bad.xml"
+BAD_MODELS = [("bad.urdf", BAD_URDF, case) for case in sorted(BAD_URDF)] + \
+    [("bad.xml", BAD_MJCF, case) for case in sorted(BAD_MJCF)]
+
+
+@pytest.mark.parametrize("name,table,case", BAD_MODELS, ids=[f"{n}-{c}" for n, _, c in BAD_MODELS])
+def test_a_bad_urdf_or_mjcf_is_refused_with_one_line_naming_the_element(tmp_path, name, table, case):
+    text, parts = table[case]
+    p = tmp_path / name
     p.write_text(text)
     with pytest.raises(SkeletonError) as e:
         import_model(p)
