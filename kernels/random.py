@@ -27,6 +27,7 @@ __all__ = [
     "PURPOSE_PREDICTOR",
     "PURPOSE_RANDOM_PREDICTOR",
     "PURPOSE_REFINE",
+    "PURPOSE_ARBITRATE",
 ]
 
 # What a stream is for (the second link of every key chain).
@@ -38,6 +39,7 @@ PURPOSE_CLIMB = wp.constant(5)
 PURPOSE_PREDICTOR = wp.constant(6)
 PURPOSE_RANDOM_PREDICTOR = wp.constant(7)
 PURPOSE_REFINE = wp.constant(8)
+PURPOSE_ARBITRATE = wp.constant(9)
 
 # Counters below this are for named draws (a node, a scale); per-slot normals start here.
 SLOT_COUNTER = wp.constant(16)

@@ -44,9 +44,10 @@ def infer_batch(clouds, skeleton="humanoid", *, variant: str | None = None, budg
         device: ``cpu``, ``cuda`` or ``cuda:N``; default Warp's preferred device.
         initial: optional (B, P, G) initial populations.
         progress: optional callable(evals (B,), budget).
-        streams: optional (B,) random stream number of each cloud (default 0 for all: a
-            cloud's result is the same whatever batch it is in; give distinct numbers to search
-            identical clouds independently).
+        streams: optional (B,) random stream number of each cloud (default a hash of the
+            cloud's points: a cloud's result is the same whatever batch it is in, and different
+            clouds draw independently; give distinct numbers to search identical clouds
+            independently).
 
     Returns:
         One :class:`InferResult` per cloud, in order.

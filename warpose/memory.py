@@ -14,6 +14,7 @@ from pathlib import Path
 
 from .errors import OptionError
 from .search.config import SearchConfig
+from .search.model import arbitration_images
 from .skeleton import Skeleton
 
 __all__ = ["search_bytes", "available_bytes", "plan_chunks", "FRACTION"]
@@ -25,14 +26,15 @@ FRACTION = 0.7
 def search_bytes(skel: Skeleton, cfg: SearchConfig, n_points: int, device) -> int:
     """Device memory one image's search needs [bytes]: its cloud and predictor-usage counts,
     the two population buffers of 2P + 1 genomes, the posed capsules of the population,
-    the trainers and the best, and the predictors (see :class:`warpose.search.state.SearchState`)."""
+    the trainers, the best and the arbitration's rows, and the predictors (see :class:`warpose.search.state.SearchState`)."""
     G, L, P = skel.n_genome, skel.n_links, cfg.population
     M = 2 * P + 1
     Q, K, T, C = cfg.n_predictors, cfg.predictor_size, cfg.n_trainers, 2
     caps_row = L * (12 + 16 + 4 + 12 + 12 + 4) + 8  # origin, rot, length, seg_a, seg_b, radius; collisions, exact
     chunks = n_points // 16 + 1
     population = 2 * M * (4 * G + 8) + 4 * M + P * (caps_row + 4 * Q + 4)
-    scoring = (T + C + 1) * (caps_row + 4 * G + 4 * chunks)
+    A = cfg.arbitrate * len(arbitration_images(skel)[0]) if cfg.elite and cfg.arbitrate else 0  # arbitration rows
+    scoring = (T + C + 1 + A) * (caps_row + 8 * G + 4 * chunks)
     predictors = 4 * (2 * Q * K + Q + T * Q + T * Q)
     cloud = 16 * n_points
     return int(population + scoring + predictors + cloud + 64)

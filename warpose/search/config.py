@@ -107,6 +107,18 @@ class SearchConfig:
             the result and from each other by more than ``hypothesis_distance`` (mean joint
             distance [m]) are kept (0: none; the result itself never changes).
         hypothesis_distance: that threshold [m].
+        arbitrate: poses whose symmetric images are tried at the arbitration marks (after 16,
+            32, 64, ... generations): the elite and the population's best by predictor, each
+            relabelled left/right, turned half a turn about its vertical, and turned upside
+            down about its centre; every image is hill-climbed ``arbitrate_steps`` steps on the
+            current predictor and scored on the full cloud; the fittest enters the elite and
+            the ``arbitrate_inject`` fittest replace the population's worst (age 0). 0: off
+            (the paper has no such step; off without ``elite``).
+        arbitrate_steps: hill-climbing steps of each image at an arbitration.
+        cloud_starts: share of the initial population whose root is read from the cloud (its
+            centroid and principal axes, :mod:`search.starts`) instead of drawn as in the
+            paper (0: none).
+        arbitrate_inject: images put into the population at an arbitration.
         history_per_decade: checkpoints of the best full-cloud fitness per decade of evaluations.
         seed: the seed of everything random, 0 to 2**32 - 1.
     """
@@ -130,6 +142,10 @@ class SearchConfig:
     polish_fraction: float = 0.02
     hypotheses: int = 3
     hypothesis_distance: float = 0.1
+    arbitrate: int = 4
+    arbitrate_steps: int = 32
+    arbitrate_inject: int = 2
+    cloud_starts: float = 0.0
     history_per_decade: int = 10
     seed: int = 0
 
@@ -140,7 +156,7 @@ class SearchConfig:
         every iteration, trainers refreshed every 100 iterations, the best individual by the
         predictor returned, no elite archive, no refinement."""
         kw = dict(hill_climb_steps=2, predictor_every=1e5, trainer_every=1e7, initial_predictor_rounds=1,
-                  elite=False, polish_fraction=0.0, exchange=0.0, half_turn=0.0, hypotheses=0)
+                  elite=False, polish_fraction=0.0, exchange=0.0, half_turn=0.0, hypotheses=0, arbitrate=0, cloud_starts=0.0)
         kw.update(overrides)
         return cls(**kw)
 
@@ -184,6 +200,11 @@ class SearchConfig:
             (integer(self.hypotheses, 0), f"hypotheses must be an integer >= 0, got {self.hypotheses!r}"),
             (number(self.hypothesis_distance) and self.hypothesis_distance >= 0,
              f"hypothesis distance must be >= 0 m, got {self.hypothesis_distance!r}"),
+            (integer(self.arbitrate, 0), f"arbitrate must be an integer >= 0, got {self.arbitrate!r}"),
+            (integer(self.arbitrate_steps, 0), f"arbitrate steps must be an integer >= 0, got {self.arbitrate_steps!r}"),
+            (integer(self.arbitrate_inject, 0), f"arbitrate inject must be an integer >= 0, got {self.arbitrate_inject!r}"),
+            (number(self.cloud_starts) and 0.0 <= self.cloud_starts <= 1.0,
+             f"cloud starts must be a share in [0, 1], got {self.cloud_starts!r}"),
             (integer(self.history_per_decade, 1), f"history per decade must be an integer >= 1, got {self.history_per_decade!r}"),
             (number(self.polish_fraction) and 0.0 <= self.polish_fraction < 1.0,
              f"polish fraction must be in [0, 1), got {self.polish_fraction!r}"),

@@ -15,11 +15,13 @@ from ..geometry64 import cloud_sigma
 from ..kernels import batch as kbatch
 from ..kernels import kinematics as kkin
 from ..kernels.search import size_class
+from ..quat import quat_conj, quat_mul, quat_normalize, quat_rotate
 from ..skeleton import Skeleton
 from .config import SearchConfig, Variant
-from .streams import half_bits, image_keys
+from .streams import cloud_stream, half_bits, image_keys
 
-__all__ = ["SearchModel", "make_model", "skeleton_model", "make_images", "cloud_sigma", "tree_levels", "symmetry_maps"]
+__all__ = ["SearchModel", "make_model", "skeleton_model", "make_images", "cloud_sigma", "tree_levels", "symmetry_maps",
+           "arbitration_images", "symmetric_images"]
 
 
 def tree_levels(parent: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -79,6 +81,48 @@ def symmetry_maps(skel: Skeleton) -> np.ndarray:
     return np.stack([turn] + rows).astype(np.int32)
 
 
+def arbitration_images(skel: Skeleton) -> tuple[np.ndarray, np.ndarray]:
+    """The images of a pose tried at an arbitration: (maps (T, G) int32, turns (T, 4) float64).
+
+    Image t of a genome g takes slot s from ``g[maps[t, s]]`` and turns the root by
+    ``turns[t]`` (x, y, z, w) in the root's own frame, about the pose's centre (the mean of its
+    joints). Row 0 is the pose itself; then the left/right relabelling (every pair of
+    identical siblings that a half turn exchanges), half a turn about the vertical (local +Z)
+    with and without that relabelling, each single pair of identical siblings exchanged, and
+    upside down (half a turn about local +X, and about local +Y). Duplicates are left out."""
+    maps = symmetry_maps(skel)
+    G = skel.n_genome
+    ident = np.arange(G, dtype=np.int32)
+    q_id = (0.0, 0.0, 0.0, 1.0)
+    q_x, q_y, q_z = (1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0)
+    rows = [(ident, q_id), (maps[0], q_id), (maps[0], q_z), (ident, q_z)]
+    rows += [(maps[i], q_id) for i in range(1, len(maps))]
+    rows += [(ident, q_x), (ident, q_y)]
+    seen, out_m, out_q = set(), [], []
+    for m, q in rows:
+        key = (m.tobytes(), q)
+        if key not in seen:
+            seen.add(key)
+            out_m.append(m)
+            out_q.append(q)
+    return np.stack(out_m).astype(np.int32), np.array(out_q, dtype=np.float64)
+
+
+def symmetric_images(skel: Skeleton, bases: np.ndarray, maps: np.ndarray, turns: np.ndarray) -> np.ndarray:
+    """The images (..., T, G) float64 of poses ``bases`` (..., G) under ``maps`` and
+    ``turns`` (:func:`arbitration_images`): slots relabelled, the root turned in its own frame
+    about the pose's centre (the mean of its joints), so the body stays where it was."""
+    bases = np.asarray(bases, dtype=np.float64)
+    centre = skel.pose(bases).joints().mean(axis=-2)[..., None, :]  # (..., 1, 3)
+    out = bases[..., maps]  # (..., T, G)
+    q = quat_normalize(out[..., 3:7])
+    q_new = quat_normalize(quat_mul(q, turns))
+    world = quat_mul(q_new, quat_conj(q))  # the turn in the world frame
+    out[..., 0:3] = centre + quat_rotate(world, out[..., 0:3] - centre)
+    out[..., 3:7] = q_new
+    return out
+
+
 def skeleton_model(skel: Skeleton, device) -> kkin.SkeletonModel:
     """The skeleton's DofTable as a :class:`kernels.kinematics.SkeletonModel` on ``device``."""
     t = skel.table
@@ -125,7 +169,7 @@ def skeleton_model(skel: Skeleton, device) -> kkin.SkeletonModel:
 def make_images(clouds: list, device, *, seed: int = 0, streams=None) -> tuple[kbatch.Images, np.ndarray, np.ndarray]:
     """The batch of clouds as :class:`kernels.batch.Images` (padded to the largest with each
     cloud's first point), with the counts (B,) and sigmas (B,) on the host. ``streams``:
-    each image's random stream number (default 0 for every image)."""
+    each image's random stream number (default :func:`~.streams.cloud_stream` of its cloud)."""
     B = len(clouds)
     n = np.array([len(c) for c in clouds], dtype=np.int32)
     nmax = int(n.max())
@@ -139,7 +183,7 @@ def make_images(clouds: list, device, *, seed: int = 0, streams=None) -> tuple[k
     im.n_points = wp.array(n, dtype=wp.int32, device=device)
     im.inv_sigma = wp.array((1.0 / sigma).astype(np.float32), dtype=float, device=device)
     im.root_step = wp.array(sigma.astype(np.float32), dtype=float, device=device)
-    im.key = wp.array(image_keys(seed, np.zeros(B) if streams is None else streams), dtype=wp.uint32, device=device)
+    im.key = wp.array(image_keys(seed, [cloud_stream(c) for c in clouds] if streams is None else streams), dtype=wp.uint32, device=device)
     return im, n.astype(np.int64), sigma
 
 
@@ -161,6 +205,9 @@ class SearchModel:
         pair_bits, predictor_bits: Feistel widths of the pairings.
         max_links, max_genome: shared-memory size class of the hill-climbing kernel.
         swap_maps: (1 + S, G) int32 slot maps of the symmetry moves (:func:`symmetry_maps`).
+        arb_maps, arb_turns: (T_a, G) int32 and (T_a, 4) float64 host arrays, the images of a
+            pose tried at an arbitration (:func:`arbitration_images`).
+        A: rows of an arbitration (``arb_bases`` poses x T_a images; 0 without one).
         device: the Warp device.
     """
 
@@ -187,6 +234,13 @@ class SearchModel:
     max_genome: int
     swap_maps: wp.array
     device: object
+    arb_maps: np.ndarray | None = None
+    arb_turns: np.ndarray | None = None
+    arb_bases: int = 0
+
+    @property
+    def A(self) -> int:
+        return 0 if self.arb_maps is None else self.arb_bases * len(self.arb_maps)
 
     @property
     def n_max(self) -> int:
@@ -209,6 +263,8 @@ def make_model(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, strea
     n_children = 2 * (P // 2)
     M = P + n_children + 1 if variant.genetic else P
     Q = 1 if variant.predictors == "random" else int(cfg.n_predictors)
+    arbitrates = bool(cfg.elite) and int(cfg.arbitrate) > 0 and variant.searches
+    arb_maps, arb_turns = arbitration_images(skel) if arbitrates else (None, None)
     return SearchModel(
         skeleton=skel,
         skel=skeleton_model(skel, device),
@@ -233,4 +289,7 @@ def make_model(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, strea
         max_genome=size_class(skel.n_genome),
         swap_maps=wp.array(symmetry_maps(skel), dtype=wp.int32, device=device),
         device=device,
+        arb_maps=arb_maps,
+        arb_turns=arb_turns,
+        arb_bases=min(int(cfg.arbitrate), P) if arbitrates else 0,
     )

@@ -19,7 +19,8 @@ from ..skeleton import Skeleton
 from . import step as st
 from .config import SearchConfig
 from .launch import LaunchPolicy
-from .model import SearchModel, make_model
+from .model import SearchModel, make_model, symmetric_images
+from .starts import cloud_starts
 from .schedule import Schedule, make_schedule
 from .state import Capsules, SearchState, make_state
 
@@ -100,6 +101,9 @@ class Search:
             raise OptionError("initial ages need an initial population")
         else:
             st.init_population(m, self.state)
+            n_cloud = int(round(float(self.cfg.cloud_starts) * m.P))
+            if n_cloud > 0:
+                self._cloud_starts(clouds, n_cloud)
         self.initial_elite = None  # (B, G): poses the elite starts from (scored on the full cloud at the start)
         if initial_elite is not None:
             e = np.asarray(initial_elite, dtype=np.float64)
@@ -108,9 +112,20 @@ class Search:
             if not self.cfg.elite:
                 raise OptionError("an initial elite needs elite=True")
             self.initial_elite = e
+        self._limit = None if self.schedule is None else self.schedule.limit.copy()  # (B,) generations, on the host
         if self.schedule is not None:
             self.state.clock.limit.assign(self.schedule.limit.astype(np.int32))
             self.state.polish_rate.assign(self.schedule.polish_rate.astype(np.int32))
+
+    def _cloud_starts(self, clouds, n: int) -> None:
+        """Rows 0..n-1 of the initial population take their root from the cloud."""
+        m, s = self.model, self.state
+        keys = m.images.key.numpy()
+        g = s.genome.numpy()
+        for b in range(m.B):
+            rng = np.random.default_rng([int(self.cfg.seed), int(keys[b]), 23])
+            g[b, :n, 0:7] = cloud_starts(m.skeleton, clouds[b], n, rng).astype(np.float32)
+        s.genome.assign(g)
 
     # -- the phases -------------------------------------------------------------------------
     def start(self) -> None:
@@ -137,7 +152,49 @@ class Search:
     def stop_at(self, generations: int) -> None:
         """Stop every image after ``generations`` generations (a time limit)."""
         lim = np.minimum(self.schedule.limit, generations).astype(np.int32)
+        self._limit = lim.astype(np.int64)
         self.state.clock.limit.assign(lim)
+
+    def arbitrate(self, g: int) -> None:
+        """Before generation g, where the schedule has an arbitration: the symmetric images of
+        the elite and of the population's best by predictor are polished and scored on the full
+        cloud (:func:`step.arbitrate`); the fittest enters the elite when fitter, and the
+        ``arbitrate_inject`` fittest images (the poses themselves left out) replace the
+        population's worst by predictor, at age 0. Images whose search ends before g take no
+        part (nothing of theirs changes and nothing is counted)."""
+        m, s, cfg = self.model, self.state, self.cfg
+        active = self._limit > g
+        if not np.any(active):
+            return
+        B, P, T, nb = m.B, m.P, len(m.arb_maps), m.arb_bases
+        idx = np.arange(B)[:, None]
+        fit = s.fitness.numpy()[:, :P]
+        fit = np.where(np.isfinite(fit), fit, -np.inf)
+        order = np.argsort(-fit, axis=1, kind="stable")
+        pop = s.genome.numpy()[:, :P].astype(np.float64)
+        bases = np.concatenate([s.elite_genome.numpy()[:, :1].astype(np.float64), pop[idx, order[:, : nb - 1]]], axis=1)
+        images = symmetric_images(m.skeleton, bases, m.arb_maps, m.arb_turns).reshape(B, nb * T, m.G)
+        st.arbitrate(m, s, self.policy, images, active, g, int(cfg.arbitrate_steps))
+        k = min(int(cfg.arbitrate_inject), P, nb * (T - 1))
+        if k == 0:
+            return
+        exact = s.arb_caps.exact.numpy().astype(np.float64)
+        exact = np.where(np.isfinite(exact), exact, -np.inf)
+        exact[:, ::T] = -np.inf  # the poses themselves (image 0 of each) are not put in again
+        best = np.argsort(-exact, axis=1, kind="stable")[:, :k]
+        worst = order[:, P - k:]
+        genome = s.genome.numpy()
+        age = s.age.numpy()
+        fitness = s.fitness.numpy()
+        arb = s.arb_genome.numpy()
+        arb_fit = s.arb_fitness.numpy()
+        act = np.flatnonzero(active)
+        genome[act[:, None], worst[act]] = arb[act[:, None], best[act]]
+        age[act[:, None], worst[act]] = 0
+        fitness[act[:, None], worst[act]] = arb_fit[act[:, None], best[act]]
+        s.genome.assign(genome)
+        s.age.assign(age)
+        s.fitness.assign(fitness)
 
     def finish(self) -> None:
         """The result into ``state.one`` and ``state.one_caps.exact``: the elite, or (without
@@ -160,7 +217,10 @@ class Search:
         G = self.schedule.generations
         watch = progress is not None or cfg.time_limit is not None
         done = G
+        marks = set(int(x) for x in self.schedule.arbitrate_after) if m.A > 0 else set()
         for g in range(G):
+            if g in marks:
+                self.arbitrate(g)
             self.generation(g)
             if watch and ((g + 1) % SYNC_EVERY == 0 or g + 1 == G):
                 wp.synchronize_device(m.device)
@@ -260,8 +320,9 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
         initial: optional (B, P, G) initial populations (default: drawn on the device from the
             seed, the same for every variant).
         progress: optional callable(evals (B,), budget), called every few generations.
-        streams: optional (B,) random stream number of each image (default 0: an image's
-            result does not depend on the batch it is in).
+        streams: optional (B,) random stream number of each image (default a hash of its
+            cloud: an image's result does not depend on the batch it is in, and different
+            images draw independently).
         initial_age: optional (B, P) ages of the initial individuals (default 0).
         keep_population: return the final population too (``SearchOutcome.population``).
         initial_elite: optional (B, G) poses the elite starts from (needs ``cfg.elite``): each is

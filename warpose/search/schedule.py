@@ -15,7 +15,9 @@ from .config import SearchConfig
 from .model import SearchModel
 from .step import GenerationPlan
 
-__all__ = ["Schedule", "make_schedule", "checkpoints"]
+__all__ = ["Schedule", "make_schedule", "checkpoints", "ARBITRATE_FIRST"]
+
+ARBITRATE_FIRST = 16  # generations before the first arbitration; then after 32, 64, 128, ...
 
 
 def checkpoints(budget: float, per_decade: int) -> list[float]:
@@ -47,6 +49,10 @@ class Schedule:
             (scoring the final best on the full cloud, without an elite; the candidates of
             the runner-up hypotheses).
         counts: (B,) points per cloud.
+        arbitrate_after: sorted generation counts m after which an arbitration runs (before
+            generation m, for the images that run it): 16, 32, 64, ... (empty without one).
+        arbitrate_cost: (B,) evaluations of one arbitration (A rows hill-climbed on the
+            predictor, then scored on the full cloud).
     """
 
     limit: np.ndarray
@@ -63,6 +69,8 @@ class Schedule:
     init_cost: np.ndarray
     final_cost: np.ndarray
     counts: np.ndarray
+    arbitrate_after: np.ndarray = None
+    arbitrate_cost: np.ndarray = None
 
     @property
     def generations(self) -> int:
@@ -83,7 +91,9 @@ class Schedule:
         n_refresh = g // self.refresh_every if self.refresh_every else np.zeros_like(g)
         n_record = np.searchsorted(self.record_after, g, side="left")
         polish = (g * self.polish_rate) // 1000 * self.counts
-        return (self.init_cost + g * (self.generation_cost + self.elite_cost) + polish
+        n_arb = np.searchsorted(self.arbitrate_after, g, side="left") if self.arbitrate_after is not None else 0
+        arb = n_arb * self.arbitrate_cost if self.arbitrate_cost is not None else 0
+        return (arb + self.init_cost + g * (self.generation_cost + self.elite_cost) + polish
                 + n_evolve * self.predictor_rounds * self.round_cost + n_refresh * self.refresh_cost
                 + n_record * self.record_cost)
 
@@ -133,6 +143,10 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
         else np.zeros(B, dtype=np.int64)
     record_cost = np.zeros(B, dtype=np.int64) if elite else N.copy()
     final_cost = (np.zeros(B, dtype=np.int64) if elite else N.copy()) + model.H * N
+    A = model.A
+    arb_cost = (A * (int(cfg.arbitrate_steps) + 1) * K + A * N).astype(np.int64)
+    arb_after = ARBITRATE_FIRST * 2 ** np.arange(40, dtype=np.int64) if A > 0 else np.zeros(0, dtype=np.int64)
+    arb_after = arb_after[arb_after <= int(budget // gen_cost) + 2]
     marks = checkpoints(budget, int(cfg.history_per_decade))
     record_after = np.unique(np.maximum(0, np.ceil(np.array(marks) / gen_cost).astype(np.int64) - 1)) if marks \
         else np.zeros(0, dtype=np.int64)
@@ -141,7 +155,8 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
                      round_cost=int(round_cost), elite_cost=elite_cost.astype(np.int64), polish_rate=polish_rate,
                      refresh_cost=np.broadcast_to(refresh_cost, (B,)).astype(np.int64),
                      record_cost=record_cost, init_cost=np.broadcast_to(init_cost, (B,)).astype(np.int64),
-                     final_cost=final_cost.astype(np.int64), counts=N)
+                     final_cost=final_cost.astype(np.int64), counts=N, arbitrate_after=arb_after,
+                     arbitrate_cost=arb_cost)
     # the largest generation count that fits, per image (costs grow with g: bisection)
     lo = np.zeros(B, dtype=np.int64)
     hi = np.full(B, int(budget // gen_cost) + 2, dtype=np.int64)

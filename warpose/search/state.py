@@ -88,6 +88,11 @@ class SearchState:
             the full cloud so far; polish_steps (B,) int32 its steps this generation and
             polish_rate (B,) int32 its steps per 1000 generations.
         history (B, H) float32 checkpoint fitness; history_count (B,) int32.
+    Arbitration (A rows, allocated when the model has them):
+        arb_genome (B, A, G) float32 the symmetric images of the elite and the population's
+            best; arb_fitness (B, A) float32 their fitness on the predictor; arb_caps their
+            capsules and full-cloud fitness; arb_steps (B,) int32 their hill-climbing steps;
+            arb_clock a Clock whose images are those taking part in the arbitration.
     Counting and the clock:
         evals: (B,) int64 pose-point evaluations done (counted on the device).
         clock: kernels.batch.Clock, generation (B,) int32 done and limit (B,) int32.
@@ -134,6 +139,11 @@ class SearchState:
     forever: kbatch.Clock
     steps: wp.array
     no_steps: wp.array
+    arb_genome: wp.array | None = None
+    arb_fitness: wp.array | None = None
+    arb_caps: Capsules | None = None
+    arb_steps: wp.array | None = None
+    arb_clock: kbatch.Clock | None = None
     history_slots: int = 0
     extra: dict = field(default_factory=dict)
 
@@ -164,6 +174,11 @@ def make_state(model: SearchModel, *, history_slots: int = 1) -> SearchState:
     nmax = model.n_max
     n_children = 2 * (Q // 2)
     z = lambda shape, dtype: wp.zeros(shape, dtype=dtype, device=d)  # noqa: E731
+    A = model.A
+    arb = {}
+    if A > 0:
+        arb = dict(arb_genome=z((B, A, G), float), arb_fitness=z((B, A), float),
+                   arb_caps=Capsules.zeros(B, A, L, nmax, d), arb_steps=z(B, wp.int32), arb_clock=_clock(B, 0, d))
     return SearchState(
         genome=z((B, M, G), float), genome_next=z((B, M, G), float),
         age=z((B, M), wp.int32), age_next=z((B, M), wp.int32),
@@ -189,4 +204,5 @@ def make_state(model: SearchModel, *, history_slots: int = 1) -> SearchState:
         steps=wp.array(np.full(B, model.S, dtype=np.int32), dtype=wp.int32, device=d),
         no_steps=z(B, wp.int32),
         history_slots=int(history_slots),
+        **arb,
     )

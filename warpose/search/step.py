@@ -40,6 +40,7 @@ __all__ = [
     "score_predictors",
     "score_best",
     "track_elite",
+    "arbitrate",
     "record",
     "score_candidates",
     "advance",
@@ -313,6 +314,26 @@ def score_candidates(model: SearchModel, state: SearchState) -> None:
               outputs=[state.candidates], device=d)
     pose(model, state.candidates, state.candidate_caps, H)
     score_full(model, state, state.candidate_caps, clock=state.forever)
+
+
+def arbitrate(model: SearchModel, state: SearchState, policy: LaunchPolicy, images: np.ndarray, active: np.ndarray,
+              generation: int, steps: int) -> None:
+    """An arbitration: the (B, A, G) ``images`` of the elite and the population's best
+    hill-climbed ``steps`` steps on the current predictor and scored on the full cloud, for
+    the images ``active`` (B,) bool; the fittest enters the elite (when fitter)."""
+    d = model.device
+    A = model.A
+    c = state.arb_clock
+    c.generation.fill_(int(generation))
+    c.limit.assign(np.where(active, generation + 1, generation).astype(np.int32))
+    state.arb_genome.assign(images.astype(np.float32))
+    state.arb_steps.fill_(int(steps))
+    hill_climb(model, state, policy, rows=A, genome=state.arb_genome, fitness=state.arb_fitness, use_full=False,
+               score_first=True, steps=state.arb_steps, clock=c, purpose=krand.PURPOSE_ARBITRATE)
+    pose(model, state.arb_genome, state.arb_caps, A)
+    score_full(model, state, state.arb_caps, clock=c)
+    wp.launch(kpred.elite_update, dim=model.B, inputs=[c, state.arb_genome, state.arb_caps.exact],
+              outputs=[state.elite_genome, state.elite_fitness], device=d)
 
 
 def advance(model: SearchModel, state: SearchState) -> None:

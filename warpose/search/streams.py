@@ -3,9 +3,11 @@ the images' stream keys and for the tests that check the device draws."""
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 
-__all__ = ["mix", "key_of", "uniform", "normal", "below", "permute", "half_bits", "image_keys"]
+__all__ = ["mix", "key_of", "uniform", "normal", "below", "permute", "half_bits", "image_keys", "cloud_stream"]
 
 _U32 = np.uint32
 
@@ -67,11 +69,19 @@ def permute(i: int, n: int, key: int) -> int:
             return x
 
 
+def cloud_stream(points) -> int:
+    """The default stream number of a cloud: a CRC-32 of its points as float32 (what the
+    device holds), so that an image's draws depend on the image itself and the seed, not on
+    its place in a batch, and two different images of a batch draw independently."""
+    p = np.ascontiguousarray(np.asarray(points, dtype=np.float32))
+    return zlib.crc32(p.tobytes()) & 0x7FFFFFFF
+
+
 def image_keys(seed: int, streams) -> np.ndarray:
     """The random stream key (uint32) of each image: a hash of the search's seed and the
-    image's stream number. Images with the same stream number (0 unless a caller gives
-    others) draw the same numbers, which is what makes a result independent of the batch it
-    was searched in."""
+    image's stream number (by default :func:`cloud_stream` of its cloud). Images with the same
+    stream number draw the same numbers, which is what makes a result independent of the
+    batch it was searched in."""
     s = np.asarray(streams, dtype=np.uint64)
     base = key_of(mix(np.uint64(int(seed) & 0xFFFFFFFF) ^ np.uint64(0x5EED5EED)), 0)
     return key_of(base, s).astype(_U32)

@@ -1,0 +1,134 @@
+"""The symmetric-candidate arbitration and the starts read from the cloud (issue 23, items 2
+and 3): the images of a pose, the arbitration's effect on a search that starts mirrored, and
+where cloud-read starts put the root."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_search import humanoid_cloud, sample_surface  # noqa: E402
+
+from warpose import metrics  # noqa: E402
+from warpose.quat import quat_rotate  # noqa: E402
+from warpose.search import SearchConfig, run_search  # noqa: E402
+from warpose.search.model import arbitration_images, symmetric_images  # noqa: E402
+from warpose.search.schedule import ARBITRATE_FIRST  # noqa: E402
+from warpose.search.starts import cloud_starts, principal_axes  # noqa: E402
+from warpose.skeleton import load_skeleton  # noqa: E402
+
+
+def _fitness64(skel, genome, points) -> float:
+    pose = skel.pose(genome)
+    a, b = pose.segments()
+    return metrics.pose_metrics(points, skel, a, b, pose.radius)["Fit"]
+
+
+@pytest.mark.parametrize("name", ["humanoid", "spider"])
+def test_images_keep_the_centre_and_the_relabelling_is_an_involution(name, rng):
+    """Every image of a pose keeps the mean of its joints where it was; the left/right
+    relabelling applied twice gives the pose back; upside down points the root's vertical the
+    other way."""
+    skel = load_skeleton(name)
+    maps, turns = arbitration_images(skel)
+    assert np.array_equal(maps[0], np.arange(skel.n_genome)) and np.allclose(turns[0], [0, 0, 0, 1])
+    g = skel.random_genomes(rng, 3)
+    imgs = symmetric_images(skel, g, maps, turns)  # (3, T, G)
+    assert imgs.shape == (3, len(maps), skel.n_genome)
+    c0 = skel.pose(g).joints().mean(axis=-2)
+    c = skel.pose(imgs).joints().mean(axis=-2)
+    np.testing.assert_allclose(c[:, 1:], np.broadcast_to(c0[:, None], c[:, 1:].shape), atol=0.35)  # turns move joints
+    np.testing.assert_allclose(imgs[:, 0], g, atol=1e-12)
+    twice = symmetric_images(skel, imgs[:, 1], maps[1:2], turns[1:2])[:, 0]
+    np.testing.assert_allclose(twice, g, atol=1e-9)
+    up = quat_rotate(g[:, 3:7] / np.linalg.norm(g[:, 3:7], axis=1, keepdims=True), np.array([0.0, 0.0, 1.0]))
+    flipped = [t for t in range(len(turns)) if np.allclose(turns[t], [1, 0, 0, 0])]
+    assert flipped
+    q = imgs[:, flipped[0], 3:7]
+    up_f = quat_rotate(q / np.linalg.norm(q, axis=1, keepdims=True), np.array([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose(np.sum(up * up_f, axis=1), -1.0, atol=1e-9)
+
+
+def test_arbitration_returns_the_truth_from_a_mirrored_start(device):
+    """A search whose every start is the left/right relabelling of the true pose, with every
+    move of the search off (no steps, mutation, recombination or polish) so that only the
+    arbitration can leave it: with the arbitration the result is the truth's fitness (less a
+    float32 margin); without it the result stays the mirrored pose's."""
+    skel, truth, cloud = humanoid_cloud(seed=23, n=1500)
+    maps, turns = arbitration_images(skel)
+    mirrored = symmetric_images(skel, truth[None], maps[1:2], turns[1:2])[0, 0]
+    f_truth, f_mirror = _fitness64(skel, truth, cloud), _fitness64(skel, mirrored, cloud)
+    assert f_mirror < f_truth - 0.01, (f_mirror, f_truth)
+    P = 16
+    start = np.repeat(mirrored[None, None], P, axis=1)
+    out = {}
+    for arb in (0, 4):
+        cfg = SearchConfig(budget=3e6, population=P, seed=3, arbitrate=arb, mutation=0.0, recombination=0.0,
+                           exchange=0.0, half_turn=0.0, hill_climb_steps=0, polish_fraction=0.0)
+        res = run_search(skel, [cloud], cfg, device, initial=start)
+        assert res.generations > ARBITRATE_FIRST
+        out[arb] = res.fitness[0]
+        assert res.evals[0] == res.planned_evals[0] <= 3e6
+    assert out[4] >= f_truth - 2e-3, out
+    assert out[0] <= f_mirror + 2e-3, out
+
+
+def test_cloud_starts_put_the_root_inside_the_cloud_and_use_both_signs_of_its_axes():
+    """Cloud-read starts: every root within the cloud's bounding box (grown by its spread), and
+    the four sign patterns of the principal axes among the starts."""
+    skel = load_skeleton("humanoid")
+    rng = np.random.default_rng(5)
+    g = skel.random_genomes(rng, 1)[0]
+    cloud = sample_surface(skel, g, 2000, rng)
+    starts = cloud_starts(skel, cloud, 8, np.random.default_rng(1), jitter=0.0)
+    c, axes = principal_axes(cloud)
+    spread = np.sqrt(np.mean(np.sum((cloud - c) ** 2, axis=1)))
+    lo, hi = cloud.min(0) - spread, cloud.max(0) + spread
+    assert np.all((starts[:, :3] >= lo) & (starts[:, :3] <= hi))
+    rest = skel.pose(skel.neutral_genome()).joints()
+    _, raxes = principal_axes(rest)
+    major = quat_rotate(starts[:, 3:7], np.broadcast_to(raxes[0], (8, 3)))
+    signs = np.sign(major @ axes[0])
+    assert set(signs.tolist()) == {-1.0, 1.0}
+    np.testing.assert_allclose(np.abs(major @ axes[0]), 1.0, atol=1e-9)
+    # the start's rest-pose centre sits on the cloud's centre (jitter 0 keeps the position jitter)
+    centre = skel.pose(np.concatenate([starts[:, :7], np.broadcast_to(skel.neutral_genome()[7:], (8, skel.n_genome - 7))],
+                                      axis=1)).joints().mean(axis=1)
+    assert np.all(np.linalg.norm(centre - c, axis=1) <= 0.5 * spread)
+
+
+def test_cloud_starts_change_only_the_roots_of_their_share(device, rng):
+    """With cloud_starts = 0.5, the first half of the initial population differs from the
+    paper's draw in the root slots alone; the rest is the paper's draw."""
+    from warpose.search import Search
+
+    skel = load_skeleton("spider")
+    g = skel.random_genomes(rng, 1)[0]
+    cloud = sample_surface(skel, g, 500, rng)
+    a = Search(skel, [cloud], SearchConfig(budget=1e6, population=16, seed=2), device).state.genome.numpy()
+    b = Search(skel, [cloud], SearchConfig(budget=1e6, population=16, seed=2, cloud_starts=0.5),
+               device).state.genome.numpy()
+    np.testing.assert_array_equal(a[:, 8:16], b[:, 8:16])
+    np.testing.assert_array_equal(a[:, :8, 7:], b[:, :8, 7:])
+    assert not np.allclose(a[:, :8, :7], b[:, :8, :7])
+
+
+def test_default_streams_follow_the_image_not_its_place(device, rng):
+    """By default each image's stream is keyed on its own points: two different clouds of a
+    batch get different keys, the same cloud gets the same key in any batch and place."""
+    from warpose.search.model import make_images
+
+    skel = load_skeleton("spider")
+    a = sample_surface(skel, skel.random_genomes(rng, 1)[0], 300, rng)
+    b = sample_surface(skel, skel.random_genomes(rng, 1)[0], 400, rng)
+    k_ab = make_images([a, b], device, seed=1)[0].key.numpy()
+    k_ba = make_images([b, a], device, seed=1)[0].key.numpy()
+    k_a = make_images([a], device, seed=1)[0].key.numpy()
+    assert k_ab[0] != k_ab[1]
+    assert k_ab[0] == k_ba[1] == k_a[0] and k_ab[1] == k_ba[0]
+    assert make_images([a], device, seed=2)[0].key.numpy()[0] != k_a[0]
+    assert make_images([a, a], device, seed=1, streams=[0, 1])[0].key.numpy().tolist() != k_ab.tolist()
