@@ -32,6 +32,7 @@ from __future__ import annotations
 import glob as _glob
 import json
 import math
+import os
 import re
 import tempfile
 from dataclasses import dataclass, field
@@ -44,12 +45,16 @@ from .camera import Intrinsics, load_intrinsics
 from .errors import InputError, OptionError
 from .io import read_depth_png
 
-__all__ = ["DepthFrame", "Recording", "open_recording", "recording_kind", "natural_key", "TUM_DEPTH_SCALE", "KINDS"]
+__all__ = ["DepthFrame", "Recording", "open_recording", "recording_kind", "recording_name", "resolved_source",
+           "natural_key", "check_rate", "TUM_DEPTH_SCALE", "KINDS", "MIN_FPS", "MAX_FPS"]
 
 TUM_DEPTH_SCALE = 5000.0
 DEFAULT_DEPTH_SCALE = 1000.0
 DEFAULT_FPS = 30.0
 KINDS = ("png", "tum", "bag", "npy")
+MIN_FPS, MAX_FPS = 0.01, 10_000.0  # the frame rates a recording may have [1/s] (the USD's and the video's)
+_GLOB = "*?["
+_MAX_NAME = 100  # characters of an output-folder name
 
 
 @dataclass
@@ -102,10 +107,8 @@ class Recording:
 
     @property
     def name(self) -> str:
-        """A short name for output folders: the file or folder's stem."""
-        p = Path(self.source.rstrip("/"))
-        stem = p.stem if self.kind in ("bag", "npy") else p.name
-        return re.sub(r"[^A-Za-z0-9._-]+", "_", stem.replace("*", "")) or "recording"
+        """A short name for output folders (:func:`recording_name`)."""
+        return recording_name(self.source, self.kind)
 
     def frames(self, start: int = 0) -> Iterator[DepthFrame]:
         """The frames from ``start`` on, in order."""
@@ -132,8 +135,69 @@ class Recording:
 
     def describe(self) -> dict:
         """What decides the frames (for a run's record)."""
-        return {"source": self.source, "kind": self.kind, "frames": self.n_frames, "fps": self.fps,
+        src = self.source if self._array is not None and self.kind == "npy" and self.source == "array" else \
+            resolved_source(self.source)  # every spelling of one path the same (a resume compares them)
+        return {"source": src, "kind": self.kind, "frames": self.n_frames, "fps": self.fps,
                 "depth_scale": self.depth_scale, "intrinsics": self.intrinsics.to_dict()}
+
+
+def _split_glob(s: str) -> tuple[Path, str]:
+    """(the folder part, the rest) of a glob pattern: the components before the first with a
+    wildcard, and the components from it on."""
+    parts = Path(s).parts
+    k = next((i for i, c in enumerate(parts) if any(ch in c for ch in _GLOB)), len(parts))
+    return Path(*parts[:k]) if k else Path("."), "/".join(parts[k:])
+
+
+def resolved_source(source) -> str:
+    """``source`` as an absolute path with links and ``..`` resolved (a glob pattern: its folder
+    part resolved), so that every spelling of one recording (``./rec``, ``rec/``, an absolute
+    path, a link to it) is one string."""
+    s = str(source)
+    if any(ch in s for ch in _GLOB):
+        folder, rest = _split_glob(s)
+        return str(folder.resolve() / rest)
+    return str(Path(s).resolve())
+
+
+def _safe_name(name: str) -> str:
+    """One safe path component: letters, digits, ``.``, ``_`` and ``-`` (others, control
+    characters included, become ``_``), no leading ``.`` or ``-`` (no ``.``, ``..`` or hidden
+    name, nothing that reads as an option), at most 100 characters; ``recording`` if nothing
+    is left."""
+    n = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).lstrip(".-").rstrip(".")[:_MAX_NAME].rstrip(".")
+    return n if n.strip("_") else "recording"
+
+
+def recording_name(source, kind: str | None = None) -> str:
+    """The output-folder name of a recording: its resolved path's last component (the stem of a
+    ``.bag`` or ``.npy``; for a glob pattern its folder's name, plus what the pattern's file
+    part says besides its wildcards), made one safe path component (``a/rec/sub/..`` is
+    ``rec``, never ``..``). ``kind`` as :func:`recording_kind` gives it (default: asked)."""
+    s = str(source)
+    if kind is None:
+        try:
+            kind = recording_kind(s)
+        except InputError:
+            kind = "png"
+    if any(ch in s for ch in _GLOB):
+        folder, rest = _split_glob(s)
+        extra = re.sub(r"[*?]|\[[^\]]*\]", "", Path(rest).stem).strip("._-")
+        return _safe_name("_".join(x for x in (folder.resolve().name, extra) if x))
+    p = Path(s).resolve()
+    return _safe_name(p.stem if kind in ("bag", "npy") else p.name)
+
+
+def check_rate(fps, what: str, exc=OptionError) -> float:
+    """``fps`` as a float if it is a plausible frame rate (``MIN_FPS`` to ``MAX_FPS``), else
+    ``exc`` naming ``what`` gave it."""
+    if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)) or not (
+            math.isfinite(fps) and fps > 0):
+        raise exc(f"{what}: fps must be a positive number, got {fps!r}")
+    if not MIN_FPS <= fps <= MAX_FPS:
+        raise exc(f"{what}: {float(fps):.4g} frames per second is outside the plausible {MIN_FPS:g} to "
+                  f"{MAX_FPS:g}")
+    return float(fps)
 
 
 def recording_kind(path) -> str:
@@ -174,18 +238,14 @@ def _beside(folder: Path, intrinsics, fps, default_intr: str = "kinect"):
             info = json.loads((folder / "dataset.json").read_text())
             r = (info.get("sequence") or {}).get("fps") if isinstance(info, dict) else None
             if isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r > 0:
-                rate = float(r)
+                rate = check_rate(r, f"{folder / 'dataset.json'}: sequence fps", InputError)
         except (OSError, UnicodeDecodeError, ValueError):
             pass
     return intr, intr_from, float(rate if rate is not None else DEFAULT_FPS)
 
 
 def _check_fps(fps):
-    if fps is None:
-        return None
-    if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)) or not (math.isfinite(fps) and fps > 0):
-        raise OptionError(f"fps must be a positive number, got {fps!r}")
-    return float(fps)
+    return None if fps is None else check_rate(fps, "fps")
 
 
 def _check_scale(scale):
@@ -295,6 +355,9 @@ def _open_tum(folder: Path, intrinsics, scale, fps) -> Recording:
         if not math.isfinite(t):
             raise InputError(f"{listing}:{n}: timestamp {parts[0]!r} is not finite")
         f = folder / parts[1]
+        if Path(parts[1]).is_absolute() or ".." in Path(os.path.normpath(parts[1])).parts:
+            raise InputError(f"{listing}:{n}: depth image {parts[1]!r} is outside the recording's folder {folder} "
+                             "(a TUM list names files inside its folder)")
         if not f.is_file():
             raise InputError(f"{listing}:{n}: depth image {f} not found")
         stamps.append(t)
@@ -306,7 +369,15 @@ def _open_tum(folder: Path, intrinsics, scale, fps) -> Recording:
         k = int(np.flatnonzero(np.diff(st) <= 0)[0])
         raise InputError(f"{listing}: timestamps must increase ({st[k + 1]!r} follows {st[k]!r})")
     intr, intr_from, _ = _beside(folder, intrinsics, 1.0, default_intr="tum")
-    rate = fps if fps is not None else (float(1.0 / np.median(np.diff(st))) if len(st) > 1 else DEFAULT_FPS)
+    rate = fps
+    if rate is None and len(st) > 1:
+        step = float(np.median(np.diff(st)))
+        if not MIN_FPS <= 1.0 / step <= MAX_FPS:
+            raise InputError(f"{listing}: its timestamps are a median {step:.4g} s apart ({1.0 / step:.4g} frames per "
+                             f"second, outside the plausible {MIN_FPS:g} to {MAX_FPS:g}); timestamps are seconds "
+                             f"(from {st[0]!r} to {st[-1]!r}); fix them or give --fps")
+        rate = 1.0 / step
+    rate = DEFAULT_FPS if rate is None else rate
     sc = TUM_DEPTH_SCALE if scale is None else scale
     return _finish(Recording(source=str(folder), kind="tum", intrinsics=intr, fps=rate, depth_scale=sc,
                              n_frames=len(files), intrinsics_from=intr_from, files=files, times=st - st[0]))
@@ -364,7 +435,7 @@ def _bag_intrinsics(md, path: Path) -> tuple[Intrinsics, float, float]:
     if not (math.isfinite(scale) and scale > 0):
         raise InputError(f"{path}: RealSense recording has depth scale {scale!r}; expected a positive number")
     intr = Intrinsics(w, h, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
-    return intr, scale, rate if math.isfinite(rate) and rate > 0 else DEFAULT_FPS
+    return intr, scale, rate if math.isfinite(rate) and MIN_FPS <= rate <= MAX_FPS else DEFAULT_FPS
 
 
 def _bag_depth(img, path: Path, i: int) -> np.ndarray:

@@ -65,6 +65,7 @@ import math
 import os
 import sys as _sys
 import time
+import zipfile
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -82,18 +83,29 @@ from .result import read_track
 from .search import SearchConfig, run_search
 from .search.model import cloud_sigma
 from .search.score import Scorer
-from .sequence import Recording, open_recording
+from .sequence import Recording, open_recording, recording_name
 from .skeleton import Skeleton, load_skeleton
 from .usd import export_usd
 from .video import write_track_video
 
 __all__ = ["TrackConfig", "TrackState", "FrameResult", "Tracker", "track", "track_batch", "run_track",
-           "prepare_cloud", "read_track", "TRACK_STREAM", "STATE_FORMAT", "RUN_FORMAT"]
+           "prepare_cloud", "read_track", "recording_folders", "TRACK_STREAM", "STATE_FORMAT", "RUN_FORMAT",
+           "DEVICE_BUDGETS"]
 
 TRACK_STREAM = 0x7EAC  # third word of the fresh individuals' generator
 STATE_FORMAT = "warpose-track-state/1"
 RUN_FORMAT = "warpose-track-run/1"
 MODES = ("start", "track", "reinit")
+#: The budgets a :class:`TrackConfig` left at None gets on each kind of device: on a GPU a full
+#: search gets the paper's single-image budget; the CPU's is sized for a CPU (the humanoid's
+#: first frame in about 20 s on two cores, where 1e9 took over 15 minutes).
+DEVICE_BUDGETS = {"cuda": {"budget": 1e7, "full_budget": 1e9}, "cpu": {"budget": 1e7, "full_budget": 1e8}}
+
+
+def _device_kind(device) -> str:
+    """``cuda`` or ``cpu`` for a Warp device or a device name."""
+    cuda = getattr(device, "is_cuda", None)
+    return "cuda" if (cuda if cuda is not None else str(device).startswith("cuda")) else "cpu"
 
 
 @dataclass(frozen=True)
@@ -103,9 +115,10 @@ class TrackConfig:
     Attributes:
         search: the search's settings (variant, population, seed, operators; its ``budget``
             is not used: ``budget`` and ``full_budget`` are).
-        budget: evaluations per tracked frame (1e7).
-        full_budget: evaluations of a full search: the first frame and a lost one (1e9, the
-            paper's single-image budget).
+        budget: evaluations per tracked frame (None: the device's default, 1e7;
+            :data:`DEVICE_BUDGETS`).
+        full_budget: evaluations of a full search: the first frame and a lost one (None: the
+            device's default, 1e9 on a GPU, the paper's single-image budget, and 1e8 on the CPU).
         fresh_fraction: share of the carried population replaced by fresh random individuals
             each frame (0.1).
         loss_factor: a frame is lost when its fitness is below ``loss_factor`` x the reference
@@ -120,8 +133,8 @@ class TrackConfig:
     """
 
     search: SearchConfig = field(default_factory=SearchConfig)
-    budget: float = 1e7
-    full_budget: float = 1e9
+    budget: float | None = None
+    full_budget: float | None = None
     fresh_fraction: float = 0.1
     loss_factor: float = 1.5
     loss_window: int = 10
@@ -138,7 +151,8 @@ class TrackConfig:
 
         search = self.search.validate()
         for name in ("budget", "full_budget"):
-            replace(search, budget=getattr(self, name)).validate()  # the search's own budget rules
+            if getattr(self, name) is not None:  # None: the device's default (for_device)
+                replace(search, budget=getattr(self, name)).validate()  # the search's own budget rules
         checks = [
             (number(self.fresh_fraction) and 0.0 <= self.fresh_fraction < 1.0,
              f"fresh fraction must be in [0, 1), got {self.fresh_fraction!r}"),
@@ -157,6 +171,13 @@ class TrackConfig:
             if not ok:
                 raise OptionError(msg)
         return self if search is self.search else replace(self, search=search)
+
+    def for_device(self, device) -> "TrackConfig":
+        """This config with a budget left at None set to the device's default
+        (:data:`DEVICE_BUDGETS`: a CPU gets budgets sized for a CPU)."""
+        d = DEVICE_BUDGETS[_device_kind(device)]
+        return replace(self, budget=d["budget"] if self.budget is None else self.budget,
+                       full_budget=d["full_budget"] if self.full_budget is None else self.full_budget)
 
     def n_fresh(self) -> int:
         """Rows replaced by fresh individuals each tracked frame."""
@@ -300,16 +321,24 @@ class Tracker:
         device: Warp device name (default Warp's preferred device).
         recordings: R, the recordings tracked together.
         states: optional R :class:`TrackState` to continue from (a resume).
+        progress: optional callable(label, evals, budget) during every full search (the first
+            frame's and a lost frame's): at its start (evals 0) and every few generations, so a
+            long first frame shows how far it is.
+
+    Budgets left at None in ``config`` are the device's defaults (:meth:`TrackConfig.for_device`);
+    ``self.config`` holds the budgets used.
     """
 
     def __init__(self, skeleton="humanoid", config: TrackConfig | None = None, *, device=None, recordings: int = 1,
-                 states: list | None = None):
+                 states: list | None = None, progress=None):
 
         self.config = (config or TrackConfig()).validate()
         self.skeleton = load_skeleton(skeleton)
         if self.config.search.variant_spec.linear:
             self.skeleton = self.skeleton.linear()
         self.device = resolve_device(device)
+        self.config = self.config.for_device(self.device)
+        self.progress = progress
         if not (isinstance(recordings, int) and recordings >= 1):
             raise OptionError(f"recordings must be an integer >= 1, got {recordings!r}")
         self.states = list(states) if states is not None else [TrackState() for _ in range(recordings)]
@@ -324,14 +353,21 @@ class Tracker:
 
     # -- searches ---------------------------------------------------------------------------
     def _search(self, clouds: list, budget: float, streams: list, initial=None, initial_age=None,
-                initial_elite=None, steps: int | None = None) -> list:
+                initial_elite=None, steps: int | None = None, label: str | None = None) -> list:
 
         cfg = replace(self.config.search, budget=float(budget))
         if steps is not None:
             cfg = replace(cfg, hill_climb_steps=int(steps))
         out = []
+        report = None
+        if label is not None and self.progress is not None:
+            self.progress(label, 0.0, float(budget))
+
+            def report(evals, total):
+                self.progress(label, float(np.min(evals)), float(total))
         for a, b in plan_chunks(self.skeleton, cfg, [len(c) for c in clouds], self.device):
             o = run_search(self.skeleton, clouds[a:b], cfg, self.device, streams=streams[a:b], keep_population=True,
+                           progress=report,
                            initial=None if initial is None else initial[a:b],
                            initial_age=None if initial_age is None else initial_age[a:b],
                            initial_elite=None if initial_elite is None else initial_elite[a:b])
@@ -420,7 +456,11 @@ class Tracker:
                     lost[i] = True
         full = [i for i in range(n) if runs[i] is None or lost[i]]
         if full:
-            got = self._search([pts[i] for i in full], cfg.full_budget, [2 * frames[i] + 1 for i in full])
+            what = (f"frame {frames[full[0]]}" if len(set(frames[i] for i in full)) == 1 else "frames") + (
+                f", {len(full)} recordings" if len(full) > 1 else "")
+            again = any(runs[i] is not None for i in full)
+            got = self._search([pts[i] for i in full], cfg.full_budget, [2 * frames[i] + 1 for i in full],
+                               label=f"{what}: full search" + (" again (track lost)" if again else ""))
             for i, o in zip(full, got):
                 if runs[i] is None or o.fitness >= runs[i].fitness:
                     if runs[i] is not None:
@@ -566,8 +606,10 @@ def load_state(path: Path) -> tuple[TrackState, str, str]:
                             window=[float(x) for x in z["window"]], centroid=z["centroid"].astype(np.float64),
                             anchor=None if np.isnan(float(z["anchor"])) else float(z["anchor"]))
             return st, str(z["last_line"]), str(z["settings"])
-    except (OSError, ValueError, KeyError, EOFError) as e:
-        raise InputError(f"{path}: cannot read the tracker state ({e}); --force to start the track over") from None
+    except (OSError, ValueError, KeyError, EOFError, TypeError, IndexError, zipfile.BadZipFile) as e:
+        # a cut or corrupt file (BadZipFile): refused, not guessed at; the lines stay as they are
+        raise InputError(f"{path}: cannot read the tracker state ({type(e).__name__}: {e}); --force to start the "
+                         "track over") from None
 
 
 class _Output:
@@ -600,6 +642,10 @@ class _Output:
         except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
             raise InputError(f"{self.run_path}: cannot read the track's record ({e}); --force to start over") from None
         if old != json.loads(json.dumps(self.settings)):
+            was = old.get("recording", {}).get("source") if isinstance(old.get("recording"), dict) else None
+            if was != self.settings["recording"]["source"]:
+                raise OptionError(f"{self.folder} holds the track of another recording ({was}); use another --out, "
+                                  "or --force to replace it")
             diffs = [k for k in sorted(set(old) | set(self.settings)) if old.get(k) != json.loads(json.dumps(self.settings.get(k)))]
             raise OptionError(f"{self.folder} holds a track of other settings ({', '.join(diffs)} differ); use another "
                               "--out, the same settings, or --force to start the track over")
@@ -651,13 +697,13 @@ def _settings(rec, skel: Skeleton, cfg: TrackConfig, clean_cfg, dev, frames: int
 def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None = None, *, device=None,
               clean_config=None, intrinsics=None, depth_scale=None, fps=None, frames: int | None = None,
               force: bool = False, usd: bool = True, video: bool = True, plot: bool = True, usd_points: int = 4096,
-              progress=None, log=None) -> list[dict]:
+              progress=None, log=None, search_progress=None) -> list[dict]:
     """Track recordings into output folders (``warpose track``; see the module docstring).
 
     Args:
         inputs: recordings (anything :func:`~warpose.sequence.open_recording` opens).
         out: the output folder; with several recordings one sub-folder per recording (its name).
-        skeleton, config, device: as for :class:`Tracker`.
+        skeleton, config, device: as for :class:`Tracker` (budgets left at None: the device's).
         clean_config: a :class:`~warpose.clean.CleanConfig` for each frame's cloud, or None.
         intrinsics, depth_scale, fps: as for :func:`~warpose.sequence.open_recording`.
         frames: track only the first ``frames`` frames of each recording.
@@ -665,7 +711,9 @@ def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None
         usd, video, plot: write ``track.usda``, ``track.mp4`` (needs the video extra), ``track.png``.
         usd_points: most points of each frame's cloud in the USD file (0: all).
         progress: callable(done, total, frames_per_second) after every step.
-        log: callable(message) for notes.
+        log: callable(message) for notes (and the output phases: the USD, the video).
+        search_progress: callable(label, evals, budget) during a full search (:class:`Tracker`'s
+            ``progress``): the first frame's too.
 
     Returns:
         One summary dict per recording (folder, frames, outputs, mean fitness, re-inits, fps).
@@ -683,13 +731,15 @@ def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None
     recs = [open_recording(x, intrinsics=intrinsics, depth_scale=depth_scale, fps=fps) for x in inputs]
     out = Path(out)
     check_output_folder(out)
-    names = _folder_names([r.name for r in recs])
-    folders = [out] if len(recs) == 1 else [out / n for n in names]
-    tracker = Tracker(skel, cfg, device=device, recordings=len(recs))
+    folders = recording_folders(recs, out)
+    tracker = Tracker(skel, cfg, device=device, recordings=len(recs), progress=search_progress)
     dev = tracker.device
+    if log:
+        log(f"budgets on {'the CPU' if _device_kind(dev) == 'cpu' else 'the GPU'}: {tracker.config.full_budget:.3g} "
+            f"evaluations for a full search (the first frame), {tracker.config.budget:.3g} a tracked frame")
     outs, states = [], []
     for rec, folder in zip(recs, folders):
-        o = _Output(folder, _settings(rec, tracker.skeleton, cfg, clean_config, dev, frames), force=force)
+        o = _Output(folder, _settings(rec, tracker.skeleton, tracker.config, clean_config, dev, frames), force=force)
         st = o.resume()
         outs.append(o)
         states.append(st if st is not None else TrackState())
@@ -736,18 +786,52 @@ def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None
     return summaries
 
 
-def _folder_names(names: list) -> list:
-    seen, out = {}, []
+def recording_folders(inputs: list, out) -> list[Path]:
+    """The output folder of each recording (``warpose track``, with or without ``--ray``):
+    ``out`` itself for one recording, else ``out/NAME``, NAME the recording's
+    :func:`~warpose.sequence.recording_name` (its resolved path's last component, one safe path
+    component: never ``..``, ``.``, empty, a ``/`` or a control character). A NAME several
+    recordings share becomes ``NAME_1``, ``NAME_2``, ... in input order, skipping any name that
+    another recording has as its own (``p/x``, ``q/x``, ``x_1`` give ``x_2``, ``x_3``, ``x_1``),
+    names compared without case: collision-free, and the same for the same inputs.
+
+    Args:
+        inputs: the recordings: paths or patterns, :class:`~warpose.sequence.Recording` objects or arrays.
+        out: the output folder.
+
+    Raises:
+        InputError: a folder would lie outside ``out`` (a link there leading elsewhere).
+    """
+    out = Path(out)
+    if len(inputs) == 1:
+        return [out]
+    names = [recording_name(x.source, x.kind) if isinstance(x, Recording) else
+             "array" if isinstance(x, np.ndarray) else recording_name(x) for x in inputs]
+    count: dict = {}
     for n in names:
-        seen[n] = seen.get(n, 0) + 1
-    count = {}
+        count[n.lower()] = count.get(n.lower(), 0) + 1
+    taken = {n.lower() for n in names if count[n.lower()] == 1}
+    final, k = [], {}
     for n in names:
-        if seen[n] > 1:
-            count[n] = count.get(n, 0) + 1
-            out.append(f"{n}_{count[n]}")
-        else:
-            out.append(n)
-    return out
+        if count[n.lower()] > 1:
+            while True:
+                k[n.lower()] = k.get(n.lower(), 0) + 1
+                cand = f"{n}_{k[n.lower()]}"
+                if cand.lower() not in taken:
+                    break
+            taken.add(cand.lower())
+            n = cand
+        final.append(n)
+    base = Path(os.path.normpath(os.path.abspath(out)))
+    folders = []
+    for n in final:
+        folder = out / n
+        assert n not in ("", ".", "..") and "/" not in n and os.sep not in n, n  # recording_name's promise
+        assert Path(os.path.normpath(os.path.abspath(folder))).parent == base, folder
+        if not folder.resolve().is_relative_to(out.resolve()):
+            raise InputError(f"{folder}: leads outside the output folder {out} (a link?); remove it or use another --out")
+        folders.append(folder)
+    return folders
 
 
 def _subsample(points: np.ndarray, n: int) -> np.ndarray:
@@ -771,7 +855,10 @@ def _finish(rec, o: _Output, clouds: dict, total: int, skel: Skeleton, clean_con
     usd, video, plot = usd and not keep["track.usda"], video and not keep["track.mp4"], plot and not keep["track.png"]
     outputs += [str(o.folder / name) for name, kept in keep.items() if kept]
     if usd and results:
-
+        if log:
+            again = sum(i not in clouds for i in range(len(results)))
+            log(f"{o.folder}: writing track.usda ({len(results)} frames"
+                + (f", {again} of an earlier run read and cleaned again)" if again else ")"))
         pts = []
         for i in range(len(results)):
             if i not in clouds:
@@ -780,6 +867,8 @@ def _finish(rec, o: _Output, clouds: dict, total: int, skel: Skeleton, clean_con
             pts.append(clouds[i])
         outputs.append(str(export_usd(results, o.folder / "track.usda", points=pts, fps=rec.fps)))
     if video and results:
+        if log:
+            log(f"{o.folder}: writing track.mp4 ({len(results)} frames)")
 
         outputs.append(str(write_track_video(o.folder / "track.mp4", rec, results, fps=rec.fps)))
     if plot and results:

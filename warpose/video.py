@@ -12,7 +12,6 @@ frame always has the input's size. PyAV is the ``video`` extra (``pip install
 
 from __future__ import annotations
 
-import math
 import os
 import tempfile
 from fractions import Fraction
@@ -20,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, OptionError
+from .errors import InputError
 from .extras import require
 from .plot import link_colors, skeleton_pixels
+from .sequence import check_rate
 
 __all__ = ["depth_frame_image", "write_video", "write_track_video", "read_video_frames"]
 
@@ -69,9 +69,9 @@ def depth_frame_image(depth: np.ndarray, result=None, intrinsics=None, *, near: 
 
 
 def _rate(fps: float) -> Fraction:
-    if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
-        raise OptionError(f"fps must be a positive number, got {fps!r}")
-    return Fraction(fps).limit_denominator(1001)
+    """The video's rate (``MIN_FPS`` to ``MAX_FPS`` of :mod:`warpose.sequence`: FFmpeg's time
+    base is a ratio of 32-bit integers)."""
+    return Fraction(check_rate(fps, "video")).limit_denominator(1001)
 
 
 def write_video(path, frames, fps: float = 30.0, *, size: tuple[int, int] | None = None) -> Path:

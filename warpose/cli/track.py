@@ -10,12 +10,14 @@ from pathlib import Path
 from ..distributed import DEFAULT_RETRIES
 from ..distributed.track import track_recordings
 from ..errors import InputError, OptionError
-from ..track import TrackConfig, run_track
-from .common import (EXIT_FAILED_INPUTS, EXIT_OK, Reporter, add_clean_options, add_common, add_ray_options, budget_arg, clean_config, json_text,
-                     load_skeleton_arg, nonneg_int, positive_float, positive_int, ray_inputs, resolve_device_arg,
-                     search_config, seed_arg)
+from ..track import DEVICE_BUDGETS, TrackConfig, run_track
+from .common import (DEFAULTS, EXIT_FAILED_INPUTS, EXIT_OK, Reporter, add_clean_options, add_common, add_ray_options,
+                     budget_arg, clean_config, fmt_evals, json_text, load_skeleton_arg, nonneg_int, positive_float,
+                     positive_int, ray_inputs, resolve_device_arg, search_config, seed_arg)
 
 NAME = "track"
+TRACK = TrackConfig()  # the tracker's defaults, shown by --help: none repeated here
+GPU, CPU = DEVICE_BUDGETS["cuda"], DEVICE_BUDGETS["cpu"]
 
 
 def add_parser(sub, fmt) -> argparse.ArgumentParser:
@@ -26,28 +28,35 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                        "The first frame is a full search; every later frame starts from the previous frame's population "
                        "at a small budget; a frame whose fitness falls well below the recent frames' gets a full search "
                        "again. Writes track.jsonl (one result per line, resumable: rerun the command after a kill), "
-                       "track.usda, track.mp4 and track.png; several recordings are tracked at once, one sub-folder each.")
+                       "track.usda, track.mp4 and track.png; several recordings are tracked at once, one sub-folder each "
+                       "(named after the recording, NAME_1, NAME_2 where names repeat). The default budgets depend on "
+                       f"the device: a full search (the first frame) gets {GPU['full_budget']:.0e} evaluations on a GPU "
+                       f"and {CPU['full_budget']:.0e} on the CPU (sized for a CPU: about 20 s for the humanoid on two "
+                       "cores); a full search shows its progress.")
     t.add_argument("inputs", nargs="*", help="recordings: folders, glob patterns, .bag or .npy files")
     t.add_argument("--out", type=Path, default=Path("warpose-track"), help="output folder")
     tg = t.add_argument_group("tracking")
     tg.add_argument("--skeleton", default="humanoid", help="skeleton preset, file or model (.urdf, MJCF .xml, .usd*)")
-    tg.add_argument("--budget", type=budget_arg, default=1e7, help="fitness evaluations per tracked frame")
-    tg.add_argument("--full-budget", type=budget_arg, default=1e9, help="evaluations of a full search (the first frame "
-                    "and a frame where the track was lost)")
-    tg.add_argument("--population", type=positive_int(2), default=256, help="population size after selection")
-    tg.add_argument("--variant", default="CEV", help="CEV, REV, CHV or CEL (Table 1 of the paper)")
+    tg.add_argument("--budget", type=budget_arg, default=None, help="fitness evaluations per tracked frame (default: "
+                    + (f"{GPU['budget']:.0e}" if GPU["budget"] == CPU["budget"] else
+                       f"{GPU['budget']:.0e} on a GPU, {CPU['budget']:.0e} on the CPU") + ")")
+    tg.add_argument("--full-budget", type=budget_arg, default=None, help="evaluations of a full search (the first frame "
+                    f"and a frame where the track was lost; default: {GPU['full_budget']:.0e} on a GPU, "
+                    f"{CPU['full_budget']:.0e} on the CPU)")
+    tg.add_argument("--population", type=positive_int(2), default=DEFAULTS.population, help="population size after selection")
+    tg.add_argument("--variant", default=DEFAULTS.variant, help="CEV, REV, CHV or CEL (Table 1 of the paper)")
     tg.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and "
                     "generation (default: the engine's)")
     tg.add_argument("--track-steps", type=positive_int(1), default=None, help="hill-climbing steps per individual and "
                     "generation in a tracked frame (default: the search's): fewer, longer generations")
-    tg.add_argument("--seed", type=seed_arg, default=0, help="random seed, 0..2**32-1")
-    tg.add_argument("--fresh", type=float, default=0.1, help="share of the carried population replaced by fresh random "
+    tg.add_argument("--seed", type=seed_arg, default=DEFAULTS.seed, help="random seed, 0..2**32-1")
+    tg.add_argument("--fresh", type=float, default=TRACK.fresh_fraction, help="share of the carried population replaced by fresh random "
                     "individuals each frame")
-    tg.add_argument("--loss-factor", type=float, default=1.5, help="a frame is lost when its fitness is below this "
+    tg.add_argument("--loss-factor", type=float, default=TRACK.loss_factor, help="a frame is lost when its fitness is below this "
                     "times the reference: the better of the recent frames' median and the last full search's "
                     "(fitness <= 0); inf: never re-search")
-    tg.add_argument("--loss-window", type=positive_int(1), default=10, help="recent frames of the loss test's median")
-    tg.add_argument("--temporal-weight", type=float, default=0.0, help="temporal term: choose among the frame's best "
+    tg.add_argument("--loss-window", type=positive_int(1), default=TRACK.loss_window, help="recent frames of the loss test's median")
+    tg.add_argument("--temporal-weight", type=float, default=TRACK.temporal_weight, help="temporal term: choose among the frame's best "
                     "hypotheses by fitness - W x mean joint move [m] / sigma (0: off, the paper's fitness alone)")
     tg.add_argument("--frames", type=positive_int(1), default=None, help="track only the first N frames")
     ti = t.add_argument_group("input and clean-up")
@@ -77,7 +86,9 @@ def run(args, rep: Reporter) -> int:
     search = search_config(args)
     if search.variant == "Static":
         raise OptionError("--variant Static does not search; track with CEV, REV, CHV or CEL")
-    cfg = TrackConfig(search=replace(search, budget=args.budget), budget=args.budget, full_budget=args.full_budget,
+    if args.budget is not None:
+        search = replace(search, budget=args.budget)  # (the search's own budget is not used: a record of it)
+    cfg = TrackConfig(search=search, budget=args.budget, full_budget=args.full_budget,
                       fresh_fraction=args.fresh, loss_factor=args.loss_factor, loss_window=args.loss_window,
                       temporal_weight=args.temporal_weight, track_steps=args.track_steps).validate()
     clean_cfg = clean_config(args) if args.clean == "on" else None
@@ -91,7 +102,10 @@ def run(args, rep: Reporter) -> int:
                           usd_points=args.usd_points,
                           progress=lambda done, total, fps: rep.bar(f"track {done}/{total} frames, {fps:.2f} frames/s",
                                                                     done, total),
-                          log=lambda msg: rep.info(f"warpose: {msg}"))
+                          log=lambda msg: rep.info(f"warpose: {msg}"),
+                          search_progress=lambda label, evals, budget: rep.bar(
+                              f"{label}: {fmt_evals(evals)} of {fmt_evals(budget)} evaluations", evals, budget,
+                              force=evals == 0))
     rep.end_bar()
     if args.json:
         print(json_text({"recordings": summaries, "seconds": time.perf_counter() - t0}))

@@ -2,58 +2,24 @@
 
 Each recording is one item of :func:`~warpose.distributed.job.map_items`: a
 :class:`~warpose.distributed.worker.CallWorker` runs :func:`warpose.track.run_track` on it alone,
-into the folder the plain ``warpose track`` gives it (the output folder itself for one
-recording, else a sub-folder named after the recording). A recording tracks the same alone or
-among others (its frames' random streams are its own), so the lines equal the plain run's; a
-rerun resumes each recording where its folder stops, as ``warpose track`` does.
+into the folder the plain ``warpose track`` gives it (:func:`warpose.track.recording_folders`,
+one naming for both: the output folder itself for one recording, else a sub-folder named after
+the recording). A recording tracks the same alone or among others (its frames' random streams
+are its own), so the lines equal the plain run's; a rerun resumes each recording where its
+folder stops, as ``warpose track`` does.
 """
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import InputError
 from ..extras import require
 from ..io import check_output_folder
-from ..sequence import recording_kind
-from ..track import TrackConfig, run_track
+from ..track import TrackConfig, recording_folders, run_track
 from .job import DEFAULT_RETRIES, JobSummary, map_items
 
 __all__ = ["track_recordings", "TrackOne", "recording_folders"]
-
-
-def _name(source: str) -> str:
-    """The output name of a recording, as :attr:`warpose.sequence.Recording.name` gives it
-    (without opening it: a .bag is copied whole when opened)."""
-    try:
-        kind = recording_kind(source)
-    except InputError:
-        kind = "png"
-    p = Path(str(source).rstrip("/"))
-    stem = p.stem if kind in ("bag", "npy") else p.name
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", stem.replace("*", "")) or "recording"
-
-
-def recording_folders(inputs: list, out) -> list[Path]:
-    """The folder of each recording: ``out`` for one, else ``out/NAME`` (``NAME_1``, ``NAME_2``
-    where two share a name), as ``warpose track`` names them."""
-    out = Path(out)
-    if len(inputs) == 1:
-        return [out]
-    names = [_name(str(x)) for x in inputs]
-    seen: dict = {}
-    for n in names:
-        seen[n] = seen.get(n, 0) + 1
-    count: dict = {}
-    folders = []
-    for n in names:
-        if seen[n] > 1:
-            count[n] = count.get(n, 0) + 1
-            n = f"{n}_{count[n]}"
-        folders.append(out / n)
-    return folders
 
 
 @dataclass
