@@ -18,10 +18,10 @@ from .memory import available_bytes, plan_chunks, search_bytes
 from .record import PoseRecord
 from .result import InferResult
 from .search import VARIANTS, SearchConfig, run_search
-from .skeleton import load_skeleton
+from .skeleton import Skeleton, load_skeleton
 
-__all__ = ["infer", "infer_batch", "InferResult", "SearchConfig", "VARIANTS", "validate_cloud", "write_atomic",
-           "plan_chunks", "search_bytes", "available_bytes"]
+__all__ = ["infer", "infer_batch", "search_result", "InferResult", "SearchConfig", "VARIANTS", "validate_cloud",
+           "write_atomic", "plan_chunks", "search_bytes", "available_bytes"]
 
 
 def _config(config: SearchConfig | None, **overrides) -> SearchConfig:
@@ -73,29 +73,55 @@ def infer_batch(clouds, skeleton="humanoid", *, variant: str | None = None, budg
         return out
     out = run_search(skel, pts, cfg, dev, initial=initial, progress=progress, streams=streams)
     results = []
-    used = out.skeleton or skel  # CEL searches the linear model; the result records it, named as given
     for b, p in enumerate(pts):
-        results.append(
-            InferResult(
-                **PoseRecord.fields_of(used, out.genome[b], name=skel.name),
-                variant=cfg.variant,
-                seed=int(cfg.seed),
-                device=str(dev),
-                fitness=float(out.fitness[b]),
-                evals=int(out.evals[b]),
-                history=out.history[b],
-                generations=int(out.generations),
-                seconds=float(out.seconds),
-                n_points=int(len(p)),
-                sigma=cloud_sigma(p),
-                budget=float(cfg.budget),
-                source=names[b] if sources else None,
-                hypotheses=[{"genome": g.tolist(), "fitness": float(f), "joint_positions": used.pose(g).joints().tolist()}
-                            for g, f in (out.hypotheses[b] if out.hypotheses else [])],
-                predictor_usage=out.predictor_usage[b] if out.predictor_usage else None,
-            )
-        )
+        results.append(search_result(
+            skel, out.skeleton or skel, out.genome[b], p, cfg, dev, fitness=out.fitness[b], evals=out.evals[b],
+            history=out.history[b], generations=out.generations, seconds=out.seconds, budget=cfg.budget,
+            source=names[b] if sources else None, hypotheses=out.hypotheses[b] if out.hypotheses else (),
+            predictor_usage=out.predictor_usage[b] if out.predictor_usage else None))
     return results
+
+
+def search_result(skel: Skeleton, searched: Skeleton, genome, points, cfg: SearchConfig, device, *, fitness, evals,
+                  history, generations, seconds, budget, source=None, hypotheses=(), predictor_usage=None,
+                  pose=None, hypothesis_poses=None) -> InferResult:
+    """The one construction of an :class:`InferResult` from a search of one cloud: every caller
+    of the search that returns results (:func:`infer_batch`, the tracker) builds them here, so
+    a field added to the results is added here once.
+
+    Args:
+        skel: the skeleton as the caller gave it (its name is the one recorded).
+        searched: the skeleton the search ran on (``SearchOutcome.skeleton``: CEL's linear
+            model, made by the search alone); its definition and poses are recorded.
+        genome: (G,) the pose found; points: (N, 3) the cloud searched [m].
+        cfg, device: the search's settings (variant, seed) and device.
+        fitness, evals, history, generations, seconds, budget, source: as in :class:`InferResult`.
+        hypotheses: (genome (G,), fitness) runner-up poses, best first.
+        predictor_usage: (N,) each point's use in a predictor, or None.
+        pose, hypothesis_poses: ``searched.pose`` of the genome and of each hypothesis when
+            computed already (a batched forward kinematics).
+    """
+    hypotheses = list(hypotheses)
+    if hypothesis_poses is None:
+        hypothesis_poses = [searched.pose(g) for g, _ in hypotheses]
+    return InferResult(
+        **PoseRecord.fields_of(searched, genome, name=skel.name, pose=pose),
+        variant=cfg.variant,
+        seed=int(cfg.seed),
+        device=str(device),
+        fitness=float(fitness),
+        evals=int(evals),
+        history=history,
+        generations=int(generations),
+        seconds=float(seconds),
+        n_points=int(len(points)),
+        sigma=cloud_sigma(points),
+        budget=float(budget),
+        source=source,
+        hypotheses=[{"genome": np.asarray(g).tolist(), "fitness": float(f), "joint_positions": q.joints().tolist()}
+                    for (g, f), q in zip(hypotheses, hypothesis_poses)],
+        predictor_usage=predictor_usage,
+    )
 
 
 def infer(points, skeleton="humanoid", **kwargs) -> InferResult:

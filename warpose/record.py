@@ -49,11 +49,12 @@ class PoseRecord:
     skeleton_def: dict = field(default_factory=dict, repr=False)
 
     @staticmethod
-    def fields_of(skel: Skeleton, genome, *, name: str | None = None) -> dict:
+    def fields_of(skel: Skeleton, genome, *, name: str | None = None, pose: Pose | None = None) -> dict:
         """The record's fields for ``genome`` (G,) posed with ``skel`` (float64 forward
-        kinematics); ``name``: the skeleton name to record (default ``skel.name``)."""
+        kinematics); ``name``: the skeleton name to record (default ``skel.name``); ``pose``:
+        ``skel.pose(genome)`` when computed already."""
         g = np.asarray(genome, dtype=np.float64)
-        pose = skel.pose(g)
+        pose = skel.pose(g) if pose is None else pose
         return dict(skeleton=skel.name if name is None else name, skeleton_def=skel.to_dict(), genome=g,
                     link_names=skel.link_names, link_origin=pose.origin, link_rotation=pose.rotation,
                     link_length=pose.length, link_radius=pose.radius, joint_names=skel.joint_names,

@@ -66,13 +66,13 @@ import os
 import sys as _sys
 import time
 import zipfile
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Iterable, Iterator
 
 import numpy as np
 
-from .api import InferResult, plan_chunks, validate_cloud, write_atomic
+from .api import InferResult, plan_chunks, search_result, validate_cloud, write_atomic
 from .clean import clean_cloud
 from .device import resolve_device
 from .errors import InputError, OptionError
@@ -80,7 +80,7 @@ from .extras import require
 from .io import check_output_folder, depth_to_points, to_json
 from .plot import track_plot
 from .result import read_track
-from .search import SearchConfig, run_search
+from .search import VARIANT_TABLE, SearchConfig, run_search
 from .search.model import cloud_sigma
 from .search.score import Scorer
 from .sequence import Recording, open_recording, recording_name
@@ -150,6 +150,10 @@ class TrackConfig:
             return isinstance(x, (int, np.integer)) and not isinstance(x, bool) and x >= lo
 
         search = self.search.validate()
+        if not search.variant_spec.searches:  # Static: no population to carry from a frame to the next
+            ok = [v for v, spec in VARIANT_TABLE.items() if spec.searches]
+            raise OptionError(f"variant {search.variant} does not search, so it cannot track; track with "
+                              f"{', '.join(ok[:-1])} or {ok[-1]}")
         for name in ("budget", "full_budget"):
             if getattr(self, name) is not None:  # None: the device's default (for_device)
                 replace(search, budget=getattr(self, name)).validate()  # the search's own budget rules
@@ -278,25 +282,6 @@ def _poses(skel: Skeleton, genomes: list) -> list:
             for i in range(len(genomes))]
 
 
-def _make_result(skel: Skeleton, cfg: SearchConfig, dev, genome, fitness, evals, history, generations, seconds,
-                 points, source, budget, hypotheses=(), pose=None, hyp_poses=None):
-    """An InferResult of one image (as :func:`warpose.api.infer_batch` builds it); ``pose``
-    and ``hyp_poses``: the genome's and the hypotheses' poses when computed already."""
-
-    pose = skel.pose(genome) if pose is None else pose
-    hypotheses = list(hypotheses)
-    hyp_joints = [q.joints() for q in (hyp_poses if hyp_poses is not None else _poses(skel, [g for g, _ in hypotheses]))]
-    hyp = [{"genome": np.asarray(g).tolist(), "fitness": float(f), "joint_positions": j.tolist()}
-           for (g, f), j in zip(hypotheses, hyp_joints)]
-    return InferResult(skeleton=skel.name, variant=cfg.variant, seed=int(cfg.seed), device=str(dev),
-                       genome=np.asarray(genome, dtype=np.float64), link_names=skel.link_names,
-                       link_origin=pose.origin, link_rotation=pose.rotation, link_length=pose.length,
-                       link_radius=pose.radius, joint_names=skel.joint_names, joint_positions=pose.joints(),
-                       fitness=float(fitness), evals=int(evals), history=history, generations=int(generations),
-                       seconds=float(seconds), n_points=int(len(points)), sigma=cloud_sigma(points),
-                       budget=float(budget), skeleton_def=skel.to_dict(), source=source, hypotheses=hyp)
-
-
 @dataclass
 class _Run:
     """One image's search outcome, unpacked."""
@@ -309,7 +294,9 @@ class _Run:
     population: np.ndarray
     age: np.ndarray
     pop_fitness: np.ndarray
+    skeleton: Skeleton
     hypotheses: list = field(default_factory=list)
+    predictor_usage: np.ndarray | None = None
 
 
 class Tracker:
@@ -333,9 +320,7 @@ class Tracker:
                  states: list | None = None, progress=None):
 
         self.config = (config or TrackConfig()).validate()
-        self.skeleton = load_skeleton(skeleton)
-        if self.config.search.variant_spec.linear:
-            self.skeleton = self.skeleton.linear()
+        self.skeleton = load_skeleton(skeleton)  # as given: the search makes CEL's linear model itself
         self.device = resolve_device(device)
         self.config = self.config.for_device(self.device)
         self.progress = progress
@@ -375,8 +360,9 @@ class Tracker:
                 out.append(_Run(genome=o.genome[i], fitness=float(o.fitness[i]), evals=int(o.evals[i]),
                                 history=o.history[i], generations=int(o.image_generations[i]),
                                 population=o.population[i], age=o.population_age[i],
-                                pop_fitness=o.population_fitness[i],
-                                hypotheses=list(o.hypotheses[i]) if getattr(o, "hypotheses", None) else []))
+                                pop_fitness=o.population_fitness[i], skeleton=o.skeleton or self.skeleton,
+                                hypotheses=list(o.hypotheses[i]) if getattr(o, "hypotheses", None) else [],
+                                predictor_usage=o.predictor_usage[i] if o.predictor_usage else None))
         return out
 
     def _seeded_population(self, state: TrackState, points: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
@@ -403,7 +389,7 @@ class Tracker:
             return run.genome, run.fitness, 0
 
         cand = np.concatenate([run.genome[None], run.population[:C]], axis=0)
-        sc = Scorer(self.skeleton, [points], self.device, len(cand), seed=int(self.config.search.seed))
+        sc = Scorer(run.skeleton, [points], self.device, len(cand), seed=int(self.config.search.seed))
         sc.upload(cand[None].astype(np.float32))
         fit = sc.score_full(np.arange(len(cand))[None])[0]
         fit[0] = run.fitness  # the search's own value of its best
@@ -471,7 +457,8 @@ class Tracker:
         seconds = time.perf_counter() - t0
         chosen = [self._temporal(runs[i], pts[i], self.states[idx[i]].best) for i in range(n)]
         hyps = [runs[i].hypotheses if np.array_equal(chosen[i][0], runs[i].genome) else () for i in range(n)]
-        poses = _poses(self.skeleton, [c[0] for c in chosen] + [g for h in hyps for g, _ in h])
+        searched = runs[0].skeleton  # the skeleton the search ran on (CEL: its linear model)
+        poses = _poses(searched, [c[0] for c in chosen] + [g for h in hyps for g, _ in h])
         hyp_at = np.cumsum([n] + [len(h) for h in hyps])
         out = []
         for i in range(n):
@@ -488,10 +475,11 @@ class Tracker:
             st.frame = frames[i] + 1
             t = frames[i] / 30.0 if times is None else float(times[i])
             src = sources[i] if sources else None
-            res = _make_result(self.skeleton, cfg.search, self.device, genome, fitness, o.evals + extra, o.history,
-                               o.generations, seconds, pts[i], src,
-                               cfg.full_budget if mode != "track" else cfg.budget, hypotheses=hyps[i],
-                               pose=poses[i], hyp_poses=poses[hyp_at[i]:hyp_at[i + 1]])
+            res = search_result(self.skeleton, searched, genome, pts[i], cfg.search, self.device, fitness=fitness,
+                                evals=o.evals + extra, history=o.history, generations=o.generations, seconds=seconds,
+                                budget=cfg.full_budget if mode != "track" else cfg.budget, source=src,
+                                hypotheses=hyps[i], predictor_usage=o.predictor_usage, pose=poses[i],
+                                hypothesis_poses=poses[hyp_at[i]:hyp_at[i + 1]])
             out.append(FrameResult(result=res, frame=frames[i], time=t, mode=mode, lost=lost[i],
                                    tracked_fitness=tracked_fit[i], reference=refs[i], seconds=seconds,
                                    recording=idx[i], points=pts[i]))
@@ -507,14 +495,18 @@ def track(frames: Iterable, skeleton="humanoid", *, config: TrackConfig | None =
             :class:`~warpose.sequence.Recording` or anything :func:`~warpose.sequence.open_recording`
             opens (its frames are back-projected, not cleaned: see :func:`prepare_cloud`).
         skeleton: a Skeleton, preset name or file.
-        config: a :class:`TrackConfig`; ``overrides`` replace its fields (``budget=1e7``...).
+        config: a :class:`TrackConfig`; ``overrides`` replace its fields (``budget=1e7``...) or
+            those of its search (``variant="CEL"``, ``population=64``, ``seed=1``...; ``budget`` is
+            the tracker's).
         device: Warp device.
         fps: the rate of plain clouds (frame times t / fps).
+
+    Raises:
+        OptionError: an unknown override or a bad setting (a variant that does not search).
     """
-    cfg = replace(config or TrackConfig(), **overrides).validate()
-    tr = Tracker(skeleton, cfg, device=device)
-    for t, cloud, when, name in _clouds_of(frames, fps):
-        yield tr.step([cloud], times=[when], sources=[name] if name else None)[0]
+    tr = Tracker(skeleton, _track_config(config, overrides), device=device)  # settings refused here, not at next()
+    return (tr.step([cloud], times=[when], sources=[name] if name else None)[0]
+            for t, cloud, when, name in _clouds_of(frames, fps))
 
 
 def track_batch(recordings: list, skeleton="humanoid", *, config: TrackConfig | None = None, device=None,
@@ -522,11 +514,15 @@ def track_batch(recordings: list, skeleton="humanoid", *, config: TrackConfig | 
     """Track several recordings at once along the kernels' batch axis, yielding per step the
     list of the :class:`FrameResult` of every recording that has a frame at that step (in
     recording order; ``FrameResult.recording`` says whose). Arguments as :func:`track`."""
-    cfg = replace(config or TrackConfig(), **overrides).validate()
+    cfg = _track_config(config, overrides)
     if not isinstance(recordings, (list, tuple)) or not recordings:
         raise InputError("recordings: give a non-empty list of recordings")
     tr = Tracker(skeleton, cfg, device=device, recordings=len(recordings))
-    its = [iter(_clouds_of(r, fps)) for r in recordings]
+    return _steps(tr, [iter(_clouds_of(r, fps)) for r in recordings])
+
+
+def _steps(tr: Tracker, its: list) -> Iterator[list[FrameResult]]:
+    """:func:`track_batch`'s steps: the next frame of every recording that has one."""
     live = list(range(len(its)))
     while live:
         got, names, when, who = [], [], [], []
@@ -542,6 +538,21 @@ def track_batch(recordings: list, skeleton="humanoid", *, config: TrackConfig | 
             who.append(r)
         if got:
             yield tr.step(got, recordings=who, times=when, sources=names)
+
+
+def _track_config(config: TrackConfig | None, overrides: dict) -> TrackConfig:
+    """``config`` (default :class:`TrackConfig`) with ``overrides`` set, each a field of the
+    tracker's or of its search's (:class:`~warpose.search.SearchConfig`), validated."""
+    cfg = config or TrackConfig()
+    own, of_search = {f.name for f in fields(TrackConfig)}, {f.name for f in fields(SearchConfig)}
+    unknown = sorted(set(overrides) - own - of_search)
+    if unknown:
+        raise OptionError(f"unknown tracker option {', '.join(unknown)}: give a field of TrackConfig or SearchConfig")
+    kw = {k: v for k, v in overrides.items() if k in own}
+    search_kw = {k: v for k, v in overrides.items() if k not in own}
+    if search_kw:
+        kw["search"] = replace(kw.get("search", cfg.search), **search_kw)
+    return replace(cfg, **kw).validate()
 
 
 def _clouds_of(frames, fps: float):

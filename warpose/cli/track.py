@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..distributed import DEFAULT_RETRIES
 from ..distributed.track import track_recordings
-from ..errors import InputError, OptionError
+from ..errors import InputError
 from ..track import DEVICE_BUDGETS, TrackConfig, run_track
 from .common import (DEFAULTS, EXIT_FAILED_INPUTS, EXIT_OK, Reporter, add_clean_options, add_common, add_ray_options,
                      budget_arg, clean_config, fmt_evals, json_text, load_skeleton_arg, nonneg_int, positive_float,
@@ -83,9 +83,7 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
 def run(args, rep: Reporter) -> int:
     ray_inputs(args, NAME)
     skel = load_skeleton_arg(args.skeleton)
-    search = search_config(args)
-    if search.variant == "Static":
-        raise OptionError("--variant Static does not search; track with CEV, REV, CHV or CEL")
+    search = search_config(args)  # (a variant that does not search is refused by TrackConfig)
     if args.budget is not None:
         search = replace(search, budget=args.budget)  # (the search's own budget is not used: a record of it)
     cfg = TrackConfig(search=search, budget=args.budget, full_budget=args.full_budget,
