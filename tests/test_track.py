@@ -155,7 +155,7 @@ def test_the_temporal_term_chooses_the_hypothesis_nearest_the_previous_pose(seq2
     far = seq20.genomes[15]
     pop = np.stack([far, far, prev, far] + [far] * 28)
     run = _Run(genome=far, fitness=-0.01, evals=0, history=[], generations=1, population=pop,
-               age=np.zeros(32, dtype=np.int64), pop_fitness=np.zeros(32))
+               age=np.zeros(32, dtype=np.int64), pop_fitness=np.zeros(32), skeleton=tr.skeleton)
     g, f, extra = tr._temporal(run, seq20.points[4], prev)
     np.testing.assert_array_equal(g, prev)
     assert extra == 5 * len(seq20.points[4]) and np.isfinite(f)
