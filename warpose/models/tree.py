@@ -35,7 +35,6 @@ builds the skeleton from it, and the :class:`ModelMap` that undoes the mapping f
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,7 +42,7 @@ import numpy as np
 from ..errors import SkeletonError
 from ..geometry64 import collision_pairs_hit
 from ..quat import quat_conj, quat_mul, quat_rotate, rotation_between
-from ..skel.format import skeleton_from_dict
+from ..skel.format import MAX_LINKS, skeleton_from_dict
 from ..skel.model import Skeleton
 from .fit import CapsuleFit, LinkFit, fit_link
 
@@ -52,6 +51,7 @@ __all__ = ["Joint", "Geometry", "Body", "KinematicModel", "ModelMap", "BuildOpti
 
 _EPS = 1e-12  # [m] points closer than this are the same point
 _FULL_TURN = 179.999  # degrees: a continuous joint's range is +-this (a span below 360)
+MAX_COORD = 1e6  # [m] a model's points, ranges and radii beyond this are refused (overflow, not a body)
 
 
 # --------------------------------------------------------------------------- rotations
@@ -320,8 +320,9 @@ class ModelMap:
 class _Builder:
     """Accumulates links in the skeleton file format, tracking rest points (world, root origin 0)."""
 
-    def __init__(self, root: str):
+    def __init__(self, root: str, source: str = ""):
         self.root = root
+        self.source = source
         self.links: list[dict] = []
         self.start: list[np.ndarray] = []
         self.dir: list[np.ndarray] = []
@@ -350,8 +351,8 @@ class _Builder:
         if k < 0:
             return 0.0 if np.linalg.norm(p) < _EPS else None
         s, d, l = self.start[k], self.dir[k], self.length[k]
-        if l <= 0:
-            return 1.0 if np.linalg.norm(p - s) < _EPS else None
+        if l <= 0:  # zero length, or a slide whose range lies above its rest (its end behind its start)
+            return 1.0 if np.linalg.norm(p - (s + d * l)) < _EPS else None
         t = float((p - s) @ d)
         if t < -_EPS or t > l + _EPS or np.linalg.norm(p - s - t * d) > _EPS:
             return None
@@ -361,7 +362,12 @@ class _Builder:
             rotation=(), attach=None) -> int:
         if attach is None:
             attach = self.attach_of(parent, start)
-            assert attach is not None, "link start is not on its parent"
+            if attach is None:  # never on a consistent model; refused, not asserted
+                raise SkeletonError(f"{self.source}: link {name!r}: its start is not on its parent's axis "
+                                    "(the model's joints and bodies do not fit together)")
+        if len(self.links) >= MAX_LINKS:
+            raise SkeletonError(f"{self.source}: the model makes more than the {MAX_LINKS} links warpose takes "
+                                f"(stopped at link {name!r})")
         d = np.asarray(direction, dtype=np.float64)
         d = d / np.linalg.norm(d)
         lb = (length, length) if length_bounds is None else length_bounds
@@ -441,16 +447,78 @@ def _rotation_dofs(j: Joint, opts: BuildOptions) -> list[tuple[dict, float, floa
     return out
 
 
+def _bad_numbers(a) -> bool:
+    """True where an array holds NaN, infinity, or values beyond :data:`MAX_COORD`."""
+    a = np.asarray(a, dtype=np.float64)
+    return a.size > 0 and not (np.all(np.isfinite(a)) and float(np.abs(a).max()) <= MAX_COORD)
+
+
+def check_model(model: KinematicModel) -> None:
+    """Refuse a model whose numbers cannot make a skeleton: a body, joint or piece of geometry
+    with NaN, infinite or huge (> :data:`MAX_COORD`) coordinates, a joint range that is not
+    lower <= upper, a mesh face naming a vertex it does not have, or more bodies and joints
+    than the skeleton's :data:`~warpose.skel.format.MAX_LINKS` links hold (counted before any
+    capsule is fitted).
+
+    Raises:
+        SkeletonError: naming the body and the joint or geometry at fault.
+    """
+    src = model.source or model.name
+    if not model.bodies:
+        raise SkeletonError(f"{src}: the model has no bodies")
+    need = 0
+    for b, body in enumerate(model.bodies):
+        where = f"{src}: body {body.name!r}"
+        if not (b == 0 and body.parent == -1) and not (0 <= body.parent < b):
+            raise SkeletonError(f"{where}: its parent is not listed before it (an inconsistent model)")
+        if _bad_numbers(body.pos) or _bad_numbers(body.rot):
+            raise SkeletonError(f"{where}: its rest position or orientation is not finite (NaN, infinity or "
+                                f"beyond {MAX_COORD:g} m in it or a parent)")
+        for j in body.joints:
+            jw = f"{where}: joint {j.name!r}"
+            if _bad_numbers(j.anchor) or _bad_numbers(j.axis) or _bad_numbers(j.frame):
+                raise SkeletonError(f"{jw}: its anchor or axis is not finite (NaN, infinity or beyond {MAX_COORD:g} m)")
+            if j.range is not None:
+                lo, hi = j.range
+                if _bad_numbers([lo, hi]) or not lo <= hi:
+                    raise SkeletonError(f"{jw}: its range ({lo!r}, {hi!r}) is not two finite numbers, lower <= upper")
+        need += len(_dof_groups(body.joints))
+        geo = body.geometry
+        names = list(geo.names) + ["geometry"] * (len(geo.meshes) + len(geo.capsules))
+        for i, (v, f) in enumerate(geo.meshes):
+            gw = f"{where}: {names[i]}"
+            v = np.asarray(v)
+            f = np.asarray(f)
+            if v.ndim != 2 or v.shape[1] != 3 or (f.size and (f.ndim != 2 or f.shape[1] != 3)):
+                raise SkeletonError(f"{gw}: the mesh is not (V, 3) vertices and (F, 3) triangles")
+            if _bad_numbers(v):
+                bad = int(np.count_nonzero(~np.all(np.isfinite(v), axis=1) | (np.abs(np.nan_to_num(v)) > MAX_COORD).any(axis=1)))
+                raise SkeletonError(f"{gw}: {bad} of its {len(v)} mesh vertices are not finite (NaN, infinity or "
+                                    f"beyond {MAX_COORD:g} m)")
+            if f.size and (int(f.min()) < 0 or int(f.max()) >= len(v)):
+                raise SkeletonError(f"{gw}: a face names vertex {int(f.max()) if int(f.max()) >= len(v) else int(f.min())}, "
+                                    f"outside its {len(v)} vertices")
+        for c in geo.capsules:
+            if _bad_numbers(c.a) or _bad_numbers(c.b) or _bad_numbers([c.radius]) or not c.radius >= 0:
+                raise SkeletonError(f"{where}: a capsule's ends or radius are not finite numbers (radius >= 0)")
+        need += len(geo.capsules) + (1 if geo.meshes else 0)
+    if need > MAX_LINKS:
+        raise SkeletonError(f"{src}: {len(model.bodies)} bodies make at least {need} links, more than the {MAX_LINKS} "
+                            "warpose takes (refused before fitting any capsule)")
+
+
 def build_skeleton(model: KinematicModel, options: BuildOptions | None = None) -> ModelMap:
     """Build the warpose skeleton of a kinematic model (see the module docstring).
 
     Raises:
-        SkeletonError: the model breaks a rule of the skeleton format (named by the link).
+        SkeletonError: the model breaks a rule of the skeleton format (named by the link), or
+            one of :func:`check_model` (before any capsule is fitted).
     """
     opts = options or BuildOptions()
     for name, v in (("widen_length", opts.widen_length), ("widen_radius", opts.widen_radius)):
         if not (math.isfinite(v) and 0.0 <= v < 1.0):
             raise SkeletonError(f"{model.source or model.name}: {name} must be a fraction in [0, 1), got {v!r}")
+    check_model(model)
     bodies = model.bodies
     origin = bodies[0].pos.copy()
     for body in bodies:  # the root body's origin becomes the root frame's
@@ -461,7 +529,7 @@ def build_skeleton(model: KinematicModel, options: BuildOptions | None = None) -
         body.geometry.capsules = [CapsuleFit(c.a - origin, c.b - origin, c.radius) for c in body.geometry.capsules]
 
     root = bodies[0].name
-    bld = _Builder(root)
+    bld = _Builder(root, model.source or model.name)
     B = len(bodies)
     children: list[list[int]] = [[] for _ in range(B)]
     for i, body in enumerate(bodies[1:], start=1):
@@ -475,7 +543,8 @@ def build_skeleton(model: KinematicModel, options: BuildOptions | None = None) -
     nominal_radius: dict[str, float] = {}  # capsule link -> radius parameter of the file's radius
     frame_cursor: list = [None] * B
 
-    def place_body(b: int, entry: tuple[int, np.ndarray]) -> None:
+    def place_body(b: int, entry: tuple[int, np.ndarray]) -> tuple:
+        """Body b's joints and capsules from ``entry``; returns its cursor (where its children start from)."""
         body = bodies[b]
         cur = entry
         for g in _dof_groups(body.joints):
@@ -540,30 +609,36 @@ def build_skeleton(model: KinematicModel, options: BuildOptions | None = None) -
                 names.append(bld.links[kk]["name"])
                 prev = (kk, pole)
         report.append(LinkReport(body.name, names, len(geo.capsules), None if not len(verts) else fits[-1]))
+        return cur
 
-        for c in children[b]:
-            child = bodies[c]
-            target = child.joints[0].anchor if child.joints else child.pos
-            if child.joints and child.joints[0].kind == "slide" and child.joints[0].range is not None:
-                target = child.joints[0].anchor + child.joints[0].range[0] * child.joints[0].axis
-            # hang the child off the capsule whose axis passes nearest its joint: at the joint
-            # itself where it lies on the axis, else from the capsule's middle (so mirrored
-            # limbs attach alike and the skeleton's symmetries are found)
-            start = cur
-            best = math.inf
-            for kk in capsule_links[b]:
-                dist, q = _nearest_on(bld, kk, target)
-                if dist < best:
-                    mid = bld.start[kk] + 0.5 * bld.length[kk] * bld.dir[kk]
-                    best, start = dist, (kk, q if dist < _EPS else mid)
-            place_body(c, bld.move(start, target, f"{body.name}->{child.name}", opts.widen_length))
+    def child_entry(b: int, cur: tuple, c: int) -> tuple:
+        """Where child body c of body b (placed, its cursor ``cur``) starts."""
+        child = bodies[c]
+        target = child.joints[0].anchor if child.joints else child.pos
+        if child.joints and child.joints[0].kind == "slide" and child.joints[0].range is not None:
+            target = child.joints[0].anchor + child.joints[0].range[0] * child.joints[0].axis
+        # hang the child off the capsule whose axis passes nearest its joint: at the joint
+        # itself where it lies on the axis, else from the capsule's middle (so mirrored
+        # limbs attach alike and the skeleton's symmetries are found)
+        start = cur
+        best = math.inf
+        for kk in capsule_links[b]:
+            dist, q = _nearest_on(bld, kk, target)
+            if dist < best:
+                mid = bld.start[kk] + 0.5 * bld.length[kk] * bld.dir[kk]
+                best, start = dist, (kk, q if dist < _EPS else mid)
+        return bld.move(start, target, f"{bodies[b].name}->{child.name}", opts.widen_length)
 
-    limit = sys.getrecursionlimit()
-    sys.setrecursionlimit(max(limit, 4 * B + 100))
-    try:
-        place_body(0, (-1, np.zeros(3)))
-    finally:
-        sys.setrecursionlimit(limit)
+    # depth first, each child placed after its elder sibling's whole subtree (an explicit stack:
+    # a chain of any length, no recursion)
+    stack = [(0, place_body(0, (-1, np.zeros(3))), iter(children[0]))]
+    while stack:
+        b, cur, rest_children = stack[-1]
+        c = next(rest_children, None)
+        if c is None:
+            stack.pop()
+            continue
+        stack.append((c, place_body(c, child_entry(b, cur, c)), iter(children[c])))
     if not bld.links:
         raise SkeletonError(f"{model.source or model.name}: the model has no joints and no geometry to make links of")
     data = {"name": model.name, "root": root, "links": bld.links}
