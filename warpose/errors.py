@@ -1,6 +1,6 @@
 """Errors raised by warpose: one base type so callers can catch everything warpose refuses."""
 
-__all__ = ["WarposeError", "SkeletonError", "InputError", "DeviceError", "OptionError"]
+__all__ = ["WarposeError", "SkeletonError", "InputError", "DeviceError", "OptionError", "WarposeWarning"]
 
 
 class WarposeError(Exception):
@@ -21,3 +21,8 @@ class DeviceError(WarposeError):
 
 class OptionError(WarposeError):
     """An option or argument is out of its allowed range."""
+
+
+class WarposeWarning(UserWarning):
+    """Something warpose went on with but the user should know (the command line prints it as
+    one line, ``warpose: warning: ...``); e.g. a model's mesh file outside the model's folder."""

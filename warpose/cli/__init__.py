@@ -13,9 +13,10 @@ what it does belongs in the library (a job over many inputs: :func:`warpose.jobs
 from __future__ import annotations
 
 import sys
+import warnings
 
 from .. import __version__
-from ..errors import WarposeError
+from ..errors import WarposeError, WarposeWarning
 from . import bench, demo, evaluate, export, infer, paper, skeleton, synth, track, view
 from .common import EXIT_ERROR, EXIT_FAILED_INPUTS, EXIT_INTERRUPTED, EXIT_OK, HelpFormatter, Parser, Reporter, one_line
 
@@ -48,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_ERROR
     rep = Reporter(quiet=getattr(args, "quiet", False), json_mode=getattr(args, "json", False))
     try:
-        return COMMANDS[args.command](args, rep)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning(warnings.showwarning, rep)
+            return COMMANDS[args.command](args, rep)
     except WarposeError as e:
         rep.end_bar()
         print(f"warpose: error: {one_line(e)}", file=sys.stderr)
@@ -70,6 +73,18 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         return EXIT_OK
+
+
+def _one_line_warning(default, rep: Reporter):
+    """``warnings.showwarning`` that prints warpose's own warnings as one line
+    ``warpose: warning: ...`` (even with --quiet) and leaves other warnings to ``default``."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        if isinstance(category, type) and issubclass(category, WarposeWarning):
+            rep._clear()  # a progress bar's line
+            print(f"warpose: warning: {one_line(message)}", file=sys.stderr, flush=True)
+        else:
+            default(message, category, filename, lineno, file, line)
+    return show
 
 
 if __name__ == "__main__":
