@@ -17,12 +17,15 @@ Frames: a joint's ``<origin xyz rpy>`` places the child link's frame in the pare
 from __future__ import annotations
 
 import math
+import os
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import SkeletonError
+from ..errors import SkeletonError, WarposeWarning
+from ..skel.format import MAX_LINKS
 from .tree import Body, Geometry, Joint, KinematicModel
 from .fit import CapsuleFit
 
@@ -44,6 +47,39 @@ def rpy_matrix(r: float, p: float, y: float) -> np.ndarray:
     ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
     rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
     return rz @ ry @ rx
+
+
+def _count_links(data: bytes) -> int:
+    """The ``<link>`` elements of a URDF's ``<robot>``, counted while parsing and given up
+    past :data:`MAX_LINKS` + 1 (so a file of 100,000 links is refused after its first
+    thousand); 0 where the XML is broken (the full parse says why)."""
+    parser = ET.XMLPullParser(events=("start", "end"))
+    depth = count = 0
+    try:
+        for i in range(0, len(data), 1 << 16):
+            parser.feed(data[i:i + (1 << 16)])
+            for ev, el in parser.read_events():
+                if ev == "start":
+                    depth += 1
+                    if depth == 2 and el.tag == "link":
+                        count += 1
+                        if count > MAX_LINKS:
+                            return count
+                else:
+                    depth -= 1
+                    if depth <= 1:
+                        el.clear()  # keep memory flat
+    except ET.ParseError:
+        return 0
+    return count
+
+
+def _inside(path: str, folder: str) -> bool:
+    """True where ``path`` is ``folder`` or below it (both absolute, normalised)."""
+    try:
+        return os.path.commonpath([path, folder]) == folder
+    except ValueError:  # different drives
+        return False
 
 
 class _Reader:
@@ -73,13 +109,17 @@ class _Reader:
         return rpy_matrix(*rpy), xyz
 
     def resolve(self, filename: str, what: str) -> Path:
+        """The mesh file a ``filename`` names; a warning where it lies outside the model's folder
+        (the URDF's folder or, for ``package://NAME/``, its nearest parent folder called NAME)."""
         f = filename.strip()
         if f.startswith("file://"):
             f = f[len("file://"):]
-        candidates = []
+        candidates = []  # (path, the folder it should stay in)
+        home = [self.path.parent]
         if f.startswith("package://"):
             rest = f[len("package://"):]
             pkg, _, sub = rest.partition("/")
+            home += [d for d in self.path.parent.parents if d.name == pkg][:1]
             for d in [self.path.parent, *self.path.parent.parents]:
                 if d.name == pkg:
                     candidates.append(d / sub)
@@ -90,6 +130,10 @@ class _Reader:
             candidates.append(p if p.is_absolute() else self.path.parent / p)
         for c in candidates:
             if c.is_file():
+                real = os.path.realpath(c)
+                if not any(_inside(real, os.path.realpath(h)) for h in home):
+                    warnings.warn(WarposeWarning(f"{self.src}: {what}: mesh file {filename!r} is outside the model's "
+                                                 f"folder {self.path.parent} (reading {real})"), stacklevel=2)
                 return c
         raise self.err(what, f"mesh file {filename!r} not found (looked in {candidates[0].parent})")
 
@@ -141,6 +185,12 @@ class _Reader:
                 if not hasattr(m, "vertices") or len(m.vertices) == 0:
                     raise self.err(what, f"mesh {p.name} has no vertices")
                 v, f = np.asarray(m.vertices, dtype=np.float64) * scale, np.asarray(m.faces)
+                if not np.all(np.isfinite(v)):
+                    bad = int(np.count_nonzero(~np.all(np.isfinite(v), axis=1)))
+                    raise self.err(what, f"mesh {p.name}: {bad} of its {len(v)} vertices are not finite numbers "
+                                   "(NaN or infinity)")
+                if f.size and (f.ndim != 2 or f.shape[1] != 3 or int(f.min()) < 0 or int(f.max()) >= len(v)):
+                    raise self.err(what, f"mesh {p.name}: its faces are not triangles of its {len(v)} vertices")
             else:
                 raise self.err(what, f"unknown geometry <{tag}> (box, cylinder, sphere, mesh, capsule)")
             geo.meshes.append((np.asarray(v, dtype=np.float64) @ R.T + T, np.asarray(f, dtype=np.int64)))
@@ -181,6 +231,10 @@ def read_urdf(path, *, geometry: str = "visual", up: str = "z", root: str | None
     except OSError as e:
         raise SkeletonError(f"{p}: cannot read URDF file ({e.strerror or e})") from None
     data = data.rstrip(b"\x00 \t\r\n")  # some exporters leave NUL bytes at the end
+    n_links = _count_links(data)
+    if n_links > MAX_LINKS:  # counted as the file is parsed, before any geometry is read or fitted
+        raise SkeletonError(f"{p}: more than {MAX_LINKS} <link> elements, more than warpose takes (a skeleton "
+                            f"has at most {MAX_LINKS} links; every URDF link is a body or part of one)")
     try:
         top = ET.fromstring(data)
     except ET.ParseError as e:
@@ -247,16 +301,24 @@ def read_urdf(path, *, geometry: str = "visual", up: str = "z", root: str | None
     children: dict[str, list] = {n: [] for n in links}
     for j in joints:
         children[j["parent"]].append(j)
+    # a cycle anywhere (beside the tree too): follow parents from every link
+    state: dict[str, int] = {}  # 1: on the current walk, 2: leads to a root
+    for start in links:
+        walk, n = [], start
+        while n in parent_of and state.get(n, 0) == 0:
+            state[n] = 1
+            walk.append(n)
+            n = parent_of[n]["parent"]
+        if state.get(n, 0) == 1:
+            loop = walk[walk.index(n):]
+            cyc = " -> ".join(loop + [n])
+            names = ", ".join(repr(parent_of[x]["name"]) for x in loop)
+            raise rd.err(f"joint{'s' if len(loop) > 1 else ''} {names}",
+                         f"the joints form a cycle ({cyc}, each link the child of the next); a URDF is a tree")
+        for x in walk:
+            state[x] = 2
     if root is None:
         roots = [n for n in links if n not in parent_of]
-        if not roots:
-            # every link has a parent: follow parents from any link to find the cycle
-            n, seen = next(iter(links)), []
-            while n not in seen:
-                seen.append(n)
-                n = parent_of[n]["parent"]
-            cyc = " -> ".join(seen[seen.index(n):] + [n])
-            raise rd.err(f"joint {parent_of[n]['name']!r}", f"the joints form a cycle ({cyc}); a URDF is a tree")
         if len(roots) > 1:
             # links that no joint reaches besides the tree: name them
             raise rd.err(f"link {roots[1]!r}", f"is a second root (so is {roots[0]!r}); every link but the base "
@@ -271,7 +333,6 @@ def read_urdf(path, *, geometry: str = "visual", up: str = "z", root: str | None
     for j in joints:
         if j["type"] == "floating" and j["child"] != root:
             raise rd.err(f"joint {j['name']!r}", "a floating joint may only carry the base (the root)")
-    # cycles below the root cannot happen (one parent per link), but a link may be unreachable
 
     up_r = UP_AXES[up]
     other = "collision" if geometry == "visual" else "visual"
@@ -282,31 +343,37 @@ def read_urdf(path, *, geometry: str = "visual", up: str = "z", root: str | None
         kind = geometry if el.findall(geometry) else other
         return rd.geometry(el, kind, name, rot, pos)
 
-    def visit(name: str, body_index: int, rot: np.ndarray, pos: np.ndarray, depth: int) -> None:
-        if depth > len(links):
-            raise rd.err(f"link {name!r}", "the joints form a cycle")
-        for j in children[name]:
-            crot = rot @ j["rot"]
-            cpos = rot @ j["pos"] + pos
-            geo = link_geometry(j["child"], crot, cpos)
-            t = j["type"]
-            if t in ("fixed", "floating"):  # fold into the parent body
-                bodies[body_index].geometry.merge(geo)
-                visit(j["child"], body_index, crot, cpos, depth + 1)
-                continue
-            axis = crot @ j["axis"]
-            if t == "spherical":
-                jt = Joint(j["name"], "ball", cpos.copy(), axis, None, crot.copy())
-            elif t == "prismatic":
-                jt = Joint(j["name"], "slide", cpos.copy(), axis, j["range"])
-            else:
-                rng = None if t == "continuous" else j["range"]
-                jt = Joint(j["name"], "hinge", cpos.copy(), axis, rng)
-            bodies.append(Body(j["child"], body_index, cpos.copy(), crot.copy(), [jt], geo))
-            visit(j["child"], len(bodies) - 1, crot, cpos, depth + 1)
+    def place(j: dict, body_index: int, rot: np.ndarray, pos: np.ndarray) -> tuple:
+        """Joint j's child link below body ``body_index`` (frame rot, pos): its body index and frame."""
+        crot = rot @ j["rot"]
+        cpos = rot @ j["pos"] + pos
+        geo = link_geometry(j["child"], crot, cpos)
+        t = j["type"]
+        if t in ("fixed", "floating"):  # fold into the parent body
+            bodies[body_index].geometry.merge(geo)
+            return body_index, crot, cpos
+        axis = crot @ j["axis"]
+        if t == "spherical":
+            jt = Joint(j["name"], "ball", cpos.copy(), axis, None, crot.copy())
+        elif t == "prismatic":
+            jt = Joint(j["name"], "slide", cpos.copy(), axis, j["range"])
+        else:
+            rng = None if t == "continuous" else j["range"]
+            jt = Joint(j["name"], "hinge", cpos.copy(), axis, rng)
+        bodies.append(Body(j["child"], body_index, cpos.copy(), crot.copy(), [jt], geo))
+        return len(bodies) - 1, crot, cpos
 
     r0, p0 = up_r, np.zeros(3)
     bodies.append(Body(root, -1, p0, r0, [], link_geometry(root, r0, p0)))
-    visit(root, 0, r0, p0, 0)
+    # depth first, children in file order, without recursion (a chain of any length)
+    stack = [(0, r0, p0, iter(children[root]))]
+    while stack:
+        body_index, rot, pos, todo = stack[-1]
+        j = next(todo, None)
+        if j is None:
+            stack.pop()
+            continue
+        bi, crot, cpos = place(j, body_index, rot, pos)
+        stack.append((bi, crot, cpos, iter(children[j["child"]])))
     name = top.get("name") or p.stem
     return KinematicModel(name=name, bodies=bodies, source=str(p))
