@@ -27,6 +27,7 @@ from ..errors import SkeletonError
 from ..quat import quat_conj, quat_mul, quat_rotate
 from .fit import CapsuleFit
 from .tree import Body, Geometry, Joint, KinematicModel
+from ..skel.format import MAX_LINKS
 from .urdf import UP_AXES
 
 __all__ = ["read_mjcf"]
@@ -82,6 +83,7 @@ def read_mjcf(path, *, groups=(0, 1, 2), up: str = "z", root: str | None = None)
         raise SkeletonError(f"{p}: MuJoCo cannot compile it: {msg}") from None
     if up not in UP_AXES:
         raise SkeletonError(f"{p}: up axis must be one of {', '.join(UP_AXES)}, got {up!r}")
+    _check_ranges(p, m)
     d = mujoco.MjData(m)
     d.qpos[:] = m.qpos0
     mujoco.mj_kinematics(m, d)
@@ -112,6 +114,9 @@ def read_mjcf(path, *, groups=(0, 1, 2), up: str = "z", root: str | None = None)
 
     # bodies of the subtree, parents first (MuJoCo numbers bodies depth first)
     members = [b for b in range(1, nb) if b == r0 or _is_below(parent, b, r0)]
+    moving = sum(1 for b in members if b != r0 and int(m.body_jntnum[b]) > 0)
+    if moving > MAX_LINKS:  # counted before any geometry is fitted
+        raise SkeletonError(f"{p}: {moving} bodies with joints, more than the {MAX_LINKS} links warpose takes")
     index: dict[int, int] = {}  # MuJoCo body -> our body (folded bodies map to their parent's)
     bodies: list[Body] = []
     for b in members:
@@ -187,6 +192,44 @@ def read_mjcf(path, *, groups=(0, 1, 2), up: str = "z", root: str | None = None)
         _add_skin(m, d, s, index, bodies, up_r)
     name = _model_name(p)
     return KinematicModel(name=name, bodies=bodies, source=str(p))
+
+
+def _check_ranges(p: Path, m) -> None:
+    """Refuse a joint whose ``range`` MuJoCo ignores: with ``limited="auto"`` (autolimits) a
+    range that is not two finite numbers, lower below upper (``"1 -1"``, ``"nan 1"``, ``"1 1"``)
+    leaves the joint unlimited, a full turn, without a word. Read from the parsed MjSpec (the
+    file's values, defaults applied; ``limited="false"`` with a range is the file's choice);
+    MuJoCo before 3.2 has no MjSpec: the compiled model's NaN ranges are refused."""
+    import mujoco
+
+    kinds = {_BALL: "ball", _SLIDE: "slide", _HINGE: "hinge"}
+    if not hasattr(mujoco, "MjSpec"):
+        for j in range(m.njnt):
+            r = np.asarray(m.jnt_range[j], dtype=np.float64)
+            if int(m.jnt_type[j]) in kinds and not np.all(np.isfinite(r)):
+                n = _name(m, mujoco.mjtObj.mjOBJ_JOINT, j, f"joint {j}")
+                raise SkeletonError(f"{p}: joint {n!r}: range=\"{r[0]:g} {r[1]:g}\" is not two finite numbers")
+        return
+    try:
+        spec = mujoco.MjSpec.from_file(str(p))
+    except Exception:  # compiled already; a spec that does not parse again leaves the compiled checks
+        return
+    auto = mujoco.mjtLimited.mjLIMITED_AUTO
+    for i, js in enumerate(spec.joints):
+        t = int(js.type)
+        if t not in kinds or js.limited != auto:
+            continue
+        lo, hi = (float(x) for x in js.range)
+        if lo == 0.0 and hi == 0.0:  # no range given: unlimited
+            continue
+        if np.isfinite(lo) and np.isfinite(hi) and lo < hi:
+            continue
+        body = js.parent.name if getattr(js, "parent", None) is not None else ""
+        n = js.name or (f"{body}_joint" if body else f"joint {i}")
+        why = ("is not two finite numbers" if not (np.isfinite(lo) and np.isfinite(hi)) else
+               "has its lower end not below its upper; MuJoCo would leave the joint unlimited (a full turn)")
+        raise SkeletonError(f"{p}: joint {n!r}{f' of body {body!r}' if body and js.name else ''}: "
+                            f"range=\"{lo:g} {hi:g}\" {why}")
 
 
 def _model_name(p: Path) -> str:
