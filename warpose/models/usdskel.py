@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SkeletonError
+from ..skel.format import MAX_LINKS
 from .tree import Body, Geometry, Joint, KinematicModel
 from .urdf import UP_AXES
 
@@ -27,6 +28,28 @@ __all__ = ["read_usdskel"]
 def _xf(m) -> np.ndarray:
     """A Gf.Matrix4d (row vectors: p' = p M) as a 4x4 column-vector matrix."""
     return np.array(m, dtype=np.float64).reshape(4, 4).T
+
+
+def _matrices(p, where: str, attr: str, names: list, values) -> list:
+    """An attribute's 4x4 matrices (column-vector form), each checked finite and invertible."""
+    out = []
+    for j, m in enumerate(values):
+        x = _xf(m)
+        if not np.all(np.isfinite(x)):
+            raise SkeletonError(f"{p}: {where}: {attr} of joint {names[j]!r} is not finite (NaN or infinity)")
+        if not _invertible(x):
+            raise SkeletonError(f"{p}: {where}: {attr} of joint {names[j]!r} is singular (a zero scale or a "
+                                "degenerate matrix: no inverse)")
+        out.append(x)
+    return out
+
+
+def _invertible(x: np.ndarray) -> bool:
+    """True for a 4x4 transform whose 3x3 part has a usable inverse (condition below 1e12)."""
+    try:
+        return bool(np.linalg.cond(x[:3, :3]) < 1e12)
+    except np.linalg.LinAlgError:
+        return False
 
 
 def _orthonormal(r: np.ndarray) -> np.ndarray:
@@ -71,26 +94,38 @@ def read_usdskel(path, *, up: str | None = None, joint_range: float = 90.0) -> K
     joints = list(skel.GetJointsAttr().Get() or [])
     if not joints:
         raise SkeletonError(f"{p}: {where} has no joints")
+    if len(joints) > MAX_LINKS:  # counted before anything is skinned or fitted
+        raise SkeletonError(f"{p}: {where} has {len(joints)} joints, more than the {MAX_LINKS} links warpose takes")
     topo = UsdSkel.Topology(joints)
     ok, why = topo.Validate()
     if not ok:
         raise SkeletonError(f"{p}: {where}: invalid joint hierarchy ({why})")
     parents = list(topo.GetParentIndices())
     n = len(joints)
+    jnames = [str(j) for j in joints]
     rest = skel.GetRestTransformsAttr().Get()
     bind = skel.GetBindTransformsAttr().Get()
     skel_world = _xf(UsdGeom.Xformable(skel.GetPrim()).ComputeLocalToWorldTransform(Usd.TimeCode.Default()))
+    if not np.all(np.isfinite(skel_world)) or not _invertible(skel_world):
+        raise SkeletonError(f"{p}: {where}: its transform (xformOp) is not finite or singular")
+    bind_w = _matrices(p, where, "bindTransforms", jnames, bind) if bind is not None and len(bind) == n else None
     if rest is not None and len(rest) == n:
-        local = [_xf(m) for m in rest]
+        local = _matrices(p, where, "restTransforms", jnames, rest)
         world = [None] * n
         for j in range(n):
             world[j] = local[j] if parents[j] < 0 else world[parents[j]] @ local[j]
-    elif bind is not None and len(bind) == n:
-        world = [_xf(m) for m in bind]
+            if not np.all(np.isfinite(world[j])) or float(np.abs(world[j]).max()) > 1e12:
+                raise SkeletonError(f"{p}: {where}: restTransforms of joint {jnames[j]!r} and its parents "
+                                    "overflow (not finite numbers)")
+    elif bind_w is not None:
+        world = list(bind_w)
     else:
         raise SkeletonError(f"{p}: {where} needs restTransforms or bindTransforms, one per joint ({n})")
-    bind_w = [_xf(m) for m in bind] if bind is not None and len(bind) == n else world
+    bind_w = bind_w if bind_w is not None else world
     mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
+    if not (np.isfinite(mpu) and mpu > 0):
+        raise SkeletonError(f"{p}: metersPerUnit = {mpu!r}: the stage's unit must be a positive finite number of "
+                            "meters (a negative one would mirror the skeleton)")
     up_axis = up or str(UsdGeom.GetStageUpAxis(stage)).lower()
     if up_axis not in UP_AXES:
         raise SkeletonError(f"{p}: up axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
@@ -141,6 +176,9 @@ def _add_mesh(prim, binding, joints, bind_w, world, index, bodies, to_world, pat
     if len(pts) == 0:
         return
     where = f"mesh {prim.GetPath()}"
+    if not np.all(np.isfinite(pts)):
+        bad = int(np.count_nonzero(~np.all(np.isfinite(pts), axis=1)))
+        raise SkeletonError(f"{path}: {where}: {bad} of its {len(pts)} points are not finite (NaN or infinity)")
     ji = binding.GetJointIndicesPrimvar()
     jw = binding.GetJointWeightsPrimvar()
     if not ji or not jw or ji.Get() is None or jw.Get() is None:
@@ -155,6 +193,8 @@ def _add_mesh(prim, binding, joints, bind_w, world, index, bodies, to_world, pat
         if len(idx) != len(pts) * k or len(wts) != len(idx):
             raise SkeletonError(f"{path}: {where}: {len(idx)} joint indices for {len(pts)} points x {k} influences")
         idx, wts = idx.reshape(len(pts), k), wts.reshape(len(pts), k)
+    if not np.all(np.isfinite(wts)) or (wts < 0).any():
+        raise SkeletonError(f"{path}: {where}: skel:jointWeights are not finite numbers >= 0")
     # the mesh's own joint order (skel:joints), if any, maps into the skeleton's
     order_attr = binding.GetJointsAttr()
     mesh_joints = order_attr.Get() if order_attr and order_attr.HasAuthoredValue() else None
@@ -169,6 +209,8 @@ def _add_mesh(prim, binding, joints, bind_w, world, index, bodies, to_world, pat
         raise SkeletonError(f"{path}: {where}: a joint index is outside the skeleton's {len(joints)} joints")
     gb = binding.GetGeomBindTransformAttr().Get() if binding.GetGeomBindTransformAttr() else None
     G = _xf(gb) if gb is not None else np.eye(4)
+    if not np.all(np.isfinite(G)):
+        raise SkeletonError(f"{path}: {where}: skel:geomBindTransform is not finite (NaN or infinity)")
     ph = np.hstack([pts, np.ones((len(pts), 1))]) @ G.T  # bind pose, skeleton space
     # linear blend skinning to the rest pose: sum_j w_j rest_j bind_j^-1 p
     skin = np.zeros((len(pts), 4))
@@ -186,6 +228,12 @@ def _add_mesh(prim, binding, joints, bind_w, world, index, bodies, to_world, pat
     owner = idx[np.arange(len(pts)), np.argmax(wts, axis=1)]
     counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int64)
     fidx = np.asarray(mesh.GetFaceVertexIndicesAttr().Get() or [], dtype=np.int64)
+    if (counts < 0).any() or int(counts.sum()) != len(fidx):
+        raise SkeletonError(f"{path}: {where}: faceVertexCounts add up to {int(counts.sum())}, but there are "
+                            f"{len(fidx)} faceVertexIndices")
+    if len(fidx) and (int(fidx.min()) < 0 or int(fidx.max()) >= len(pts)):
+        bad = int(fidx.max()) if int(fidx.max()) >= len(pts) else int(fidx.min())
+        raise SkeletonError(f"{path}: {where}: faceVertexIndices names point {bad}, outside its {len(pts)} points")
     tris, s = [], 0
     for c in counts:  # fan triangulation
         for i in range(1, c - 1):
