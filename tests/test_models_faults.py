@@ -220,15 +220,17 @@ def test_bad_model_is_refused_by_the_api_naming_the_element(tmp_path, case):
 
 @pytest.mark.parametrize("case", _cases())
 def test_bad_model_is_refused_by_skeleton_import_with_one_line(tmp_path, case):
-    """``warpose skeleton import BAD --out s.json --report r.json``: exit 2, one line naming the
-    element, neither file written."""
+    """``warpose skeleton import BAD --out s.json --report r.json``: exit 2, stderr one line naming
+    the element (MuJoCo's own warnings and MUJOCO_LOG.TXT kept out), no file written anywhere."""
     p, names = case_files(tmp_path, case)
-    out = tmp_path / "out"
+    out, cwd = tmp_path / "out", tmp_path / "cwd"
     out.mkdir()
+    cwd.mkdir()
     t0 = time.monotonic()
-    r = warpose_cli("skeleton", "import", p, "--out", out / "s.json", "--report", out / "r.json", timeout=120)
+    r = warpose_cli("skeleton", "import", p, "--out", out / "s.json", "--report", out / "r.json", cwd=cwd, timeout=120)
     one_line_error(r, [p.name, *names])
-    assert files_under(out) == []
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert files_under(out) == [] and files_under(cwd) == []
     if "100000" in case:
         assert time.monotonic() - t0 < 60.0  # the process starts in seconds (more on a loaded machine); the file is refused at once, not after minutes of fitting
 

@@ -18,16 +18,18 @@ gives every body's, joint's and geom's rest placement. Then:
 
 from __future__ import annotations
 
+import contextlib
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import SkeletonError
+from ..errors import SkeletonError, WarposeWarning
 from ..quat import quat_conj, quat_mul, quat_rotate
+from ..skel.format import MAX_LINKS
 from .fit import CapsuleFit
 from .tree import Body, Geometry, Joint, KinematicModel
-from ..skel.format import MAX_LINKS
 from .urdf import UP_AXES
 
 __all__ = ["read_mjcf"]
@@ -76,17 +78,19 @@ def read_mjcf(path, *, groups=(0, 1, 2), up: str = "z", root: str | None = None)
     p = Path(path)
     if not p.is_file():
         raise SkeletonError(f"{p}: MJCF file not found")
-    try:
-        m = mujoco.MjModel.from_xml_path(str(p))
-    except ValueError as e:
-        msg = " ".join(str(e).split())
-        raise SkeletonError(f"{p}: MuJoCo cannot compile it: {msg}") from None
-    if up not in UP_AXES:
-        raise SkeletonError(f"{p}: up axis must be one of {', '.join(UP_AXES)}, got {up!r}")
-    _check_ranges(p, m)
-    d = mujoco.MjData(m)
-    d.qpos[:] = m.qpos0
-    mujoco.mj_kinematics(m, d)
+    heard: list[str] = []  # MuJoCo's warnings: never printed by MuJoCo itself, nor MUJOCO_LOG.TXT written
+    with _mujoco_warnings(heard):
+        try:
+            m = mujoco.MjModel.from_xml_path(str(p))
+        except ValueError as e:
+            msg = " ".join(str(e).split())
+            raise SkeletonError(f"{p}: MuJoCo cannot compile it: {msg}") from None
+        if up not in UP_AXES:
+            raise SkeletonError(f"{p}: up axis must be one of {', '.join(UP_AXES)}, got {up!r}")
+        _check_ranges(p, m)
+        d = mujoco.MjData(m)
+        d.qpos[:] = m.qpos0
+        mujoco.mj_kinematics(m, d)
     up_r = UP_AXES[up]
 
     nb = m.nbody
@@ -117,6 +121,16 @@ def read_mjcf(path, *, groups=(0, 1, 2), up: str = "z", root: str | None = None)
     moving = sum(1 for b in members if b != r0 and int(m.body_jntnum[b]) > 0)
     if moving > MAX_LINKS:  # counted before any geometry is fitted
         raise SkeletonError(f"{p}: {moving} bodies with joints, more than the {MAX_LINKS} links warpose takes")
+    nan = " (MuJoCo: the XML contains a NaN)" if any("NaN" in h for h in heard) else ""
+    for b in members:
+        if not (np.all(np.isfinite(d.xpos[b])) and np.all(np.isfinite(d.xmat[b]))):
+            bname = _name(m, mujoco.mjtObj.mjOBJ_BODY, b, f"body{b}")
+            raise SkeletonError(f"{p}: body {bname!r}: its position or orientation (pos, quat, euler, axisangle "
+                                f"of it or a parent) is not finite{nan}")
+        for j in range(int(m.body_jntadr[b]), int(m.body_jntadr[b]) + int(m.body_jntnum[b])):
+            if not (np.all(np.isfinite(d.xanchor[j])) and np.all(np.isfinite(d.xaxis[j]))):
+                jname = _name(m, mujoco.mjtObj.mjOBJ_JOINT, j, f"joint {j}")
+                raise SkeletonError(f"{p}: joint {jname!r}: its pos or axis is not finite{nan}")
     index: dict[int, int] = {}  # MuJoCo body -> our body (folded bodies map to their parent's)
     bodies: list[Body] = []
     for b in members:
@@ -190,8 +204,27 @@ def read_mjcf(path, *, groups=(0, 1, 2), up: str = "z", root: str | None = None)
         if hasattr(m, "skin_group") and int(m.skin_group[s]) not in groups:
             continue
         _add_skin(m, d, s, index, bodies, up_r)
+    for h in dict.fromkeys(heard):  # each once, in order
+        warnings.warn(WarposeWarning(f"{p}: MuJoCo: {' '.join(h.split())}"), stacklevel=2)
     name = _model_name(p)
     return KinematicModel(name=name, bodies=bodies, source=str(p))
+
+
+@contextlib.contextmanager
+def _mujoco_warnings(into: list):
+    """MuJoCo's warnings collected into ``into`` while compiling (its default handler prints
+    them and writes MUJOCO_LOG.TXT into the working folder)."""
+    import mujoco
+
+    if not hasattr(mujoco, "set_mju_user_warning"):
+        yield
+        return
+    old = mujoco.get_mju_user_warning() if hasattr(mujoco, "get_mju_user_warning") else None
+    mujoco.set_mju_user_warning(into.append)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(old)
 
 
 def _check_ranges(p: Path, m) -> None:
