@@ -299,6 +299,21 @@ def test_prismatic_lower_equal_upper_is_a_fixed_joint(tmp_path, rng, lo, hi):
         np.testing.assert_allclose(rot[1], np.eye(3), atol=1e-9)
 
 
+def test_revolute_lower_equal_upper_is_fixed_at_that_angle(tmp_path, rng):
+    """The same choice for a revolute joint: no DOF, the child turned by that angle for every genome."""
+    from warpose.models.urdf import rpy_matrix
+
+    p = _write(tmp_path, "knee.urdf", urdf({"a": BOX, "b": LONG}, [
+        ("knee", "revolute", "a", "b", '<origin xyz="0 0 0.2"/><axis xyz="0 1 0"/><limit lower="0.3" upper="0.3"/>')]))
+    mm = import_model(p)
+    assert mm.skeleton.dof_count == 6 and mm.joint_slots["knee"][0][0] < 0
+    for g in mm.skeleton.random_genomes(rng, 3):
+        g[0:3], g[3:7] = 0.0, [0, 0, 0, 1]
+        pos, rot = mm.body_poses(g)
+        np.testing.assert_allclose(pos[1], [0, 0, 0.2], atol=1e-7)
+        np.testing.assert_allclose(rot[1], rpy_matrix(0, 0.3, 0), atol=1e-7)
+
+
 def test_mjcf_unlimited_joint_with_range_stays_the_files_choice(tmp_path):
     """limited="false" with a range is MuJoCo's explicit unlimited joint: imported as a full turn,
     not refused (only a range MuJoCo silently ignores is)."""

@@ -484,9 +484,9 @@ def check_model(model: KinematicModel) -> None:
                     raise SkeletonError(f"{jw}: its range ({lo!r}, {hi!r}) is not two finite numbers, lower <= upper")
         need += len(_dof_groups(body.joints))
         geo = body.geometry
-        names = list(geo.names) + ["geometry"] * (len(geo.meshes) + len(geo.capsules))
+        pieces = ", ".join(dict.fromkeys(str(n) for n in geo.names))
         for i, (v, f) in enumerate(geo.meshes):
-            gw = f"{where}: {names[i]}"
+            gw = f"{where}: mesh {i + 1} of {len(geo.meshes)}" + (f" (of {pieces})" if pieces else "")
             v = np.asarray(v)
             f = np.asarray(f)
             if v.ndim != 2 or v.shape[1] != 3 or (f.size and (f.ndim != 2 or f.shape[1] != 3)):

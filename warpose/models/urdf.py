@@ -221,8 +221,12 @@ def read_urdf(path, *, geometry: str = "visual", up: str = "z", root: str | None
 
     Raises:
         SkeletonError: one line naming the element: unreadable XML, an unknown joint type, a
-            joint without the limits its type needs, a missing mesh file, a link with two
-            parents or a cycle, several roots.
+            joint without the limits its type needs, a missing mesh file or one whose vertices
+            are not finite, a link with two parents, a cycle anywhere (its joints and links
+            named), several roots, more than 1000 links (counted while parsing).
+
+    Warns:
+        WarposeWarning: a mesh file outside the model's folder (named, and the path read).
     """
     p = Path(path)
     rd = _Reader(p)

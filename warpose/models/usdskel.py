@@ -70,8 +70,10 @@ def read_usdskel(path, *, up: str | None = None, joint_range: float = 90.0) -> K
         joint_range: [deg] each of a joint's three DOFs turns within +-this.
 
     Raises:
-        SkeletonError: the stage cannot be opened, has no Skeleton prim, or its joints or
-            transforms are inconsistent (named).
+        SkeletonError: the stage cannot be opened, has no Skeleton prim, more than 1000
+            joints, its joints or transforms are inconsistent, not finite or singular, its
+            metersPerUnit is not a positive number, or a bound mesh's points, weights or face
+            indices are bad (each named).
     """
     from pxr import Usd, UsdGeom, UsdSkel
 
