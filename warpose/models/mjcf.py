@@ -18,13 +18,16 @@ gives every body's, joint's and geom's rest placement. Then:
 
 from __future__ import annotations
 
+import contextlib
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import SkeletonError
+from ..errors import SkeletonError, WarposeWarning
 from ..quat import quat_conj, quat_mul, quat_rotate
+from ..skel.format import MAX_LINKS
 from .fit import CapsuleFit
 from .tree import Body, Geometry, Joint, KinematicModel
 from .urdf import UP_AXES
@@ -75,16 +78,19 @@ def read_mjcf(path, *, groups=(0, 1, 2), up: str = "z", root: str | None = None)
     p = Path(path)
     if not p.is_file():
         raise SkeletonError(f"{p}: MJCF file not found")
-    try:
-        m = mujoco.MjModel.from_xml_path(str(p))
-    except ValueError as e:
-        msg = " ".join(str(e).split())
-        raise SkeletonError(f"{p}: MuJoCo cannot compile it: {msg}") from None
-    if up not in UP_AXES:
-        raise SkeletonError(f"{p}: up axis must be one of {', '.join(UP_AXES)}, got {up!r}")
-    d = mujoco.MjData(m)
-    d.qpos[:] = m.qpos0
-    mujoco.mj_kinematics(m, d)
+    heard: list[str] = []  # MuJoCo's warnings: never printed by MuJoCo itself, nor MUJOCO_LOG.TXT written
+    with _mujoco_warnings(heard):
+        try:
+            m = mujoco.MjModel.from_xml_path(str(p))
+        except ValueError as e:
+            msg = " ".join(str(e).split())
+            raise SkeletonError(f"{p}: MuJoCo cannot compile it: {msg}") from None
+        if up not in UP_AXES:
+            raise SkeletonError(f"{p}: up axis must be one of {', '.join(UP_AXES)}, got {up!r}")
+        _check_ranges(p, m)
+        d = mujoco.MjData(m)
+        d.qpos[:] = m.qpos0
+        mujoco.mj_kinematics(m, d)
     up_r = UP_AXES[up]
 
     nb = m.nbody
@@ -112,6 +118,19 @@ def read_mjcf(path, *, groups=(0, 1, 2), up: str = "z", root: str | None = None)
 
     # bodies of the subtree, parents first (MuJoCo numbers bodies depth first)
     members = [b for b in range(1, nb) if b == r0 or _is_below(parent, b, r0)]
+    moving = sum(1 for b in members if b != r0 and int(m.body_jntnum[b]) > 0)
+    if moving > MAX_LINKS:  # counted before any geometry is fitted
+        raise SkeletonError(f"{p}: {moving} bodies with joints, more than the {MAX_LINKS} links warpose takes")
+    nan = " (MuJoCo: the XML contains a NaN)" if any("NaN" in h for h in heard) else ""
+    for b in members:
+        if not (np.all(np.isfinite(d.xpos[b])) and np.all(np.isfinite(d.xmat[b]))):
+            bname = _name(m, mujoco.mjtObj.mjOBJ_BODY, b, f"body{b}")
+            raise SkeletonError(f"{p}: body {bname!r}: its position or orientation (pos, quat, euler, axisangle "
+                                f"of it or a parent) is not finite{nan}")
+        for j in range(int(m.body_jntadr[b]), int(m.body_jntadr[b]) + int(m.body_jntnum[b])):
+            if not (np.all(np.isfinite(d.xanchor[j])) and np.all(np.isfinite(d.xaxis[j]))):
+                jname = _name(m, mujoco.mjtObj.mjOBJ_JOINT, j, f"joint {j}")
+                raise SkeletonError(f"{p}: joint {jname!r}: its pos or axis is not finite{nan}")
     index: dict[int, int] = {}  # MuJoCo body -> our body (folded bodies map to their parent's)
     bodies: list[Body] = []
     for b in members:
@@ -185,8 +204,65 @@ def read_mjcf(path, *, groups=(0, 1, 2), up: str = "z", root: str | None = None)
         if hasattr(m, "skin_group") and int(m.skin_group[s]) not in groups:
             continue
         _add_skin(m, d, s, index, bodies, up_r)
+    for h in dict.fromkeys(heard):  # each once, in order
+        warnings.warn(WarposeWarning(f"{p}: MuJoCo: {' '.join(h.split())}"), stacklevel=2)
     name = _model_name(p)
     return KinematicModel(name=name, bodies=bodies, source=str(p))
+
+
+@contextlib.contextmanager
+def _mujoco_warnings(into: list):
+    """MuJoCo's warnings collected into ``into`` while compiling (its default handler prints
+    them and writes MUJOCO_LOG.TXT into the working folder)."""
+    import mujoco
+
+    if not hasattr(mujoco, "set_mju_user_warning"):
+        yield
+        return
+    old = mujoco.get_mju_user_warning() if hasattr(mujoco, "get_mju_user_warning") else None
+    mujoco.set_mju_user_warning(into.append)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(old)
+
+
+def _check_ranges(p: Path, m) -> None:
+    """Refuse a joint whose ``range`` MuJoCo ignores: with ``limited="auto"`` (autolimits) a
+    range that is not two finite numbers, lower below upper (``"1 -1"``, ``"nan 1"``, ``"1 1"``)
+    leaves the joint unlimited, a full turn, without a word. Read from the parsed MjSpec (the
+    file's values, defaults applied; ``limited="false"`` with a range is the file's choice);
+    MuJoCo before 3.2 has no MjSpec: the compiled model's NaN ranges are refused."""
+    import mujoco
+
+    kinds = {_BALL: "ball", _SLIDE: "slide", _HINGE: "hinge"}
+    if not hasattr(mujoco, "MjSpec"):
+        for j in range(m.njnt):
+            r = np.asarray(m.jnt_range[j], dtype=np.float64)
+            if int(m.jnt_type[j]) in kinds and not np.all(np.isfinite(r)):
+                n = _name(m, mujoco.mjtObj.mjOBJ_JOINT, j, f"joint {j}")
+                raise SkeletonError(f"{p}: joint {n!r}: range=\"{r[0]:g} {r[1]:g}\" is not two finite numbers")
+        return
+    try:
+        spec = mujoco.MjSpec.from_file(str(p))
+    except Exception:  # compiled already; a spec that does not parse again leaves the compiled checks
+        return
+    auto = mujoco.mjtLimited.mjLIMITED_AUTO
+    for i, js in enumerate(spec.joints):
+        t = int(js.type)
+        if t not in kinds or js.limited != auto:
+            continue
+        lo, hi = (float(x) for x in js.range)
+        if lo == 0.0 and hi == 0.0:  # no range given: unlimited
+            continue
+        if np.isfinite(lo) and np.isfinite(hi) and lo < hi:
+            continue
+        body = js.parent.name if getattr(js, "parent", None) is not None else ""
+        n = js.name or (f"{body}_joint" if body else f"joint {i}")
+        why = ("is not two finite numbers" if not (np.isfinite(lo) and np.isfinite(hi)) else
+               "has its lower end not below its upper; MuJoCo would leave the joint unlimited (a full turn)")
+        raise SkeletonError(f"{p}: joint {n!r}{f' of body {body!r}' if body and js.name else ''}: "
+                            f"range=\"{lo:g} {hi:g}\" {why}")
 
 
 def _model_name(p: Path) -> str:
