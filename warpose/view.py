@@ -18,38 +18,60 @@ default) showing, for each frame:
   result per line) a frame slider and a play button.
 
 Every result is read and checked before the server starts (a bad one is one
-:class:`~warpose.errors.InputError`); a frame's cloud is read when the frame is first shown. World frame: Z up, meters; the view starts from the
-depth camera's place (the origin), looking at the cloud.
+:class:`~warpose.errors.InputError`; a NaN or infinite number in a result's link arrays is one,
+naming the file and the field; a runner-up hypothesis holding one is left out with a warning; a
+``.jsonl`` track whose last line was cut off by a kill is shown without that line, with a
+warning); a frame's cloud is read when the frame is first shown. World frame: Z up, meters; the
+view starts from the depth camera's place (the origin), looking at the cloud.
+
+The page answers only requests addressed to it: the HTTP ``Host`` header (and a WebSocket's or a
+request's ``Origin``, where the browser sends one) must name the served port on ``127.0.0.1``,
+``localhost``, ``[::1]``, the address the connection came in on or the ``host`` asked for;
+anything else (another web site's page, a DNS-rebinding name) gets HTTP 403 before any scene
+data. Every string that comes from a file (skeleton, variant, paths, notes) is escaped before it
+reaches the page's markdown (viser renders raw HTML there).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import http
 import io
+import ipaddress
 import json
 import math
+import socket
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from types import SimpleNamespace
+from urllib.parse import urlsplit
 
 import numpy as np
 
 from .camera import Intrinsics, load_intrinsics
 from .clean import CleanConfig, clean_cloud
-from .errors import InputError, OptionError
+from .errors import InputError, OptionError, WarposeError
 from .io import depth_to_points, load_cloud, read_depth_png, read_json_lines
 from .plot import facing, link_colors
 from .plot import posed_of as posed
 from .skeleton import load_skeleton, skeleton_from_dict
 
-__all__ = ["Frame", "load_frames", "frame_cloud", "capsule_mesh", "Viewer", "serve", "MAX_POINTS"]
+__all__ = ["Frame", "load_frames", "frame_cloud", "capsule_mesh", "Viewer", "serve", "MAX_POINTS", "DEFAULT_PORT"]
 
 #: Default cap on the cloud points sent to the browser per frame.
 MAX_POINTS = 100_000
 _CLOUD_RGB = (110, 135, 190)
 _HYPOTHESIS_RGB = (200, 200, 200)
+#: The first port tried when none is given (then the next ones, up to ``DEFAULT_PORT + 99``).
+DEFAULT_PORT = 8080
+_PORT_TRIES = 100
+_RESOLVE_SECONDS = 5.0
+#: The link arrays of a result (and of a hypothesis given by them), which must be finite.
+_LINK_ARRAYS = ("link_origin", "link_rotation", "link_length", "link_radius", "joint_positions")
 
 
 @dataclass
@@ -84,7 +106,23 @@ def _check_result(d, where: str) -> dict:
         hyp = []
     if not isinstance(hyp, list):
         raise InputError(f"{where}: 'hypotheses' must be a list of poses, got {type(hyp).__name__}")
+    for key in _LINK_ARRAYS:
+        bad = _not_finite(d[key])
+        if bad:
+            raise InputError(f"{where}: result field {key!r} {bad}")
     return d
+
+
+def _not_finite(v) -> str:
+    """Why ``v`` is no array of finite numbers ("" when it is one); the shapes are checked later."""
+    try:
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        return ""  # not numbers at all: the shape check says so
+    if a.size and not np.isfinite(a).all():
+        n = int(np.size(a) - np.isfinite(a).sum())
+        return f"holds {n} NaN or infinite number{'s' if n != 1 else ''}"
+    return ""
 
 
 def _read_json(p: Path) -> dict:
@@ -94,13 +132,46 @@ def _read_json(p: Path) -> dict:
         raise InputError(f"{p}: cannot read result JSON ({e})") from None
 
 
-def load_frames(target) -> list[Frame]:
+def _warn(msg: str) -> None:
+    warnings.warn(msg, stacklevel=3)
+
+
+def _read_jsonl(p: Path, warn) -> list[tuple[int, object]]:
+    """The lines of a ``.jsonl`` of results, as ``warpose track`` reads its own on resume: a last
+    line without its newline that is no JSON (cut off when a tracker was killed) is left out with
+    a warning; a bad line anywhere else is an error."""
+    lines = read_json_lines(p, "results", complete_only=True)
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{p}: cannot read ({e})") from None
+    pieces = text.split("\n")
+    last = pieces[-1]
+    if last.strip():  # a last line without its newline: complete (hand-written) or cut off
+        n = len(pieces)
+        try:
+            lines.append((n, json.loads(last)))
+        except (ValueError, RecursionError):
+            warn(f"{p}:{n}: the last line is cut off (no newline at its end and no JSON, as a track killed while "
+                 f"writing it leaves it); showing the {len(lines)} line{'s' if len(lines) != 1 else ''} before it")
+    return lines
+
+
+def load_frames(target, *, warn=None) -> list[Frame]:
     """The frames of a result file, a folder of ``*_result.json`` (name order) or a ``.jsonl``
     file (one result per line; blank lines skipped). Clouds are not loaded yet.
 
+    Args:
+        target: the file or folder.
+        warn: callable(str) for what is left out (a ``.jsonl``'s cut-off last line, a runner-up
+            hypothesis holding NaN); default :func:`warnings.warn`.
+
     Raises:
-        InputError: a missing path, an empty folder or file, a line or file that is no result.
+        InputError: a missing path, an empty folder or file, a line or file that is no result,
+            a NaN or infinite number in a result's link arrays (the message names the file and
+            the field).
     """
+    warn = warn or _warn
     p = Path(target)
     if not p.exists():
         raise InputError(f"{p}: no such result file or folder")
@@ -112,14 +183,15 @@ def load_frames(target) -> list[Frame]:
         for f in files:
             frames.append(Frame(_check_result(_read_json(f), str(f)), str(f), f.parent))
     elif p.suffix.lower() == ".jsonl":
-        for n, d in read_json_lines(p, "results"):
+        for n, d in _read_jsonl(p, warn):
             frames.append(Frame(_check_result(d, f"{p}:{n}"), f"{p}:{n}", p.parent))
         if not frames:
             raise InputError(f"{p}: holds no result (one result JSON per line)")
     else:
         frames.append(Frame(_check_result(_read_json(p), str(p)), str(p), p.parent))
     for fr in frames:
-        fr.hypotheses = [_hypothesis(h, fr, j) for j, h in enumerate(fr.result.get("hypotheses") or [])]
+        hyps = [_hypothesis(h, fr, j, warn) for j, h in enumerate(fr.result.get("hypotheses") or [])]
+        fr.hypotheses = [h for h in hyps if h is not None]
     return frames
 
 
@@ -127,11 +199,26 @@ def _posed(obj):
     return posed(obj)
 
 
+def _posed_frame(fr: Frame):
+    """The frame's result posed, a malformed one refused naming its file."""
+    try:
+        return _posed(_result_obj(fr.result))
+    except InputError as e:
+        raise InputError(f"{fr.origin}: {e}") from None
+    except (TypeError, ValueError) as e:  # e.g. "fitness": "x" in the picture's info line
+        raise InputError(f"{fr.origin}: malformed result ({e})") from None
+
+
 def _result_obj(d: dict) -> SimpleNamespace:
     """The result dict as the attribute object :func:`warpose.plot.posed_of` reads."""
-    return SimpleNamespace(**{k: d.get(k) for k in ("skeleton", "variant", "fitness", "evals", "link_names", "link_origin",
+    def number(k, default):
+        v = d.get(k)
+        return v if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else default
+
+    return SimpleNamespace(**{k: d.get(k) for k in ("skeleton", "variant", "link_names", "link_origin",
                                                      "link_rotation", "link_length", "link_radius", "joint_positions",
                                                      "skeleton_def")},
+                           fitness=number("fitness", float("nan")), evals=number("evals", 0),
                            skeleton_object=lambda: _skeleton_of(d))
 
 
@@ -141,11 +228,17 @@ def _skeleton_of(d: dict):
     return load_skeleton(d.get("skeleton"))
 
 
-def _hypothesis(h, fr: Frame, j: int):
-    """A runner-up pose as ``(posed, fitness)``: link arrays like a result's, or a genome."""
+def _hypothesis(h, fr: Frame, j: int, warn=_warn):
+    """A runner-up pose as ``(posed, fitness)``: link arrays like a result's, or a genome; None
+    (and a warning) for one holding a NaN or infinite number."""
     where = f"{fr.origin}: hypotheses[{j}]"
     if not isinstance(h, dict):
         raise InputError(f"{where}: expected a pose object, got {type(h).__name__}")
+    for key in _LINK_ARRAYS if "link_origin" in h else ("genome",):
+        bad = _not_finite(h[key]) if key in h else ""
+        if bad:
+            warn(f"{where}: {key!r} {bad}; this runner-up hypothesis is not shown")
+            return None
     try:
         if "link_origin" in h:
             obj = SimpleNamespace(link_names=fr.result["link_names"], **{k: h.get(k) for k in (
@@ -162,7 +255,7 @@ def _hypothesis(h, fr: Frame, j: int):
     if len(posed.origin) != len(fr.result["link_names"]):
         raise InputError(f"{where}: {len(posed.origin)} links, the result has {len(fr.result['link_names'])}")
     fit = h.get("fitness")
-    return posed, (float(fit) if isinstance(fit, (int, float)) else None)
+    return posed, (float(fit) if isinstance(fit, (int, float)) and math.isfinite(fit) else None)
 
 
 # ----------------------------------------------------------------------- clouds
@@ -272,6 +365,196 @@ def _wxyz_from_z(direction: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
+# ----------------------------------------------------------------------- where it serves
+
+_LOOPBACK_NAMES = frozenset({"127.0.0.1", "localhost", "::1"})
+_GUARD_LOCK = threading.Lock()
+
+
+def _resolve(host: str, port: int) -> list:
+    """``socket.getaddrinfo`` of ``host`` as the server will bind it, within
+    ``_RESOLVE_SECONDS`` (a resolver that does not answer is an error, not a wait)."""
+    out: dict = {}
+
+    def work():
+        try:
+            out["infos"] = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+        except (OSError, UnicodeError) as e:
+            out["error"] = e
+
+    t = threading.Thread(target=work, name="warpose-view-resolve", daemon=True)
+    t.start()
+    t.join(_RESOLVE_SECONDS)
+    if t.is_alive():
+        raise OptionError(f"--host {host}: cannot resolve it (no answer within {_RESOLVE_SECONDS:g} s)")
+    if "error" in out or not out.get("infos"):
+        e = out.get("error")
+        why = (getattr(e, "strerror", None) or str(e)) if e is not None else "no address"
+        raise OptionError(f"--host {host}: no such address or host name ({why})")
+    return out["infos"]
+
+
+def _plain_host(h: str) -> str:
+    """A host name or address as a Host header's host part reads (lower case, no brackets;
+    an IPv4-mapped IPv6 address as the IPv4 one)."""
+    h = str(h).strip().lower().strip("[]").split("%")[0]
+    with contextlib.suppress(ValueError):
+        ip = ipaddress.ip_address(h)
+        if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped is not None:
+            ip = ip.ipv4_mapped
+        return str(ip)
+    return h
+
+
+def _is_loopback(addr: str) -> bool:
+    try:
+        return ipaddress.ip_address(_plain_host(addr)).is_loopback
+    except ValueError:
+        return False
+
+
+def _probe(infos: list, port: int) -> None:
+    """Bind (then let go) every address of ``infos`` at ``port``, as the server will; OSError
+    where one cannot be bound."""
+    seen = set()
+    for fam, typ, proto, _, sa in infos:
+        if (fam, sa[0]) in seen:
+            continue
+        seen.add((fam, sa[0]))
+        with socket.socket(fam, typ, proto) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's server does
+            if fam == getattr(socket, "AF_INET6", None) and hasattr(socket, "IPV6_V6ONLY"):
+                s.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 1)
+            s.bind((sa[0], port, *sa[2:]))
+
+
+def _serve_address(host: str, port: int | None) -> tuple[int, bool]:
+    """Check where to serve before the server starts (viser's own start never returns for a
+    port out of range or a host it cannot bind): the port to give it, and whether ``host`` is
+    loopback only.
+
+    ``port`` None: ``DEFAULT_PORT`` or the next free one; 0: any free port; else exactly that
+    port, refused where it is taken.
+
+    Raises:
+        OptionError: naming ``--port`` or ``--host``: a port outside 0-65535, a host that does not
+            resolve or is no address of this machine, a port in use.
+    """
+    if not isinstance(host, str) or not host.strip():
+        raise OptionError(f"--host: give an address or a host name (0.0.0.0 for every interface), got {host!r}")
+    if port is not None and (isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535):
+        raise OptionError(f"--port must be 0 to 65535 (0: any free port), got {port!r}")
+    infos = _resolve(host, port or 0)
+    loopback = all(_is_loopback(sa[0]) for *_, sa in infos)
+    for p in [port] if port is not None else range(DEFAULT_PORT, DEFAULT_PORT + _PORT_TRIES):
+        try:
+            _probe(infos, p)
+            return p, loopback
+        except OSError as e:
+            if e.errno == errno.EADDRINUSE:
+                if port is None:
+                    continue
+                raise OptionError(f"--port {p}: {host} port {p} is already in use (give another --port, or 0 for "
+                                  "any free one)") from None
+            if e.errno == errno.EACCES:
+                raise OptionError(f"--port {p}: no permission to serve on it ({e.strerror})") from None
+            if e.errno == errno.EADDRNOTAVAIL:
+                raise OptionError(f"--host {host}: not an address of this machine ({e.strerror})") from None
+            raise OptionError(f"--host {host} --port {p}: cannot serve there ({e.strerror or e})") from None
+    raise OptionError(f"--port: ports {DEFAULT_PORT} to {DEFAULT_PORT + _PORT_TRIES - 1} are all in use on {host}; "
+                      "give --port (0: any free one)")
+
+
+def _addressed(value: str, ok: set, port: int, *, origin: bool) -> bool:
+    """Whether a Host header (``origin`` False: ``name[:port]``) or an Origin header (``origin``
+    True: ``http://name[:port]``) names one of the names ``ok`` at ``port``."""
+    try:
+        u = urlsplit(value if origin else "//" + value)
+        if origin and u.scheme.lower() != "http":
+            return False
+        if u.path or u.query or u.fragment or u.username is not None or u.password is not None:
+            return False
+        got = u.port if u.port is not None else 80
+        name = u.hostname
+    except ValueError:  # a port that is no number, a bad IPv6 literal
+        return False
+    return name is not None and _plain_host(name) in ok and got == port
+
+
+def _foreign(headers, local, names) -> str:
+    """Why a request is not addressed to this server ("" when it is): its Host must name the
+    server's port on a loopback name, the address the connection came in on or one of
+    ``names``; so must its Origin, where it has one (browsers send one with every WebSocket)."""
+    port = int(local[1])
+    ok = {*_LOOPBACK_NAMES, _plain_host(local[0]), *names}
+    hosts = headers.get_all("Host")
+    if len(hosts) != 1:
+        return f"{len(hosts)} Host headers (expected one)"
+    if not _addressed(hosts[0], ok, port, origin=False):
+        return f"Host {hosts[0]!r} is not this server"
+    origins = headers.get_all("Origin")
+    if len(origins) > 1:
+        return f"{len(origins)} Origin headers"
+    if origins and not _addressed(origins[0], ok, port, origin=True):
+        return f"Origin {origins[0]!r} is not this server's page"
+    return ""
+
+
+class _Shim:
+    """A module seen through: the attributes given, else the module's."""
+
+    def __init__(self, real, **mine):
+        self._real = real
+        self.__dict__.update(mine)
+
+    def __getattr__(self, name):
+        return getattr(self._real, name)
+
+
+def _guarded_server(host: str, port: int):
+    """A ``viser.ViserServer`` on ``host``:``port`` whose every HTTP request and WebSocket
+    handshake passes :func:`_foreign` first (HTTP 403 otherwise, before any scene data).
+
+    viser builds its ``websockets`` server inside its own thread (``viser.infra._infra``), with a
+    ``process_request`` hook serving its page; while the server starts, that module's
+    ``websockets`` is seen through a shim whose ``serve`` wraps that hook. Where viser no longer
+    builds its server so, nothing is served (a WarposeError)."""
+    import viser
+    import viser.infra._infra as infra_mod
+
+    real = getattr(infra_mod, "websockets", None)
+    real_serve = getattr(getattr(getattr(real, "asyncio", None), "server", None), "serve", None)
+    if real_serve is None:
+        raise WarposeError(f"viser {viser.__version__}: cannot check the Host and Origin of requests (its server is "
+                           "built otherwise than warpose knows); not serving without that check")
+    names = set() if host in ("0.0.0.0", "::") else {_plain_host(host)}
+    used = []
+
+    def serve(handler, host_, port_, *args, process_request=None, **kwargs):
+        def check(connection, request):
+            refusal = _foreign(request.headers, connection.local_address, names)
+            if refusal:
+                return connection.respond(http.HTTPStatus.FORBIDDEN, f"Forbidden: {refusal}\n")
+            return process_request(connection, request) if process_request is not None else None
+
+        used.append(port_)
+        return real_serve(handler, host_, port_, *args, process_request=check, **kwargs)
+
+    shim = _Shim(real, asyncio=_Shim(real.asyncio, server=_Shim(real.asyncio.server, serve=serve)))
+    with _GUARD_LOCK:
+        infra_mod.websockets = shim
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; the command prints the URL
+                server = viser.ViserServer(host=host, port=port, verbose=False)
+        finally:
+            infra_mod.websockets = real
+    if not used:
+        server.stop()
+        raise WarposeError(f"viser {viser.__version__}: cannot check the Host and Origin of requests (its server did "
+                           "not start through the hook warpose wraps); not serving without that check")
+    return server
+
+
 # ----------------------------------------------------------------------- the viewer
 
 
@@ -280,17 +563,24 @@ class Viewer:
 
     Args:
         frames: from :func:`load_frames`.
-        host, port: where to serve (viser moves to the next free port if ``port`` is taken;
-            :attr:`port` is the one it got).
+        host, port: where to serve. ``port`` None: ``DEFAULT_PORT`` (8080) or the next free
+            one; 0: any free port; else exactly that port (refused where it is taken).
+            :attr:`port` is the one it got. Both are checked before anything is served (see
+            :func:`_serve_address`); only requests whose Host and Origin name this server are
+            answered.
         clouds: optional cloud files: one for all frames, or one per frame.
         max_points: most cloud points sent per frame.
         log: callable(str) for notes (a frame without cloud).
+        warn: callable(str) for warnings (a ``host`` that is not loopback); default
+            :func:`warnings.warn`.
+
+    Raises:
+        OptionError: a bad ``port`` or ``host`` (out of range, unresolvable, not this
+            machine's, in use), ``clouds`` or ``max_points``.
     """
 
-    def __init__(self, frames: list[Frame], *, host: str = "127.0.0.1", port: int = 8080, clouds=None,
-                 max_points: int = MAX_POINTS, log=None):
-        import viser
-
+    def __init__(self, frames: list[Frame], *, host: str = "127.0.0.1", port: int | None = None, clouds=None,
+                 max_points: int = MAX_POINTS, log=None, warn=None):
         if not frames:
             raise InputError("nothing to view")
         if clouds:
@@ -315,12 +605,20 @@ class Viewer:
         self._cloud_handle = None
         self.current = -1
         # check every frame's arrays now, so a bad file fails before the server starts
-        self._posed = [_posed(_result_obj(f.result)) for f in frames]
+        self._posed = [_posed_frame(f) for f in frames]
 
-        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; the command prints the URL
-            self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        want, loopback = _serve_address(host, port)
+        if not loopback:
+            (warn or _warn)(f"--host {host} is not a loopback address: the view (the results, their clouds) is served, "
+                            "with no password, to every machine that can reach this one on port "
+                            f"{want or 'chosen'}")
+        self.server = _guarded_server(host, want)
         self.port = int(self.server.get_port())
         self.host = host
+        if want and self.port != want:  # taken between the check and the server's bind: viser moved on
+            self.server.stop()
+            raise OptionError(f"--port {want}: {host} port {want} is already in use (give another --port, or 0 "
+                              "for any free one)")
         self.server.scene.set_up_direction("+z")
         self._gui()
         self.show(0)
@@ -447,10 +745,10 @@ class Viewer:
         fr = self.frames[i]
         d = fr.result
         n = len(self.frames)
-        parts = [f"**frame {i + 1} of {n}**" if n > 1 else "**result**", f"`{fr.origin}`"]
+        parts = [f"**frame {i + 1} of {n}**" if n > 1 else "**result**", _md(fr.origin)]
         fit = d.get("fitness")
         ev = d.get("evals")
-        line = f"{d.get('skeleton', '?')}, {d.get('variant', '?')}"
+        line = f"{_md(d.get('skeleton', '?'))}, {_md(d.get('variant', '?'))}"
         if isinstance(fit, (int, float)) and math.isfinite(fit):
             line += f", fitness {fit:.4f}"
         if isinstance(ev, (int, float)):
@@ -463,7 +761,7 @@ class Viewer:
             parts.append(f"cloud: {len(cloud):,} points" + (f" of {d.get('n_points'):,}" if isinstance(d.get("n_points"), int)
                                                              and d.get("n_points") > len(cloud) else ""))
         else:
-            parts.append(f"no cloud: {fr.cloud_note}")
+            parts.append(f"no cloud: {_md(fr.cloud_note)}")
         if fr.hypotheses:
             fits = [f"{x:.4f}" for _, x in fr.hypotheses if x is not None]
             parts.append(f"{len(fr.hypotheses)} runner-up hypotheses" + (f" (fitness {', '.join(fits)})" if fits else ""))
@@ -471,20 +769,41 @@ class Viewer:
 
     @property
     def url(self) -> str:
-        host = "127.0.0.1" if self.host in ("0.0.0.0", "") else self.host
+        host = {"0.0.0.0": "127.0.0.1", "::": "[::1]"}.get(self.host, self.host)
+        if ":" in host and not host.startswith("["):
+            host = f"[{host}]"
         return f"http://{host}:{self.port}"
 
     def stop(self) -> None:
         self.server.stop()
 
 
+def _md(text, limit: int = 400) -> str:
+    """``text`` (a string from a file, or a path) as a markdown code span on one line, which
+    shows it literally: markdown reads no HTML, no emphasis, no link (not even GFM's bare-URL
+    links, which character references would not stop) and no character reference inside one.
+    The span's backtick fence is longer than any backtick run in the text; line breaks and
+    control characters become spaces."""
+    t = " ".join("".join(" " if (ord(ch) < 32 or 127 <= ord(ch) < 160) else ch for ch in str(text)).split())
+    if len(t) > limit:
+        t = t[:limit] + "\u2026"
+    run = longest = 0
+    for ch in t:
+        run = run + 1 if ch == "`" else 0
+        longest = max(longest, run)
+    fence = "`" * (longest + 1)
+    return f"{fence} {t} {fence}"  # one space each side, which markdown strips
+
+
 def _safe(name) -> str:
     return "".join(ch if ch.isalnum() or ch in "_-" else "_" for ch in str(name))
 
 
-def serve(target, *, host: str = "127.0.0.1", port: int = 8080, clouds=None, max_points: int = MAX_POINTS,
-          log=None) -> Viewer:
+def serve(target, *, host: str = "127.0.0.1", port: int | None = None, clouds=None, max_points: int = MAX_POINTS,
+          log=None, warn=None) -> Viewer:
     """Load ``target`` (a result file, a folder of results or a ``.jsonl`` track), check it, and
-    start the viewer; returns the running :class:`Viewer` (its :attr:`~Viewer.url`)."""
-    frames = load_frames(target)
-    return Viewer(frames, host=host, port=port, clouds=clouds, max_points=max_points, log=log)
+    start the viewer; returns the running :class:`Viewer` (its :attr:`~Viewer.url`). ``port``,
+    ``log`` and ``warn`` as :class:`Viewer` takes them (``warn`` also for what
+    :func:`load_frames` leaves out)."""
+    frames = load_frames(target, warn=warn)
+    return Viewer(frames, host=host, port=port, clouds=clouds, max_points=max_points, log=log, warn=warn)
