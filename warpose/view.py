@@ -610,8 +610,8 @@ class Viewer:
         want, loopback = _serve_address(host, port)
         if not loopback:
             (warn or _warn)(f"--host {host} is not a loopback address: the view (the results, their clouds) is served, "
-                            "with no password, to every machine that can reach this one on port "
-                            f"{want or 'chosen'}")
+                            "with no password, to every machine that can reach this one"
+                            + (f" on port {want}" if want else ""))
         self.server = _guarded_server(host, want)
         self.port = int(self.server.get_port())
         self.host = host
