@@ -36,7 +36,7 @@ import numpy as np
 import pytest
 
 from faultkit import api_refuses, files_under, one_line_error, warpose_cli
-from warpose.errors import InputError, OptionError
+from warpose.errors import InputError, OptionError, WarposeWarning
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
@@ -351,7 +351,7 @@ def test_a_runner_up_hypothesis_holding_nan_is_left_out_with_a_warning(tmp_path)
     assert len(warned) == 2, warned
     assert f"{r}: hypotheses[0]: 'genome' holds 1 NaN" in warned[0] and "not shown" in warned[0]
     assert f"{r}: hypotheses[2]: 'link_origin' holds 1 NaN" in warned[1]
-    with pytest.warns(UserWarning) as rec:  # the API without warn=: warnings.warn
+    with pytest.warns(WarposeWarning) as rec:  # the API without warn=: warnings.warn
         load_frames(r)
     assert [str(w.message) for w in rec] == warned
     v = ViewProc(r)

@@ -54,7 +54,7 @@ import numpy as np
 
 from .camera import Intrinsics, load_intrinsics
 from .clean import CleanConfig, clean_cloud
-from .errors import InputError, OptionError, WarposeError
+from .errors import InputError, OptionError, WarposeError, WarposeWarning
 from .io import depth_to_points, load_cloud, read_depth_png, read_json_lines
 from .plot import facing, link_colors
 from .plot import posed_of as posed
@@ -133,7 +133,7 @@ def _read_json(p: Path) -> dict:
 
 
 def _warn(msg: str) -> None:
-    warnings.warn(msg, stacklevel=3)
+    warnings.warn(msg, WarposeWarning, stacklevel=3)
 
 
 def _read_jsonl(p: Path, warn) -> list[tuple[int, object]]:
@@ -164,7 +164,8 @@ def load_frames(target, *, warn=None) -> list[Frame]:
     Args:
         target: the file or folder.
         warn: callable(str) for what is left out (a ``.jsonl``'s cut-off last line, a runner-up
-            hypothesis holding NaN); default :func:`warnings.warn`.
+            hypothesis holding NaN); default :func:`warnings.warn` of a
+            :class:`~warpose.errors.WarposeWarning` (the command line prints it as one line).
 
     Raises:
         InputError: a missing path, an empty folder or file, a line or file that is no result,
@@ -572,7 +573,7 @@ class Viewer:
         max_points: most cloud points sent per frame.
         log: callable(str) for notes (a frame without cloud).
         warn: callable(str) for warnings (a ``host`` that is not loopback); default
-            :func:`warnings.warn`.
+            :func:`warnings.warn` of a :class:`~warpose.errors.WarposeWarning`.
 
     Raises:
         OptionError: a bad ``port`` or ``host`` (out of range, unresolvable, not this

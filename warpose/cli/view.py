@@ -47,7 +47,7 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
 
 def run(args, rep: Reporter) -> int:
     viewer = serve(args.target, host=args.host, port=args.port, clouds=args.cloud, max_points=args.max_points,
-                   log=lambda msg: rep.info(f"warpose: note: {msg}"), warn=lambda msg: rep.info(f"warpose: warning: {msg}"))
+                   log=lambda msg: rep.info(f"warpose: note: {msg}"))  # warnings: one line each (cli.main)
     n = len(viewer.frames)
     try:  # from the first line on, Ctrl-C stops the server (exit 0)
         print(f"warpose view: {viewer.url} ({n} frame{'s' if n != 1 else ''}; Ctrl-C to stop)", flush=True)
