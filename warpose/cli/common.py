@@ -16,10 +16,10 @@ import numpy as np
 
 from ..clean import CleanConfig
 from ..device import resolve_device
-from ..distributed.cluster import looks_like_address
+from ..distributed.cluster import looks_like_address, parse_address
 from ..errors import OptionError, SkeletonError
 from ..io import to_json
-from ..jobs import with_config
+from ..jobs import INPUT_EXTENSIONS, with_config
 from ..kernel_cache import compile_kernels
 from ..search import VARIANTS, SearchConfig
 from ..search.config import MAX_BUDGET, MAX_SEED
@@ -214,13 +214,34 @@ def add_common(p: argparse.ArgumentParser, *, search: bool = True) -> None:
         s.add_argument("--seed", type=seed_arg, default=DEFAULTS.seed, help="random seed, 0..2**32-1 (same seed, inputs and device give the same result)")
 
 
+def _names_input(word: str) -> bool:
+    """Whether a word is meant as an input (a file, folder, pattern or URI), not as an address."""
+    return (Path(word).exists() or any(c in word for c in "*?[/\\") or Path(word).suffix.lower() in RAY_INPUT_SUFFIXES
+            or (word.count("://") == 1 and not word.startswith("ray://")))
+
+
+#: What makes a word after ``--ray`` an input even where no such file exists (it is then missing).
+RAY_INPUT_SUFFIXES = (*INPUT_EXTENSIONS, ".bag")
+
+
 def ray_inputs(args, command: str) -> None:
     """``--ray [ADDRESS]`` of ``infer`` and ``track``: a word after ``--ray`` that is no Ray
-    address is the first input (``warpose infer --ray a.png``); the inputs are required."""
+    address but names an input (an existing path, a pattern, a URI, a path with a folder or an
+    input's extension) is the first input (``warpose infer --ray a.png``); any other word is a
+    mistyped address, refused naming it. The inputs are required.
+
+    Raises:
+        OptionError: a word that is neither, a port out of range, no inputs.
+    """
     from_ray = getattr(args, "ray", None)
     if from_ray is not None and not looks_like_address(from_ray):
+        if not _names_input(from_ray):
+            raise OptionError(f"--ray {from_ray!r}: not a Ray address (give no address for a local instance, auto, "
+                              "HOST:PORT or ray://HOST:PORT) and no input of that name exists")
         args.inputs.insert(0, from_ray)
         args.ray = "local"
+    if from_ray is not None:
+        parse_address(args.ray)  # a port out of range, before any work
     if not args.inputs:
         raise OptionError(f"the following arguments are required: inputs (see 'warpose {command} --help')")
     if getattr(args, "ray", None) is None and getattr(args, "workers", None) is not None:

@@ -117,7 +117,8 @@ def _run_ray(args, rep: Reporter, skel, cfg, clean_cfg) -> int:
                                frames=args.frames, force=args.force, usd=not args.no_usd, video=not args.no_video,
                                plot=not args.no_plot, usd_points=args.usd_points,
                                progress=lambda p: rep.bar(p.line(width=0, what="recordings"),
-                                                          p.finished, p.total or p.finished))
+                                                          p.finished, p.total or p.finished),
+                               log=rep.info)
     rep.end_bar()
     done = [r.value for r in summary.items if r.status == "done"]
     failures = [{"input": r.label, "error": r.error} for r in summary.failed]

@@ -1,9 +1,11 @@
 """Ray itself: joining or starting an instance, how many workers of which kind, and Ray Data's
 settings for the length of one job.
 
-* :func:`connect`: no address starts a local Ray instance (or uses the one this process started
-  already); ``auto`` joins the cluster running on this machine; ``HOST:PORT`` or
-  ``ray://HOST:PORT`` joins that one. Only an instance started here is stopped afterwards.
+* :func:`connect`: no address starts a local Ray instance listening on 127.0.0.1 only, with no
+  dashboard (or uses the one this process started already); ``auto`` joins the cluster running
+  on this machine; ``HOST:PORT`` or ``ray://HOST:PORT`` joins that one, after a probe of the
+  address that fails in seconds where nothing answers (:func:`probe_address`; Ray itself
+  retries for minutes). Only an instance started here is stopped afterwards.
 * :func:`plan_workers`: one worker a GPU where the cluster has GPUs (``num_gpus=1``), else one a
   CPU core (``num_cpus=1``).
 * :func:`job_context`: Ray Data quiet (warpose draws the one progress bar) and kept going past a
@@ -12,50 +14,147 @@ settings for the length of one job.
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import os
 import re
+import socket
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Callable
 
 from ..errors import OptionError
 from ..extras import require
 
-__all__ = ["connect", "plan_workers", "WorkerPlan", "job_context", "parse_address", "LOCAL"]
+__all__ = ["connect", "plan_workers", "WorkerPlan", "job_context", "parse_address", "looks_like_address",
+           "probe_address", "check_address", "LOCAL", "LOCAL_HOST", "PROBE_SECONDS"]
 
 #: The address that starts a local Ray instance (also what ``--ray`` alone means).
 LOCAL = "local"
-_ADDRESS = re.compile(r"^(ray://)?[A-Za-z0-9_.\-\[\]:]+:\d+$")
+#: What a local Ray instance started here listens on (every one of its servers: GCS, raylet,
+#: object manager, workers, the runtime-env agent; no dashboard or metrics agent is started).
+LOCAL_HOST = "127.0.0.1"
+#: Seconds a Ray address gets to answer before a job gives up on it (Ray itself retries for minutes).
+PROBE_SECONDS = 10.0
+_ADDRESS = re.compile(r"^(ray://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.\-]+):(\d+)$")
+_LOCAL_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # "0": Ray takes the loopback address for this node's IP
+_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+
+
+def _hint(text) -> str:
+    return (f"--ray {text!r}: give no address (a local Ray instance), auto (the running cluster), "
+            "HOST:PORT or ray://HOST:PORT")
 
 
 def parse_address(text: str | None) -> str | None:
     """A Ray address as the command line takes it: None or ``local`` (start one here), ``auto``
-    (the cluster running on this machine), ``HOST:PORT`` or ``ray://HOST:PORT``.
+    (the cluster running on this machine), ``HOST:PORT`` or ``ray://HOST:PORT`` (a port 1-65535).
 
     Raises:
         OptionError: anything else (naming what was given).
     """
     if text is None or text == LOCAL:
         return None
-    t = text.strip()
-    if t == "auto" or _ADDRESS.match(t):
+    t = str(text).strip()
+    if t == "auto":
         return t
-    raise OptionError(f"--ray {text!r}: give no address (a local Ray instance), auto (the running cluster), "
-                      "HOST:PORT or ray://HOST:PORT")
+    m = _ADDRESS.match(t)
+    if not m:
+        raise OptionError(_hint(text))
+    port = int(m.group(3))
+    if not 1 <= port <= 65535:
+        raise OptionError(f"--ray {text}: port {m.group(3)} is out of range (1-65535)")
+    return t
 
 
 def looks_like_address(text: str) -> bool:
+    """Whether ``text`` has the shape of a Ray address (its port may still be out of range)."""
+    t = str(text).strip()
+    return t in (LOCAL, "auto") or bool(_ADDRESS.match(t))
+
+
+def _host_port(addr: str) -> tuple[str, int]:
+    m = _ADDRESS.match(addr)
+    return m.group(2).strip("[]"), int(m.group(3))
+
+
+def probe_address(address: str | None, timeout: float = PROBE_SECONDS) -> None:
+    """Check, in at most about ``timeout`` seconds, that a Ray address answers: its TCP port
+    accepts a connection and speaks HTTP/2 (gRPC, as Ray's GCS and Ray Client servers do).
+    Ray's own connection retries take minutes on an address where nothing listens; this says
+    so at once. None and ``local`` need no check; ``auto`` is checked where this machine names
+    a running cluster (else Ray says there is none, at once).
+
+    Raises:
+        OptionError: a bad address, or nothing that answers there (naming the address and why).
+    """
+    addr = parse_address(address)
+    if addr is None:
+        return
+    if addr == "auto":
+        try:
+            from ray._private.services import canonicalize_bootstrap_address  # where this machine's cluster is
+        except ImportError:
+            return
+        try:
+            found = canonicalize_bootstrap_address("auto")
+        except Exception:  # none running: ray.init says so at once
+            return
+        if not found or not _ADDRESS.match(str(found)):
+            return
+        addr, shown = str(found), f"auto ({found})"
+    else:
+        shown = addr
+    host, port = _host_port(addr)
     try:
-        return parse_address(text) is not None or text == LOCAL
-    except OptionError:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            sock.settimeout(timeout)
+            sock.sendall(_HTTP2_PREFACE)
+            head = b""
+            while len(head) < 9:
+                chunk = sock.recv(9 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+    except socket.gaierror as e:
+        raise OptionError(f"--ray {shown}: cannot resolve host {host!r} ({e.strerror or e})") from None
+    except socket.timeout:
+        raise OptionError(f"--ray {shown}: no answer from {host}:{port} within {timeout:g} s") from None
+    except OSError as e:
+        raise OptionError(f"--ray {shown}: cannot reach a Ray cluster there ({e.strerror or e}); start one with "
+                          "`ray start --head`, or give no address for a local instance") from None
+    if len(head) < 9 or head[3] != 0x04:  # an HTTP/2 server answers the preface with its SETTINGS frame
+        raise OptionError(f"--ray {shown}: {host}:{port} answers, but it is no Ray cluster (no gRPC server there)")
+
+
+def check_address(address: str | None) -> None:
+    """:func:`probe_address`, unless this process is connected to Ray already (then the
+    address is not used)."""
+    parse_address(address)
+    import ray
+
+    if not ray.is_initialized():
+        probe_address(address)
+
+
+def _loopback(ip: str) -> bool:
+    try:
+        return ipaddress.ip_address(ip).is_loopback
+    except ValueError:
         return False
 
 
 class Connection:
-    """A Ray connection for one job: :meth:`close` stops Ray only where this job started it."""
+    """A Ray connection for one job: :meth:`close` stops Ray only where this job started it.
 
-    def __init__(self, started: bool):
+    Attributes:
+        started: this job started the Ray instance (a local one).
+        address: the GCS address of the instance started here, else None.
+    """
+
+    def __init__(self, started: bool, address: str | None = None):
         self.started = started
+        self.address = address
 
     def close(self):
         if self.started:
@@ -65,8 +164,51 @@ class Connection:
             self.started = False
 
 
-def connect(address: str | None = None, *, num_cpus: int | None = None, num_gpus: int | None = None) -> Connection:
+def _start_local(ray, num_cpus, num_gpus, quiet) -> str:
+    """Start a local Ray instance whose servers listen on 127.0.0.1 only; its GCS address.
+
+    Ray takes this machine's network address for a node's IP, and its servers listen on the
+    node's IP (or every interface); only where it is told that this is no cluster does it take
+    the loopback address (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, read by Ray's
+    ``ray_constants`` at import and by the processes it starts). Both are set for the start and
+    put back after; the node's IP is checked, and an instance that did not bind to loopback is
+    stopped again."""
+    old_env = os.environ.get(_LOCAL_ENV)
+    try:
+        import ray._private.ray_constants as constants
+    except ImportError:  # another layout: the variable alone (read at import)
+        constants = None
+    old_flag = getattr(constants, "ENABLE_RAY_CLUSTER", None)
+    os.environ[_LOCAL_ENV] = "0"
+    if constants is not None and old_flag is not None:
+        constants.ENABLE_RAY_CLUSTER = False
+    try:
+        ctx = ray.init(address="local", num_cpus=num_cpus, num_gpus=num_gpus, include_dashboard=False,
+                       dashboard_host=LOCAL_HOST, _node_ip_address=LOCAL_HOST, **quiet)
+    finally:
+        if old_env is None:
+            os.environ.pop(_LOCAL_ENV, None)
+        else:
+            os.environ[_LOCAL_ENV] = old_env
+        if constants is not None and old_flag is not None:
+            constants.ENABLE_RAY_CLUSTER = old_flag
+    info = getattr(ctx, "address_info", None) or {}
+    ip = str(info.get("node_ip_address") or "")
+    if not _loopback(ip):
+        ray.shutdown()
+        raise OptionError(f"--ray: the local Ray instance would listen on {ip or 'an unknown address'}, not on "
+                          f"{LOCAL_HOST} only (Ray {getattr(ray, '__version__', '?')}); start a cluster yourself "
+                          "(`ray start --head` on a private network) and give its address")
+    return str(info.get("gcs_address") or info.get("address") or ip)
+
+
+def connect(address: str | None = None, *, num_cpus: int | None = None, num_gpus: int | None = None,
+            log: Callable[[str], None] | None = None) -> Connection:
     """Join (or start) Ray; a running connection of this process is used as it is.
+
+    A local instance (no address) listens on 127.0.0.1 only, with no dashboard; ``log`` gets
+    one line saying where. An address is probed first (:func:`probe_address`), so that one
+    where nothing answers fails in seconds.
 
     Raises:
         MissingExtraError: Ray is not installed.
@@ -78,6 +220,7 @@ def connect(address: str | None = None, *, num_cpus: int | None = None, num_gpus
     if ray.is_initialized():
         return Connection(started=False)
     addr = parse_address(address)
+    probe_address(addr)
     # Ray's C++ core logs a harmless error line for every restartable actor whose constructor
     # arguments sit in the object store (Ray Data's workers all do); a worker's real failures
     # come back as exceptions and reach the job's summary. A user's own setting is kept.
@@ -85,9 +228,12 @@ def connect(address: str | None = None, *, num_cpus: int | None = None, num_gpus
     quiet = dict(log_to_driver=False, logging_level=logging.WARNING, configure_logging=True)
     try:
         if addr is None:
-            ray.init(num_cpus=num_cpus, num_gpus=num_gpus, include_dashboard=False, **quiet)
-        else:
-            ray.init(address=addr, **quiet)
+            gcs = _start_local(ray, num_cpus, num_gpus, quiet)
+            if log is not None:
+                log(f"warpose: note: started a local Ray instance at {gcs}, listening on {LOCAL_HOST} only "
+                    "(GCS, raylet, object store, workers; no dashboard); it stops when the job ends")
+            return Connection(started=True, address=gcs)
+        ray.init(address=addr, **quiet)
     except ConnectionError as e:
         raise OptionError(f"--ray {addr or LOCAL}: cannot reach a Ray cluster there ({' '.join(str(e).split())}); "
                           "start one with `ray start --head`, or give no address for a local instance") from None

@@ -53,7 +53,8 @@ from ..jobs import (
 from ..search.config import SearchConfig
 from ..skeleton import Skeleton, load_skeleton
 from ..usd import export_results
-from .cluster import WorkerPlan, connect, job_context, plan_workers
+from .cluster import WorkerPlan, check_address, connect, job_context, plan_workers
+from .rows import encode_input
 from .storage import RESULT_SUFFIX, Location, expand_remote, is_uri, local_path
 from .worker import CallWorker, SearchWorker, WorkerSpec, drop_ledger, ledger_errors, row_key
 
@@ -308,7 +309,7 @@ def _input_rows(given, storage_options=None) -> tuple[list[dict], list[tuple[str
                                    "give the two another name or run them apart"))
             continue
         used[inp.name] = label
-        rows.append({"name": inp.name, "label": label, "input": pickle.dumps(inp), "read": read})
+        rows.append({"name": inp.name, "label": label, "input": encode_input(inp), "read": read})
     return rows, missing
 
 
@@ -376,6 +377,7 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
         WarposeError: a bad setting, address or output folder, before any work.
     """
     require("ray", "distributed inference (warpose.distributed, --ray)")
+    check_address(address)  # one where nothing answers fails in seconds, before any work
     skel = load_skeleton(skeleton) if not isinstance(skeleton, Skeleton) else skeleton
     cfg = (config or SearchConfig()).validate()
     load = load or LoadOptions()
@@ -392,7 +394,7 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
         raise OptionError("a USD stage of every result (--usd) needs a local output folder")
     dataset = _is_dataset(paths_or_dataset)
     rows, missing = ([], []) if dataset else _input_rows(paths_or_dataset, storage_options)
-    conn = connect(address, num_cpus=num_cpus)
+    conn = connect(address, num_cpus=num_cpus, log=say)
     try:
         plan = plan_workers(device, workers, reads=dataset)
         settings = run_settings(skel, cfg, _Kind(plan.device), load) if (record_settings and loc is not None) else None
@@ -418,21 +420,25 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
 
 def map_items(items, fn, *, names=None, address: str | None = None, device: str | None = None,
               workers: int | None = None, retries: int = DEFAULT_RETRIES, num_cpus: int | None = None,
-              worker_cls=CallWorker, progress: Callable[[Progress], None] | None = None) -> JobSummary:
+              worker_cls=CallWorker, progress: Callable[[Progress], None] | None = None,
+              log: Callable[[str], None] | None = None) -> JobSummary:
     """Run ``fn(item, device)`` for every item over a Ray cluster, one item a batch (a recording
     through the tracker); a :class:`~warpose.errors.WarposeError` fails its item alone, a worker
     that raised or died has its item run again (bounded). Each record's ``value`` is ``fn``'s.
 
     ``fn`` must be picklable (a module-level function, or a class instance) and write its own
-    outputs (atomically); ``names`` name the items (default ``item0``, ``item1``...).
+    outputs (atomically); ``names`` name the items (default ``item0``, ``item1``...); ``log``
+    gets notes (where a local Ray instance listens).
     """
     require("ray", "distributed runs (warpose.distributed, --ray)")
+    check_address(address)
     items = list(items)
     names = [str(n) for n in (names if names is not None else [f"item{i}" for i in range(len(items))])]
     if len(names) != len(items) or len(set(names)) != len(names):
         raise OptionError("map_items: give one distinct name an item")
+    # the driver's own items (never a user's dataset): pickled as Ray pickles fn itself
     rows = [{"name": n, "label": n, "item": pickle.dumps(it)} for n, it in zip(names, items)]
-    conn = connect(address, num_cpus=num_cpus)
+    conn = connect(address, num_cpus=num_cpus, log=log)
     try:
         plan = plan_workers(device, workers)
         spec = WorkerSpec(job=uuid.uuid4().hex[:12], device=plan.device, cpu_threads=plan.cpu_threads, fn=fn)

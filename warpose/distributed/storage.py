@@ -25,18 +25,24 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
-from ..errors import InputError
+from ..errors import InputError, OptionError
 from ..extras import MissingExtraError
 from ..io import check_output_folder
 from ..jobs import INPUT_EXTENSIONS
 from ..jobs.inputs import SIDECAR
 
-__all__ = ["Location", "Fetcher", "is_uri", "local_path", "expand_remote", "RESULT_SUFFIX", "OBJECT_STORES"]
+__all__ = ["Location", "Fetcher", "is_uri", "local_path", "expand_remote", "RESULT_SUFFIX", "OBJECT_STORES",
+           "OUTPUT_PROTOCOLS"]
 
 #: The result file of an input named NAME is NAME + this (see :mod:`warpose.jobs.outputs`).
 RESULT_SUFFIX = "_result.json"
 #: Protocols whose writes of one object are atomic (a reader sees the old object or the new one, whole).
 OBJECT_STORES = frozenset({"s3", "s3a", "gs", "gcs", "abfs", "abfss", "az", "adl", "oss", "r2"})
+#: Protocols an output folder of a distributed job may have, beside a local path and file://: file
+#: systems whose files outlive the worker that wrote them and that every machine of a cluster
+#: reaches (object stores, HDFS). Others are refused: memory:// keeps its files inside the one
+#: process that wrote them (a worker), and caches, archives or HTTP hold no folder to write in.
+OUTPUT_PROTOCOLS = OBJECT_STORES | frozenset({"hdfs", "webhdfs"})
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]*://")
 _FS_CACHE: dict = {}
 
@@ -129,10 +135,18 @@ class Location:
 
         Raises:
             InputError: naming the folder and the reason.
+            OptionError: a protocol whose files would not outlive the workers (not in
+                :data:`OUTPUT_PROTOCOLS`: ``memory://``...).
         """
         if self.local is not None:
             check_output_folder(self.local)
             return
+        scheme = self.uri.split("://", 1)[0].lower()
+        if scheme not in OUTPUT_PROTOCOLS:
+            why = (" (memory:// files live only inside the worker that wrote them)" if scheme == "memory" else "")
+            raise OptionError(f"--out {self.uri}: a distributed job writes its results where they outlive its workers"
+                              f"{why}; give a local path, a file:/// URI or one of "
+                              f"{', '.join(p + '://' for p in sorted(OUTPUT_PROTOCOLS))}")
         fs, root = self._fs()
         probe = f"{root}/.warpose-probe-{uuid.uuid4().hex}"
         try:

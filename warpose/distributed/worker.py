@@ -27,6 +27,7 @@ import shutil
 import socket
 import tempfile
 import time
+import uuid
 from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath
 
@@ -39,6 +40,7 @@ from ..jobs.manifest import RUN_MANIFEST
 from ..kernel_cache import compile_kernels
 from ..search.config import SearchConfig
 from ..skeleton import Skeleton
+from .rows import decode_input
 from .storage import RESULT_SUFFIX, Fetcher, Location, is_uri, local_path
 
 __all__ = ["WorkerSpec", "SearchWorker", "CallWorker", "note_failure", "ledger_errors", "drop_ledger", "row_key",
@@ -278,17 +280,26 @@ class SearchWorker(_Worker):
     def input_of(self, row: dict, fetcher: Fetcher) -> tuple[Input, str]:
         """The :class:`~warpose.jobs.Input` of a row and what messages call it.
 
-        A row of :func:`warpose.distributed.infer_dataset`'s own holds the pickled Input; a row
-        of a user's dataset holds ``path`` (a local path or a URI; with ``bytes``, the file's
-        contents as ``ray.data.read_binary_files`` gives them) or ``points`` (a cloud, (N, 3) or
-        flat), and optionally ``name`` and ``stream``."""
-        if "input" in row:
-            inp = pickle.loads(row["input"])
-            return inp, str(row.get("label") or inp.label)
-        path = str(row.get("path") or "")
+        A row of :func:`warpose.distributed.infer_dataset`'s own holds the Input encoded by
+        :func:`~warpose.distributed.rows.encode_input` (NPZ, no pickle); a row of a user's dataset
+        holds ``input`` (a file's bytes or an array: :mod:`warpose.distributed.rows`; never a
+        pickle, which fails its row), ``path`` (a local path or a URI; with ``bytes``, the
+        file's contents as ``ray.data.read_binary_files`` gives them) or ``points`` (a cloud,
+        (N, 3) or flat), and optionally ``name`` and ``stream``."""
         name = row.get("name")
         stream = row.get("stream")
         stream = None if stream is None or (isinstance(stream, (int, float)) and stream < 0) else int(stream)
+        if row.get("input") is not None:
+            index, label = int(row.get("index", -1)), row.get("label")
+            what = str(label) if label else (f"the row named {name}" if name else
+                                             f"row {index}" if index >= 0 else "a row without a name")
+            inp = decode_input(row["input"], name=str(name) if name else None, what=what, stream=stream,
+                               folder=fetcher.folder / f"row-{uuid.uuid4().hex[:12]}")
+            staged = inp.path is not None and not row.get("read") and not row.get("path")
+            if staged:  # a file's bytes written here: messages name the row
+                fetcher.alias(inp.path, what)
+            return inp, str(label) if label else (what if staged else inp.label)
+        path = str(row.get("path") or "")
         if row.get("points") is not None and not path:
             if not name:
                 raise InputError(f"row {row.get('index')}: an in-memory cloud needs a name column")
