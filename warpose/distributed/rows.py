@@ -162,9 +162,23 @@ def decode_input(data, *, name: str | None, what: str, stream: int | None, folde
         return inp
     if not name:
         raise InputError(f"{what}: an input given as bytes or an array needs a name column")
+    if kind == "npy":  # read here, as the NPY reader does: without pickles
+        try:
+            data = np.load(io.BytesIO(bytes(data)), allow_pickle=False)
+        except ValueError as e:
+            raise InputError(f"{what}: its input NPY array holds Python objects, which warpose never loads from a "
+                             f"dataset ({' '.join(str(e).split())})") from None
+        except (OSError, EOFError) as e:
+            raise InputError(f"{what}: its input is a corrupt NPY file ({e})") from None
+        kind = "array"
     if kind == "array":
-        return Input.cloud(str(name), validate_points(np.asarray(input_array(data)).reshape(-1, 3), source=what),
-                           stream=stream)
+        try:
+            pts = input_array(data)
+        except (TypeError, ValueError):
+            raise InputError(f"{what}: its input array is not numbers; give {_READABLE}") from None
+        if pts.size % 3:
+            raise InputError(f"{what}: its input array of shape {pts.shape} is no (N, 3) cloud")
+        return Input.cloud(str(name), validate_points(pts.reshape(-1, 3), source=what), stream=stream)
     folder.mkdir(parents=True, exist_ok=True)
     local = folder / (Path(str(name)).name + FILE_KINDS[kind])
     local.write_bytes(bytes(data))
