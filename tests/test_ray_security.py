@@ -186,6 +186,20 @@ def test_a_pickled_input_in_a_parquet_file_is_refused_and_never_runs(warpose_ray
     assert files_under(tmp_path / "out") in ([], ["warpose-run.json"])
 
 
+def test_a_parquet_column_of_rays_own_pickled_objects_fails_in_words_and_never_runs(warpose_ray, tmp_path):
+    """Ray Data stores Python objects as pickles (``ray.data.arrow_pickled_object``); its Parquet
+    reader refuses to load such a column from a file: the job says so, it does not report an
+    empty dataset."""
+    marker = tmp_path / "pwned"
+    ray.data.from_items([{"name": "evil", "input": _Boom(marker)}]).write_parquet(str(tmp_path / "pq"))
+    assert not marker.exists()
+    ds = ray.data.read_parquet(str(tmp_path / "pq"))
+    s = infer_dataset(ds, "spider", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES)
+    assert not s.ok and not s.done and len(s.failed) == 1
+    assert "dataset" in s.failed[0].error and "unpickl" in s.failed[0].error.lower()
+    assert not marker.exists()
+
+
 def test_input_bytes_are_told_by_their_format_and_pickles_are_refused_by_name(tmp_path):
     marker = tmp_path / "pwned"
     for proto in range(pickle.HIGHEST_PROTOCOL + 1):

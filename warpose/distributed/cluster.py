@@ -302,11 +302,33 @@ def plan_workers(device: str | None = None, workers: int | None = None, *, reads
     return WorkerPlan(n, "cpu", max(1, cpus // n), cpus, gpus, share)
 
 
+#: The logger by which Ray Data says it left out a block that failed (``max_errored_blocks``).
+_BLOCK_ERRORS = "ray.data._internal.execution.streaming_executor_state"
+
+
+class _Dropped(logging.Handler):
+    """Collects why Ray Data left out blocks: one line per block, the task's own exception."""
+
+    def __init__(self):
+        super().__init__(logging.ERROR)
+        self.errors: list = []
+
+    def emit(self, record):
+        e = record.exc_info[1] if record.exc_info else None
+        if e is None:
+            return
+        cause = getattr(e, "cause", None)
+        cause = cause if isinstance(cause, BaseException) else e
+        msg = " ".join(str(cause).split())
+        self.errors.append(f"{type(cause).__name__}: {msg}"[:600] if msg else type(cause).__name__)
+
+
 @contextmanager
 def job_context():
     """Ray Data's settings for one job, put back afterwards: no progress bars or execution logs
     of its own, and a batch that failed every retry leaves out its rows instead of stopping the
-    whole job."""
+    whole job. Yields a list that gets one line per block left out (why it failed), so that a
+    dataset whose reads failed is not taken for an empty one."""
     import ray.data
 
     ctx = ray.data.DataContext.get_current()
@@ -314,15 +336,24 @@ def job_context():
     old = {k: getattr(ctx, k) for k in names}
     loggers = [logging.getLogger(n) for n in ("ray.data", "ray.data._internal")]
     levels = [lg.level for lg in loggers]
+    blocks = logging.getLogger(_BLOCK_ERRORS)
+    blocks_old = (blocks.level, blocks.propagate)
+    dropped = _Dropped()
     try:
         ctx.enable_progress_bars = False
         ctx.enable_operator_progress_bars = False
         ctx.max_errored_blocks = -1
         for lg in loggers:
             lg.setLevel(logging.CRITICAL)  # failures come back in the summary, with why
-        yield ctx
+        blocks.setLevel(logging.ERROR)
+        blocks.propagate = False  # to the summary, not the terminal
+        blocks.addHandler(dropped)
+        yield dropped.errors
     finally:
         for k, v in old.items():
             setattr(ctx, k, v)
         for lg, lv in zip(loggers, levels):
             lg.setLevel(lv)
+        blocks.removeHandler(dropped)
+        blocks.setLevel(blocks_old[0])
+        blocks.propagate = blocks_old[1]

@@ -503,8 +503,9 @@ def _execute(source, spec: WorkerSpec, plan: WorkerPlan, worker_cls, batch: int,
     tries: dict = {}
     passes = 0
     lost_why: dict = {}
+    dropped: list = []
     try:
-        with job_context():
+        with job_context() as dropped:
             first = dataset  # a user's dataset: one pass at least (its rows are known as they come)
             while first or pending:
                 if passes > retries:
@@ -568,6 +569,16 @@ def _execute(source, spec: WorkerSpec, plan: WorkerPlan, worker_cls, batch: int,
                                   status="failed", tries=tries.get(key, 1),
                                   error=f"{label}: failed on every try ({tries.get(key, 1)} pass(es)){where}: {why}")
         counts["failed"] += 1
+    if dataset:  # blocks left out that no worker noted (its reads failed): named, not taken for no rows
+        noted = {why for notes in errors.values() for _, why in notes}
+        for k, why in enumerate(dict.fromkeys(dropped)):
+            if not any(n and n in why for n in noted):
+                key = f"\0read{k}"
+                records[key] = ItemRecord(index=-1, name=f"(dataset read {k + 1})", label="the dataset",
+                                          status="failed", error=f"the dataset: a block of its rows failed "
+                                                                 f"and was left out ({why})")
+                order.append(key)
+                counts["failed"] += 1
     report()
     items = [records[k] for k in order if k in records]
     if dataset:
