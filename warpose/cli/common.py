@@ -295,7 +295,7 @@ def add_ray_options(parser, *, item: str, what: str, retries: int, storage: bool
     (a batch, a recording), ``what`` the help's opening words."""
     r = parser.add_argument_group("scale out (Ray; pip install 'warpose[ray]')")
     r.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                   help=f"{what}; no ADDRESS starts a local Ray instance, auto joins the cluster running here, "
+                   help=f"{what}; no ADDRESS starts a local Ray instance (listening on 127.0.0.1 only), auto joins the cluster running here, "
                    "HOST:PORT or ray://HOST:PORT that one")
     r.add_argument("--workers", type=positive_int(1), default=None, help="with --ray: workers (default: every GPU, else every CPU core)")
     r.add_argument("--retries", type=nonneg_int, default=retries, help=f"with --ray: tries of a {item} whose worker raised or died, beyond the first")

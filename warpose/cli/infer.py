@@ -50,7 +50,7 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                        "(picture) and NAME.usda (when usd-core is installed).")
     i.add_argument("inputs", nargs="*", help="input files, folders or glob patterns (with --ray also URIs: s3://bucket/frames/)")
     add_common(i)
-    i.add_argument("--out", default="warpose-out", help="output folder (with --ray also a file:// or fsspec URI: s3://bucket/run1)")
+    i.add_argument("--out", default="warpose-out", help="output folder (with --ray also a file:// URI or an object store's: s3://bucket/run1, gs://, abfs://, hdfs://...; not memory://)")
     i.add_argument("--intrinsics", default=None, help="camera intrinsics for depth PNGs: a preset (kinect, primesense, tum, "
                    "paper) or a JSON file (default: the intrinsics.json beside the images, as warpose synth writes, else kinect)")
     i.add_argument("--depth-scale", type=positive_float, default=LoadOptions().depth_scale, help="depth PNG units per meter (1000 Kinect/RealSense, 5000 TUM)")

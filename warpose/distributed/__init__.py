@@ -10,9 +10,12 @@ the same way. Results equal a single-process run's with the same seed.
   progress and the per-worker throughput table, the bounded retries);
 * :mod:`.worker`: the actors (:class:`SearchWorker`, :class:`CallWorker`) and the ledger of why
   batches failed;
+* :mod:`.rows`: what a dataset row's ``input`` may hold (a file's bytes, an array, the driver's
+  NPZ encoding of an Input; never a pickle);
 * :mod:`.storage`: the output folder as a local path or an ``fsspec`` URI (``s3://``), atomic
   per-item writes, remote inputs;
-* :mod:`.cluster`: starting or joining Ray, how many workers of which kind.
+* :mod:`.cluster`: starting (on 127.0.0.1 only) or joining Ray (an address probed first), how
+  many workers of which kind.
 
 Ray is the optional extra ``warpose[ray]`` (``pip install 'warpose[ray]'``), imported only by
 the functions that need it: importing this package does not import Ray.

@@ -348,10 +348,13 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
             ``name`` (what the outputs are named after) and ``stream``.
         skeleton: a :class:`~warpose.skeleton.Skeleton` or anything ``load_skeleton`` takes.
         config: the search's settings (default :class:`~warpose.search.SearchConfig`).
-        out: the output folder: a path, ``file:///...`` or an ``fsspec`` URI (``s3://...``);
+        out: the output folder: a path, ``file:///...`` or an ``fsspec`` URI of
+            :data:`~warpose.distributed.storage.OUTPUT_PROTOCOLS` (``s3://...``; not ``memory://``);
             None writes nothing (each item's result text comes back in the summary).
-        address: None starts a local Ray instance (or uses this process's), ``auto`` joins the
-            cluster running here, ``HOST:PORT`` / ``ray://HOST:PORT`` that one.
+        address: None starts a local Ray instance listening on 127.0.0.1 only (or uses this
+            process's), ``auto`` joins the cluster running here, ``HOST:PORT`` /
+            ``ray://HOST:PORT`` that one (probed first: one where nothing answers fails in
+            seconds).
         device: ``cuda`` (one worker a GPU) or ``cpu`` (one worker a CPU core); default cuda
             where the cluster has GPUs.
         workers: how many workers (default: every GPU, else every CPU core of the cluster).
