@@ -277,6 +277,18 @@ def test_a_local_ray_instance_started_by_warpose_listens_on_loopback_only(warpos
     probe_address(warpose_ray["conn"].address)  # and the probe knows a Ray GCS when it sees one
 
 
+def test_infer_ray_says_in_one_line_where_its_local_instance_listens(cloud, tmp_path):
+    src = tmp_path / "c.npy"
+    np.save(src, cloud)
+    proc = warpose_cli("infer", "--ray", src, *FAST, "--no-usd", "--no-picture", "--out", tmp_path / "out",
+                       timeout=400)
+    assert proc.returncode == 0, proc.stderr
+    notes = [ln for ln in proc.stderr.splitlines() if "local Ray instance" in ln]
+    assert len(notes) == 1 and re.search(r"at 127\.0\.0\.1:\d+, listening on 127\.0\.0\.1 only", notes[0]), notes
+    assert not re.search(r"^\[\d{4}-\d\d-\d\d .*\] ", proc.stderr, re.M), proc.stderr  # no Ray C++ log line
+    assert (tmp_path / "out" / "c_result.json").is_file()
+
+
 # ------------------------------------------------------------------ hangs: unreachable addresses
 
 
@@ -346,8 +358,10 @@ def test_an_output_folder_that_dies_with_its_worker_is_refused(tmp_path):
     proc = warpose_cli("infer", "--ray", src, *FAST, "--out", "memory://results", timeout=120)
     one_line_error(proc, names=["memory://results", "outlive"])
     assert time.perf_counter() - t0 < QUICK and "done" not in proc.stderr
-    proc = warpose_cli("track", "--ray", src, *FAST, "--no-video", "--out", "memory://tracks", timeout=120)
-    one_line_error(proc, names=["memory://tracks"])
+    from warpose.distributed.track import track_recordings
+
+    api_refuses(OptionError, track_recordings, [str(src)], "memory://tracks", "spider", video=False,
+                names=["memory://tracks", "not a uri"])
     for uri in ("memory://x", "http://example.invalid/x", "zip://a.zip"):
         api_refuses(OptionError, Location.of(uri).check, names=[uri])
     api_refuses(OptionError, infer_dataset, [str(src)], "spider", config=CFG, out="memory://r", outputs=NO_FILES,

@@ -19,6 +19,7 @@ import logging
 import os
 import re
 import socket
+import sys
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Callable
@@ -202,6 +203,27 @@ def _start_local(ray, num_cpus, num_gpus, quiet) -> str:
     return str(info.get("gcs_address") or info.get("address") or ip)
 
 
+@contextmanager
+def _no_native_stderr():
+    """Ray's C++ core writes its log lines to file descriptor 2 as it starts (the log level it
+    read, a token it generated, connection retries): kept off the terminal while Ray starts or
+    joins. Its errors come back as exceptions."""
+    try:
+        saved = os.dup(2)
+    except OSError:  # no descriptor 2 to keep clean
+        yield
+        return
+    sink = os.open(os.devnull, os.O_WRONLY)
+    try:
+        sys.stderr.flush()
+        os.dup2(sink, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(sink)
+
+
 def connect(address: str | None = None, *, num_cpus: int | None = None, num_gpus: int | None = None,
             log: Callable[[str], None] | None = None) -> Connection:
     """Join (or start) Ray; a running connection of this process is used as it is.
@@ -228,12 +250,14 @@ def connect(address: str | None = None, *, num_cpus: int | None = None, num_gpus
     quiet = dict(log_to_driver=False, logging_level=logging.WARNING, configure_logging=True)
     try:
         if addr is None:
-            gcs = _start_local(ray, num_cpus, num_gpus, quiet)
+            with _no_native_stderr():
+                gcs = _start_local(ray, num_cpus, num_gpus, quiet)
             if log is not None:
                 log(f"warpose: note: started a local Ray instance at {gcs}, listening on {LOCAL_HOST} only "
                     "(GCS, raylet, object store, workers; no dashboard); it stops when the job ends")
             return Connection(started=True, address=gcs)
-        ray.init(address=addr, **quiet)
+        with _no_native_stderr():
+            ray.init(address=addr, **quiet)
     except ConnectionError as e:
         raise OptionError(f"--ray {addr or LOCAL}: cannot reach a Ray cluster there ({' '.join(str(e).split())}); "
                           "start one with `ray start --head`, or give no address for a local instance") from None
