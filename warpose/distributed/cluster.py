@@ -20,6 +20,7 @@ import os
 import re
 import socket
 import sys
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Callable
@@ -36,7 +37,7 @@ LOCAL = "local"
 #: object manager, workers, the runtime-env agent; no dashboard or metrics agent is started).
 LOCAL_HOST = "127.0.0.1"
 #: Seconds a Ray address gets to answer before a job gives up on it (Ray itself retries for minutes).
-PROBE_SECONDS = 10.0
+PROBE_SECONDS = 5.0
 _ADDRESS = re.compile(r"^(ray://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.\-]+):(\d+)$")
 _LOCAL_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # "0": Ray takes the loopback address for this node's IP
 _HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
@@ -107,12 +108,15 @@ def probe_address(address: str | None, timeout: float = PROBE_SECONDS) -> None:
     else:
         shown = addr
     host, port = _host_port(addr)
+    tls = os.environ.get("RAY_USE_TLS", "").strip().lower() in ("1", "true", "yes")  # speaks TLS first: connect only
+    head, deadline = b"", time.monotonic() + timeout
     try:
         with socket.create_connection((host, port), timeout=timeout) as sock:
-            sock.settimeout(timeout)
+            if tls:
+                return
             sock.sendall(_HTTP2_PREFACE)
-            head = b""
             while len(head) < 9:
+                sock.settimeout(max(0.05, deadline - time.monotonic()))
                 chunk = sock.recv(9 - len(head))
                 if not chunk:
                     break

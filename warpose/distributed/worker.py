@@ -242,7 +242,7 @@ class SearchWorker(_Worker):
                     inp, label = self.input_of(row, fetcher)
                 except WarposeError as e:
                     rec.update(name=row_key(row), status="failed",
-                               label=str(row.get("label") or row.get("path") or rec["index"]),
+                               label=str(row.get("label") or row.get("path") or row_key(row)),
                                error=" ".join(fetcher.unstage(str(e)).split()))
                     continue
                 rec.update(name=inp.name, label=label)
