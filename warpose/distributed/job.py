@@ -344,8 +344,10 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
             (``s3://bucket/frames/``), a list of them or of :class:`~warpose.jobs.Input`
             objects; or a ``ray.data.Dataset`` whose rows hold ``path`` (a path or URI; with
             ``bytes``, the file's contents, as ``ray.data.read_binary_files(...,
-            include_paths=True)`` gives them) or ``points`` and ``name``; optional columns
-            ``name`` (what the outputs are named after) and ``stream``.
+            include_paths=True)`` gives them), ``points`` and ``name``, or ``input`` and
+            ``name`` (a depth PNG's, PLY's, PCD's, XYZ's or NPY's bytes, or an array of points:
+            :mod:`warpose.distributed.rows`; a pickle there fails its row, never loaded);
+            optional columns ``name`` (what the outputs are named after) and ``stream``.
         skeleton: a :class:`~warpose.skeleton.Skeleton` or anything ``load_skeleton`` takes.
         config: the search's settings (default :class:`~warpose.search.SearchConfig`).
         out: the output folder: a path, ``file:///...`` or an ``fsspec`` URI of
