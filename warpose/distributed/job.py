@@ -53,7 +53,8 @@ from ..jobs import (
 from ..search.config import SearchConfig
 from ..skeleton import Skeleton, load_skeleton
 from ..usd import export_results
-from .cluster import WorkerPlan, connect, job_context, plan_workers
+from .cluster import WorkerPlan, check_address, connect, job_context, plan_workers
+from .rows import encode_input
 from .storage import RESULT_SUFFIX, Location, expand_remote, is_uri, local_path
 from .worker import CallWorker, SearchWorker, WorkerSpec, drop_ledger, ledger_errors, row_key
 
@@ -308,7 +309,7 @@ def _input_rows(given, storage_options=None) -> tuple[list[dict], list[tuple[str
                                    "give the two another name or run them apart"))
             continue
         used[inp.name] = label
-        rows.append({"name": inp.name, "label": label, "input": pickle.dumps(inp), "read": read})
+        rows.append({"name": inp.name, "label": label, "input": encode_input(inp), "read": read})
     return rows, missing
 
 
@@ -343,14 +344,19 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
             (``s3://bucket/frames/``), a list of them or of :class:`~warpose.jobs.Input`
             objects; or a ``ray.data.Dataset`` whose rows hold ``path`` (a path or URI; with
             ``bytes``, the file's contents, as ``ray.data.read_binary_files(...,
-            include_paths=True)`` gives them) or ``points`` and ``name``; optional columns
-            ``name`` (what the outputs are named after) and ``stream``.
+            include_paths=True)`` gives them), ``points`` and ``name``, or ``input`` and
+            ``name`` (a depth PNG's, PLY's, PCD's, XYZ's or NPY's bytes, or an array of points:
+            :mod:`warpose.distributed.rows`; a pickle there fails its row, never loaded);
+            optional columns ``name`` (what the outputs are named after) and ``stream``.
         skeleton: a :class:`~warpose.skeleton.Skeleton` or anything ``load_skeleton`` takes.
         config: the search's settings (default :class:`~warpose.search.SearchConfig`).
-        out: the output folder: a path, ``file:///...`` or an ``fsspec`` URI (``s3://...``);
+        out: the output folder: a path, ``file:///...`` or an ``fsspec`` URI of
+            :data:`~warpose.distributed.storage.OUTPUT_PROTOCOLS` (``s3://...``; not ``memory://``);
             None writes nothing (each item's result text comes back in the summary).
-        address: None starts a local Ray instance (or uses this process's), ``auto`` joins the
-            cluster running here, ``HOST:PORT`` / ``ray://HOST:PORT`` that one.
+        address: None starts a local Ray instance listening on 127.0.0.1 only (or uses this
+            process's), ``auto`` joins the cluster running here, ``HOST:PORT`` /
+            ``ray://HOST:PORT`` that one (probed first: one where nothing answers fails in
+            seconds).
         device: ``cuda`` (one worker a GPU) or ``cpu`` (one worker a CPU core); default cuda
             where the cluster has GPUs.
         workers: how many workers (default: every GPU, else every CPU core of the cluster).
@@ -376,6 +382,7 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
         WarposeError: a bad setting, address or output folder, before any work.
     """
     require("ray", "distributed inference (warpose.distributed, --ray)")
+    check_address(address)  # one where nothing answers fails in seconds, before any work
     skel = load_skeleton(skeleton) if not isinstance(skeleton, Skeleton) else skeleton
     cfg = (config or SearchConfig()).validate()
     load = load or LoadOptions()
@@ -392,7 +399,7 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
         raise OptionError("a USD stage of every result (--usd) needs a local output folder")
     dataset = _is_dataset(paths_or_dataset)
     rows, missing = ([], []) if dataset else _input_rows(paths_or_dataset, storage_options)
-    conn = connect(address, num_cpus=num_cpus)
+    conn = connect(address, num_cpus=num_cpus, log=say)
     try:
         plan = plan_workers(device, workers, reads=dataset)
         settings = run_settings(skel, cfg, _Kind(plan.device), load) if (record_settings and loc is not None) else None
@@ -418,21 +425,25 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
 
 def map_items(items, fn, *, names=None, address: str | None = None, device: str | None = None,
               workers: int | None = None, retries: int = DEFAULT_RETRIES, num_cpus: int | None = None,
-              worker_cls=CallWorker, progress: Callable[[Progress], None] | None = None) -> JobSummary:
+              worker_cls=CallWorker, progress: Callable[[Progress], None] | None = None,
+              log: Callable[[str], None] | None = None) -> JobSummary:
     """Run ``fn(item, device)`` for every item over a Ray cluster, one item a batch (a recording
     through the tracker); a :class:`~warpose.errors.WarposeError` fails its item alone, a worker
     that raised or died has its item run again (bounded). Each record's ``value`` is ``fn``'s.
 
     ``fn`` must be picklable (a module-level function, or a class instance) and write its own
-    outputs (atomically); ``names`` name the items (default ``item0``, ``item1``...).
+    outputs (atomically); ``names`` name the items (default ``item0``, ``item1``...); ``log``
+    gets notes (where a local Ray instance listens).
     """
     require("ray", "distributed runs (warpose.distributed, --ray)")
+    check_address(address)
     items = list(items)
     names = [str(n) for n in (names if names is not None else [f"item{i}" for i in range(len(items))])]
     if len(names) != len(items) or len(set(names)) != len(names):
         raise OptionError("map_items: give one distinct name an item")
+    # the driver's own items (never a user's dataset): pickled as Ray pickles fn itself
     rows = [{"name": n, "label": n, "item": pickle.dumps(it)} for n, it in zip(names, items)]
-    conn = connect(address, num_cpus=num_cpus)
+    conn = connect(address, num_cpus=num_cpus, log=log)
     try:
         plan = plan_workers(device, workers)
         spec = WorkerSpec(job=uuid.uuid4().hex[:12], device=plan.device, cpu_threads=plan.cpu_threads, fn=fn)
@@ -497,8 +508,9 @@ def _execute(source, spec: WorkerSpec, plan: WorkerPlan, worker_cls, batch: int,
     tries: dict = {}
     passes = 0
     lost_why: dict = {}
+    dropped: list = []
     try:
-        with job_context():
+        with job_context() as dropped:
             first = dataset  # a user's dataset: one pass at least (its rows are known as they come)
             while first or pending:
                 if passes > retries:
@@ -562,6 +574,16 @@ def _execute(source, spec: WorkerSpec, plan: WorkerPlan, worker_cls, batch: int,
                                   status="failed", tries=tries.get(key, 1),
                                   error=f"{label}: failed on every try ({tries.get(key, 1)} pass(es)){where}: {why}")
         counts["failed"] += 1
+    if dataset:  # blocks left out that no worker noted (its reads failed): named, not taken for no rows
+        noted = {why for notes in errors.values() for _, why in notes}
+        for k, why in enumerate(dict.fromkeys(dropped)):
+            if not any(n and n in why for n in noted):
+                key = f"\0read{k}"
+                records[key] = ItemRecord(index=-1, name=f"(dataset read {k + 1})", label="the dataset",
+                                          status="failed", error=f"the dataset: a block of its rows failed "
+                                                                 f"and was left out ({why})")
+                order.append(key)
+                counts["failed"] += 1
     report()
     items = [records[k] for k in order if k in records]
     if dataset:
