@@ -16,6 +16,7 @@ Reading a set needs no Warp (metrics read it); making one is :mod:`warpose.synth
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +28,7 @@ from .io import read_json, read_point_cloud
 from .record import PoseRecord
 from .skeleton import Skeleton
 
-__all__ = ["Truth", "load_truth", "check_dataset", "image_names", "reusable_image", "TRUTH_FORMAT",
+__all__ = ["Truth", "load_truth", "check_dataset", "image_names", "reusable_image", "dataset_files", "TRUTH_FORMAT",
            "DATASET_FORMAT", "DEPTH_SCALE", "DATA_STREAM"]
 
 TRUTH_FORMAT = "warpose-truth/1"
@@ -145,6 +146,40 @@ def image_names(index: int) -> tuple[str, str, str]:
     """(depth PNG, cloud PLY, truth JSON) file names of image ``index``."""
     stem = f"{index:04d}"
     return f"{stem}_depth.png", f"{stem}_cloud.ply", f"{stem}_truth.json"
+
+
+_IMAGE_FILE = re.compile(r"^(\d{4,})_(depth\.png|cloud\.ply|truth\.json)$")
+_RECORDS = ("dataset.json", "intrinsics.json")
+
+
+def dataset_files(data_dir) -> dict:
+    """The files of ``data_dir`` that are a data set's (the layout above): ``{path: image index}``,
+    None for ``dataset.json`` and ``intrinsics.json``; temporary files a writer left (``.NAME.*``
+    of those names) count too, with the index of their image."""
+    d = Path(data_dir)
+    out = {}
+    if not d.is_dir():
+        return out
+    for p in sorted(d.iterdir()):
+        name = p.name
+        if name.startswith(".") and p.is_file():  # a temporary file of an atomic write: .NAME.XXXX.tmp
+            name = next((n for n in _temp_names(name)), "")
+        m = _IMAGE_FILE.match(name)
+        if m and p.is_file():
+            out[p] = int(m.group(1))
+        elif name in _RECORDS and p.is_file():
+            out[p] = None
+    return out
+
+
+def _temp_names(name: str):
+    rest = name[1:]
+    for n in _RECORDS:
+        if rest.startswith(n + "."):
+            yield n
+    m = re.match(r"^(\d{4,}_(?:depth\.png|cloud\.ply|truth\.json))\.", rest)
+    if m:
+        yield m.group(1)
 
 
 def check_dataset(data_dir) -> None:

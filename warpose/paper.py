@@ -307,7 +307,7 @@ def run_paper(out_dir, *, budget: float = PAPER_BUDGET, n_images: int = PAPER_IM
         fresh = {i for i in range(int(n_images))
                  if not reusable_image(ddir / f"{i:04d}_truth.json", skel, intr, seed, noise, i)}
         truth_paths = write_dataset(skel, int(n_images), ddir, seed=seed, intrinsics=intr, noise=noise, device=device,
-                                    skip_existing=True)
+                                    skip_existing=True, force=True)  # the paper's own data: stale images go
         data_seconds[skel.name] = time.perf_counter() - t0
         truths = [load_truth(p) for p in truth_paths]
         clouds = [t.load_points() for t in truths]

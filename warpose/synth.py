@@ -21,6 +21,7 @@ draws the initial populations from).
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,13 +36,15 @@ from .dataset import (
     TRUTH_FORMAT,
     Truth,
     check_dataset,
+    dataset_files,
     image_names,
     load_truth,
     reusable_image,
 )
 from .errors import InputError, OptionError
 from .geometry64 import collision_pairs_hit, segment_distance
-from .io import check_output_folder, depth_to_points, to_json, write_atomic, write_depth_png, write_point_cloud
+from .io import check_output_folder, depth_to_points, read_json, to_json, write_atomic, write_depth_png, write_point_cloud
+from .jobs.lock import LOCK_FILE, output_lock
 from .models import import_model
 from .models.render import concat_parts, render_mesh_depth
 from .record import PoseRecord
@@ -72,6 +75,7 @@ __all__ = [
     "RENDERS",
     "check_dataset",
     "DATASET_FORMAT",
+    "claim_dataset_folder",
 ]
 
 KINECT_NOISE = 1.425e-3  # sigma(z) = KINECT_NOISE * z^2 [m], z in m
@@ -355,7 +359,7 @@ def scene_truth(skel: Skeleton, scene: Scene, *, seed: int = 0, index: int = 0, 
 
 def write_dataset(skel, n: int = 128, out_dir="synthetic", *, seed: int = 0, intrinsics="paper", noise: bool = False,
                   device=None, progress=None, skip_existing: bool = False, max_tries: int = 1000,
-                  render: str = "capsules", model=None) -> list[Path]:
+                  render: str = "capsules", model=None, force: bool = False) -> list[Path]:
     """Write ``n`` synthetic images of ``skel`` to ``out_dir`` (see the module docstring).
 
     Image ``i`` is :func:`random_scene` with ``np.random.default_rng([seed, i, DATA_STREAM])``. Every file
@@ -373,11 +377,15 @@ def write_dataset(skel, n: int = 128, out_dir="synthetic", *, seed: int = 0, int
             noise and camera (resume); otherwise every image is written anew.
         max_tries, render, model: see :func:`random_scene` (``render="mesh"``: the images of
             ``model``'s meshes, ``skel`` is its skeleton and may be None).
+        force: write into a folder that holds another data set (or other files): the old
+            data set's files are removed first (see :func:`claim_dataset_folder`).
 
     Returns:
         The ``n`` truth-file paths, in image order.
 
     Raises:
+        OptionError: the folder holds another data set or other files (and not ``force``).
+        FolderInUseError: another warpose run writes in the folder.
         InputError: the folder cannot be written (checked before any image is drawn), or a
             file cannot be written part-way (a full disk): the message counts the images on
             disk, and ``dataset.json`` stays ``"complete": false`` so nothing takes the set
@@ -395,21 +403,99 @@ def write_dataset(skel, n: int = 128, out_dir="synthetic", *, seed: int = 0, int
         raise OptionError(f"seed must be an integer in 0..2**32 - 1, got {seed!r}")
     out = Path(out_dir)
     check_output_folder(out, what="data-set folder")
-    out.mkdir(parents=True, exist_ok=True)
     manifest = {"format": DATASET_FORMAT, "images": int(n), "seed": int(seed), "skeleton": skel.name, "noise": bool(noise),
                 "intrinsics": intr.to_dict(), "complete": False}
-    write_atomic(out / "dataset.json", to_json(manifest, source=str(out / "dataset.json")))
-    write_atomic(out / "intrinsics.json", to_json(intr.to_dict(), source=str(out / "intrinsics.json")))
-    try:
-        paths = _write_images(skel, int(n), out, seed, intr, noise, device, progress, skip_existing, max_tries,
-                              render=render, model=model)
-    except InputError as e:
-        done = sum(1 for i in range(int(n)) if (out / image_names(i)[2]).is_file())
-        raise InputError(f"{out}: data set incomplete, {done} of {int(n)} images on disk ({e}); "
-                         f"{out / 'dataset.json'} says complete: false; rerun to finish") from None
-    manifest["complete"] = True
-    write_atomic(out / "dataset.json", to_json(manifest, source=str(out / "dataset.json")))
+    if render != "capsules":
+        manifest["render"] = render
+    keep = (lambda i, tpath: reusable_image(tpath, skel, intr, seed, noise, i)) if skip_existing else None
+    with output_lock(out, what="data-set folder"):
+        claim_dataset_folder(out, manifest, force=force, keep=keep)
+        write_atomic(out / "dataset.json", to_json(manifest, source=str(out / "dataset.json")))
+        write_atomic(out / "intrinsics.json", to_json(intr.to_dict(), source=str(out / "intrinsics.json")))
+        try:
+            paths = _write_images(skel, int(n), out, seed, intr, noise, device, progress, skip_existing, max_tries,
+                                  render=render, model=model)
+        except InputError as e:
+            done = sum(1 for i in range(int(n)) if (out / image_names(i)[2]).is_file())
+            raise InputError(f"{out}: data set incomplete, {done} of {int(n)} images on disk ({e}); "
+                             f"{out / 'dataset.json'} says complete: false; rerun to finish") from None
+        manifest["complete"] = True
+        write_atomic(out / "dataset.json", to_json(manifest, source=str(out / "dataset.json")))
     return paths
+
+
+def _same_set(old, new: dict) -> list[str]:
+    """What differs between a folder's ``dataset.json`` and the one about to be written, but
+    the image count and whether it is complete: [] for the same data set."""
+    if not isinstance(old, dict):
+        return ["its dataset.json is no data-set record"]
+    a = {k: v for k, v in old.items() if k not in ("images", "complete")}
+    b = {k: v for k, v in json.loads(json.dumps(new)).items() if k not in ("images", "complete")}
+    out = []
+    for k in sorted(set(a) | set(b)):
+        if a.get(k) != b.get(k):
+            out.append(f"{k} differs" if isinstance(a.get(k), dict) or isinstance(b.get(k), dict)
+                       else f"{k} {a.get(k)!r} there, {b.get(k)!r} now")
+    return out
+
+
+def claim_dataset_folder(out: Path, manifest: dict, *, force: bool = False, keep=None) -> None:
+    """Make ``out`` ready for the data set ``manifest`` describes (``dataset.json``'s record),
+    so that no image of another data set is left beside the new ones.
+
+    The folder may be new or empty, or hold this same data set (the same record but for its
+    image count, which may grow: a rerun finishes or extends it, image ``i`` is the same image).
+    Anything else is refused: another data set (another seed, skeleton, camera, noise or
+    recording, or more images than asked, whose extra images would stay), files of the layout
+    without a record, or files that are no data set's. With ``force`` the old data set's own
+    files (:func:`~warpose.dataset.dataset_files`) are removed first, but the images ``keep``
+    accepts (``keep(index, truth path)``, the images a resume reuses); other files are left.
+
+    Raises:
+        OptionError: the folder holds something else (and not ``force``), naming it.
+    """
+    out = Path(out)
+    owned = dataset_files(out)
+    others = sorted(p.name for p in out.iterdir() if p not in owned and p.name != LOCK_FILE) if out.is_dir() else []
+    if not owned and not others:
+        return
+    n = int(manifest["images"])
+    record = out / "dataset.json"
+    why = []
+    if record in owned:
+        try:
+            old = read_json(record, "data-set record")
+        except (InputError, RecursionError) as e:
+            old, why = None, [f"its dataset.json cannot be read ({e})"]
+        if old is not None:
+            why = _same_set(old, manifest)
+            had = old.get("images") if isinstance(old, dict) else None
+            if not why and isinstance(had, int) and had > n:
+                why = [f"{had} images there, {n} now"]
+    elif any(i is not None for i in owned.values()):
+        why = ["image files but no dataset.json"]
+    extra = sorted({i for i in owned.values() if i is not None and i >= n})
+    if extra and not why:
+        why = [f"images {extra[0]:04d}..{extra[-1]:04d} beyond the {n} asked"]
+    if others:
+        shown = ", ".join(others[:3]) + (f" and {len(others) - 3} more" if len(others) > 3 else "")
+        why.append(f"{len(others)} file(s) of no data set: {shown}")
+    if not why:
+        return
+    if not force:
+        kind = "another data set" if record in owned or any(i is not None for i in owned.values()) else "other files"
+        raise OptionError(f"{out}: the folder is not empty, it holds {kind} ({'; '.join(why)}); give a new or empty "
+                          "--out, or --force to remove the old data set's files first" +
+                          (" (other files are kept)" if others else ""))
+    for p, i in owned.items():
+        if i is not None and i < n and keep is not None and keep(i, out / image_names(i)[2]) and not p.name.startswith("."):
+            continue
+        try:
+            p.unlink()
+        except FileNotFoundError:
+            pass
+        except OSError as e:
+            raise InputError(f"{p}: cannot remove the old data set's file ({e.strerror or e})") from None
 
 
 def _write_images(skel, n, out, seed, intr, noise, device, progress, skip_existing, max_tries, render="capsules",

@@ -51,8 +51,9 @@ from .camera import load_intrinsics
 from .errors import InputError, OptionError
 from .io import check_output_folder, depth_to_points, to_json, write_depth_png, write_point_cloud
 from .skeleton import Skeleton, load_skeleton, quat_from_axis_angle, quat_mul, quat_normalize
-from .synth import (DATASET_FORMAT, DEPTH_SCALE, Scene, add_depth_noise, collision_pairs_hit, image_names, in_frame,
-                    render_scene, scene_distance, scene_truth)
+from .jobs.lock import output_lock
+from .synth import (DATASET_FORMAT, DEPTH_SCALE, Scene, add_depth_noise, claim_dataset_folder, collision_pairs_hit,
+                    image_names, in_frame, render_scene, scene_distance, scene_truth)
 
 __all__ = ["SequenceSpec", "Sequence", "make_trajectory", "render_sequence", "write_sequence", "cut_frames",
            "SEQUENCE_STREAM", "SEQUENCE_FORMAT"]
@@ -295,9 +296,13 @@ def render_sequence(skel, spec: SequenceSpec, *, seed: int = 0, intrinsics="pape
 
 
 def write_sequence(skel, spec: SequenceSpec, out_dir, *, seed: int = 0, intrinsics="paper", noise: bool = False,
-                   device=None, progress=None) -> list[Path]:
+                   device=None, progress=None, force: bool = False) -> list[Path]:
     """Write a synthetic recording to ``out_dir`` (the layout of the module docstring); every
     file atomically, each truth file last, ``dataset.json`` "complete": true at the end.
+
+    A folder that holds another recording or data set (or other files) is refused, unless
+    ``force``: then the old one's files are removed first
+    (:func:`~warpose.synth.claim_dataset_folder`); the same recording is written again.
 
     Returns:
         The T truth-file paths, in frame order.
@@ -311,12 +316,17 @@ def write_sequence(skel, spec: SequenceSpec, out_dir, *, seed: int = 0, intrinsi
         raise OptionError(f"seed must be an integer in 0..2**32 - 1, got {seed!r}")
     out = Path(out_dir)
     check_output_folder(out, what="recording folder")
-    seq = render_sequence(skel, spec, seed=seed, intrinsics=intr, noise=noise, device=device, progress=progress)
-    out.mkdir(parents=True, exist_ok=True)
     manifest = {"format": DATASET_FORMAT, "images": spec.frames, "seed": int(seed), "skeleton": skel.name,
                 "noise": bool(noise), "intrinsics": intr.to_dict(), "complete": False,
                 "sequence": {"format": SEQUENCE_FORMAT, **{k: v for k, v in asdict(spec).items() if k != "max_tries"},
                              "cuts": list(spec.cuts)}}
+    with output_lock(out, what="recording folder"):
+        claim_dataset_folder(out, manifest, force=force)  # before the work: a refusal costs nothing
+        return _write_frames(skel, spec, out, manifest, seed, intr, noise, device, progress)
+
+
+def _write_frames(skel, spec, out, manifest, seed, intr, noise, device, progress) -> list[Path]:
+    seq = render_sequence(skel, spec, seed=seed, intrinsics=intr, noise=noise, device=device, progress=progress)
     write_atomic(out / "dataset.json", to_json(manifest, source=str(out / "dataset.json")))
     write_atomic(out / "intrinsics.json", to_json(intr.to_dict(), source=str(out / "intrinsics.json")))
     paths = []

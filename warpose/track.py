@@ -77,6 +77,7 @@ from .device import resolve_device
 from .errors import InputError, OptionError
 from .extras import require
 from .io import check_output_folder, depth_to_points, to_json
+from .jobs.manifest import setting_differences
 from .plot import track_plot
 from .result import read_track
 from .search import SearchConfig, run_search
@@ -600,8 +601,8 @@ class _Output:
         except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
             raise InputError(f"{self.run_path}: cannot read the track's record ({e}); --force to start over") from None
         if old != json.loads(json.dumps(self.settings)):
-            diffs = [k for k in sorted(set(old) | set(self.settings)) if old.get(k) != json.loads(json.dumps(self.settings.get(k)))]
-            raise OptionError(f"{self.folder} holds a track of other settings ({', '.join(diffs)} differ); use another "
+            diffs = setting_differences(old, self.settings) if isinstance(old, dict) else ["no settings recorded"]
+            raise OptionError(f"{self.folder} holds a track of other settings ({'; '.join(diffs)}); use another "
                               "--out, the same settings, or --force to start the track over")
         raw = []
         if self.jsonl.exists():
@@ -689,7 +690,8 @@ def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None
     dev = tracker.device
     outs, states = [], []
     for rec, folder in zip(recs, folders):
-        o = _Output(folder, _settings(rec, tracker.skeleton, cfg, clean_config, dev, frames), force=force)
+        o = _Output(folder, {**_settings(rec, tracker.skeleton, cfg, clean_config, dev, frames),
+                             "usd_points": usd_points}, force=force)  # it changes track.usda: a resume must match
         st = o.resume()
         outs.append(o)
         states.append(st if st is not None else TrackState())

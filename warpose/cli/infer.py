@@ -102,7 +102,7 @@ def run(args, rep: Reporter) -> int:
     inputs = [Input(name=pattern, error=why) for pattern, why in missing]
     inputs += [Input.file(f, name=names[f], color=color) for f in files]
     jobs = run_inputs(inputs, skel, cfg, args.out, force=args.force, batch_size=args.batch_size, device=dev, load=load,
-                      outputs=outputs, settings=run_settings(skel, cfg, dev, load), log=rep.info,
+                      outputs=outputs, settings=run_settings(skel, cfg, dev, load, outputs), log=rep.info,
                       progress=lambda label, done, total: rep.bar(label, done, total))
     done, failures, batch = [], [], None
     for job in jobs:

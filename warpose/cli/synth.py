@@ -38,6 +38,9 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     sq.add_argument("--fps", type=positive_float, default=30.0, help="frames per second of the recording")
     sq.add_argument("--motion", type=float, default=0.35, help="largest step of a joint between motion keys, a fraction "
                     "of its range (one key a second)")
+    s.add_argument("--force", action="store_true", help="write into a folder that holds another data set, recording or "
+                   "other files: the old data set's own files (NNNN_depth.png, NNNN_cloud.ply, NNNN_truth.json, "
+                   "dataset.json, intrinsics.json) are removed first; other files are kept")
     add_common(s, search=False)
     return s
 
@@ -61,7 +64,7 @@ def run(args, rep: Reporter) -> int:
         raise OptionError("--cut needs --sequence T (cuts are jumps inside a recording)")
     paths = write_dataset(skel, args.images, args.out, seed=args.seed, noise=args.noise, device=str(dev),
                                 progress=lambda i, n: rep.bar("synth", i, n), render=args.render, model=model,
-                                intrinsics=intr)
+                                intrinsics=intr, force=args.force)
     rep.end_bar()
     if args.json:
         print(json_text({"images": len(paths), "out": str(args.out)}, indent=None))
@@ -78,7 +81,7 @@ def _sequence(args, rep: Reporter, skel, dev, intr, model) -> int:
     spec = SequenceSpec(frames=args.sequence, fps=args.fps, motion=args.motion,
                         cuts=cut_frames(args.sequence, args.cut)).validate()
     paths = write_sequence(skel, spec, args.out, seed=args.seed, intrinsics=intr, noise=args.noise, device=str(dev),
-                           progress=lambda i, n: rep.bar("synth", i, n))
+                           progress=lambda i, n: rep.bar("synth", i, n), force=args.force)
     rep.end_bar()
     if args.json:
         print(json_text({"frames": len(paths), "cuts": list(spec.cuts), "out": str(args.out)}, indent=None))

@@ -395,7 +395,7 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
     conn = connect(address, num_cpus=num_cpus)
     try:
         plan = plan_workers(device, workers, reads=dataset)
-        settings = run_settings(skel, cfg, _Kind(plan.device), load) if (record_settings and loc is not None) else None
+        settings = run_settings(skel, cfg, _Kind(plan.device), load, outputs) if (record_settings and loc is not None) else None
         recorded = False
         if settings is not None:
             recorded = (check_manifest(loc.local, settings, force=force, log=say) if loc.local is not None

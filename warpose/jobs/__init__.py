@@ -10,6 +10,7 @@ that track a sequence or spread a job over machines.
 * :mod:`.inputs`: :class:`Input`, finding, naming and loading inputs;
 * :mod:`.outputs`: :class:`Outputs`, the files of a result and :func:`write_outputs`;
 * :mod:`.manifest`: the run record of an output folder (``warpose-run.json``);
+* :mod:`.lock`: :func:`output_lock`, one run at a time in an output folder (``.warpose.lock``);
 * :mod:`.run`: :func:`run_inputs`, :class:`JobResult`, the batching and failure policy.
 """
 
@@ -25,8 +26,9 @@ from .inputs import (
     output_names,
     truth_skeleton_warnings,
 )
-from .manifest import RUN_MANIFEST, check_manifest, run_settings, write_manifest
-from .outputs import Outputs, output_paths, write_outputs
+from .lock import LOCK_FILE, FolderInUseError, output_lock
+from .manifest import RUN_MANIFEST, check_manifest, run_settings, setting_differences, write_manifest
+from .outputs import Outputs, output_paths, result_problem, write_outputs
 from .run import DEFAULT_CUDA_BATCH, JobResult, default_batch_size, plan_batches, run_inputs, with_config
 
 __all__ = [
@@ -50,6 +52,11 @@ __all__ = [
     "run_settings",
     "check_manifest",
     "write_manifest",
+    "setting_differences",
+    "result_problem",
+    "output_lock",
+    "FolderInUseError",
+    "LOCK_FILE",
     "RUN_MANIFEST",
     "INPUT_EXTENSIONS",
     "DEFAULT_CUDA_BATCH",

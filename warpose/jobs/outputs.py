@@ -17,14 +17,19 @@ stands without it). A new kind of output is a flag of :class:`Outputs`, a name i
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from ..errors import InputError
 from ..io import to_json, write_atomic, write_depth_png, write_point_cloud
 from ..plot import predictor_histogram, result_picture
+from ..result import InferResult
 from ..usd import export_usd
 
-__all__ = ["Outputs", "output_paths", "write_outputs", "KINDS"]
+__all__ = ["Outputs", "output_paths", "write_outputs", "result_problem", "KINDS"]
 
 #: Every kind of per-input output, in the order a result lists them (the result file first).
 KINDS = ("result", "picture", "histogram", "usd", "cloud", "depth")
@@ -108,3 +113,26 @@ def write_outputs(result, out, outputs: Outputs | None = None):
     write_atomic(paths["result"], to_json(d, source=f"{paths['result']}: result"))  # last: marks the input done
     result.outputs = {k: Path(written[k]) for k in KINDS if k in written}
     return result
+
+
+def result_problem(path, skeleton=None, budget: float | None = None) -> str | None:
+    """Why the result file at ``path`` is no finished result of ``skeleton`` (and ``budget``),
+    or None when it is one: it must read whole (a file cut part-way is not JSON), be a warpose
+    result whose every number is finite (no NaN fitness or genome), and fit the skeleton (its
+    name, genome length and links) and the budget. A resume redoes an input whose file fails."""
+    try:
+        r = InferResult.load(path)
+    except InputError as e:
+        return str(e)
+    except RecursionError:
+        return f"{path}: cannot read result JSON (nested too deep)"
+    if skeleton is not None:
+        if r.skeleton != skeleton.name:
+            return f"{path}: a result of skeleton {r.skeleton!r}, not {skeleton.name!r}"
+        if np.shape(r.genome) != (skeleton.n_genome,):
+            return f"{path}: genome of shape {np.shape(r.genome)}, the skeleton's has {skeleton.n_genome} values"
+        if len(r.link_names) != skeleton.n_links or np.shape(r.joint_positions) != (skeleton.n_links + 1, 3):
+            return f"{path}: {len(r.link_names)} links, the skeleton has {skeleton.n_links}"
+    if budget is not None and r.budget and not math.isclose(float(r.budget), float(budget), rel_tol=1e-9):
+        return f"{path}: searched with budget {r.budget:g}, not {float(budget):g}"
+    return None

@@ -5,8 +5,13 @@ The pipeline, in order:
 1. **Before any work**: the search settings are validated, the output folder is checked (a
    search whose results cannot be written is lost), and the folder's run record
    (:mod:`.manifest`) is compared with this job's settings when the job records them.
-2. **Resume**: an input whose result file exists already (and that ``resume`` accepts) is
-   skipped unless ``force``; skipped inputs are reported first, before any search.
+   Before all of it the folder is locked (:mod:`.lock`): a second run writing into a folder
+   that a running one holds is refused, naming the holder's PID, and writes nothing.
+2. **Resume**: an input whose result file exists already, is a finished result (it reads
+   whole, its numbers are finite, it fits the skeleton and the budget:
+   :func:`~warpose.jobs.outputs.result_problem`) and that ``resume`` accepts is skipped unless
+   ``force``; a result file that is not a finished one is redone, with a warning naming it.
+   Skipped inputs are reported first, before any search.
 3. **Batching**: the other inputs are taken ``batch_size`` at a time (default
    :func:`default_batch_size`: 16 on CUDA, 1 on the CPU), loaded, and each batch is cut into
    chunks that fit the device's memory (:mod:`warpose.memory`); each chunk is one
@@ -47,8 +52,9 @@ from ..search.config import SearchConfig
 from ..skeleton import Skeleton, load_skeleton
 from ..usd import export_results
 from .inputs import Input, IntrinsicsFinder, Loaded, LoadOptions, clean_summary, load_input
+from .lock import output_lock
 from .manifest import check_manifest, write_manifest
-from .outputs import Outputs, output_paths, write_outputs
+from .outputs import Outputs, output_paths, result_problem, write_outputs
 
 __all__ = ["JobResult", "run_inputs", "default_batch_size", "plan_batches", "with_config", "DEFAULT_CUDA_BATCH"]
 
@@ -149,24 +155,36 @@ def run_inputs(inputs, skeleton, config: SearchConfig, out, *, force: bool = Fal
         outputs: which files to write (:class:`~warpose.jobs.outputs.Outputs`).
         settings: the run record to keep in ``out`` (:func:`~warpose.jobs.manifest.run_settings`),
             or None for none.
-        resume: whether an existing result file counts as done (default: it exists).
+        resume: whether an existing result file counts as done, beside its being a finished
+            result of this skeleton and budget (default: that alone).
         log: callable(str) for notes and warnings as they happen (skips, clean-up, intrinsics).
         progress: callable(label, evaluations done, budget) during each search.
 
     Raises:
+        FolderInUseError: another process runs in ``out`` (before any work, nothing written).
         WarposeError: a bad setting or output folder (before any work), or a file that cannot
             be written. A bad input is no error: its JobResult says ``failed``.
     """
     skel = load_skeleton(skeleton) if not isinstance(skeleton, Skeleton) else skeleton
     cfg = config.validate()
     device = resolve_device(device) if device is None or isinstance(device, str) else device
+    if out is None:
+        yield from _run(inputs, skel, cfg, None, force, batch_size, device, load, outputs, settings, resume, log,
+                        progress)
+        return
+    out = Path(out)
+    check_output_folder(out)  # before any work: a search whose results cannot be written is lost
+    with output_lock(out):  # one run a folder: before the run record and the results are read
+        yield from _run(inputs, skel, cfg, out, force, batch_size, device, load, outputs, settings, resume, log,
+                        progress)
+
+
+def _run(inputs, skel: Skeleton, cfg: SearchConfig, out, force, batch_size, device, load, outputs, settings, resume,
+         log, progress) -> Iterator[JobResult]:
     load = load or LoadOptions()
     outputs = outputs or Outputs()
     say = log or (lambda msg: None)
     items = [x if isinstance(x, Input) else Input.file(x) for x in inputs]
-    if out is not None:
-        out = Path(out)
-        check_output_folder(out)  # before any work: a search whose results cannot be written is lost
     intrinsics = IntrinsicsFinder(load.intrinsics, log=say)
     recorded = False
     if out is not None and settings is not None:
@@ -178,12 +196,16 @@ def run_inputs(inputs, skeleton, config: SearchConfig, out, *, force: bool = Fal
             yield JobResult(inp, "failed", error=_one_line(f"{inp.label}: {inp.error}"))
             continue
         target = output_paths(inp.name, out)["result"] if out is not None else None
-        if target is not None and not force and target.exists() and (resume is None or resume(target)):
-            say(f"{inp.label}: already done ({target}); --force to redo")
-            stage.append(target)
-            yield JobResult(inp, "skipped", outputs={"result": target})
-        else:
-            todo.append(inp)
+        if target is not None and not force and target.exists():
+            problem = result_problem(target, skel, cfg.budget)
+            if problem is None and (resume is None or resume(target)):
+                say(f"{inp.label}: already done ({target}); --force to redo")
+                stage.append(target)
+                yield JobResult(inp, "skipped", outputs={"result": target})
+                continue
+            if problem is not None:
+                say(f"warpose: warning: {_one_line(problem)}: not a finished result; redoing {inp.label}")
+        todo.append(inp)
 
     bs = int(batch_size or default_batch_size(device))
     for number, (start, stop) in enumerate(plan_batches(len(todo), bs)):
