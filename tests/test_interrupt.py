@@ -68,7 +68,7 @@ def test_killed_batch_leaves_no_partial_file_and_rerun_completes_it(tmp_path):
     assert killed, "the batch finished before it could be killed"
     finished = sorted(p.name for p in out.glob("*_result.json"))
     assert 1 <= len(finished) < len(inputs)
-    assert _leftovers(out) == []
+    assert _leftovers(out) == [".warpose.lock"]  # the killed run's stale lock: the rerun takes it over
     for p in out.glob("*_result.json"):  # every file there is whole
         json.loads(p.read_text())
     # the rerun skips what is done and finishes the rest
