@@ -263,7 +263,7 @@ def test_output_to_s3_and_inputs_from_s3(data, s3, tmp_path):
         assert got[k]["source"] == f"s3://warpose/run1/{k[:-len('_result.json')]}_cloud.ply"  # the uploaded cloud
     # a rerun lists the bucket once and skips everything
     again = infer_dataset(files, "humanoid", config=CFG, out="s3://warpose/run1", device="cpu",
-                          outputs=NO_FILES, storage_options=s3["options"])
+                          outputs=Outputs(picture=False, usd=False, cloud=True), storage_options=s3["options"])
     assert len(again.skipped) == 3 and not again.done
     # inputs read from the bucket (the depth PNG with its intrinsics.json beside it)
     for f in [files[0], data["files"][5], data["files"][5].parent / "intrinsics.json"]:
