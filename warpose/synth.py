@@ -472,8 +472,8 @@ def claim_dataset_folder(out: Path, manifest: dict, *, force: bool = False, keep
             had = old.get("images") if isinstance(old, dict) else None
             if not why and isinstance(had, int) and had > n:
                 why = [f"{had} images there, {n} now"]
-    elif any(i is not None for i in owned.values()):
-        why = ["image files but no dataset.json"]
+    else:  # image files or a camera file, but no record of what they are
+        why = [f"{', '.join(sorted(p.name for p in owned)[:3])} but no dataset.json"]
     extra = sorted({i for i in owned.values() if i is not None and i >= n})
     if extra and not why:
         why = [f"images {extra[0]:04d}..{extra[-1]:04d} beyond the {n} asked"]
@@ -483,7 +483,7 @@ def claim_dataset_folder(out: Path, manifest: dict, *, force: bool = False, keep
     if not why:
         return
     if not force:
-        kind = "another data set" if record in owned or any(i is not None for i in owned.values()) else "other files"
+        kind = "another data set" if owned else "other files"
         raise OptionError(f"{out}: the folder is not empty, it holds {kind} ({'; '.join(why)}); give a new or empty "
                           "--out, or --force to remove the old data set's files first" +
                           (" (other files are kept)" if others else ""))
