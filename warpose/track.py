@@ -78,6 +78,8 @@ from .device import resolve_device
 from .errors import InputError, OptionError
 from .extras import require
 from .io import check_output_folder, depth_to_points, to_json
+from .jobs.lock import output_lock
+from .jobs.manifest import setting_differences
 from .plot import track_plot
 from .result import read_track
 from .search import VARIANT_TABLE, SearchConfig, run_search
@@ -653,12 +655,13 @@ class _Output:
         except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
             raise InputError(f"{self.run_path}: cannot read the track's record ({e}); --force to start over") from None
         if old != json.loads(json.dumps(self.settings)):
-            was = old.get("recording", {}).get("source") if isinstance(old.get("recording"), dict) else None
+            rec_old = old.get("recording") if isinstance(old, dict) else None
+            was = rec_old.get("source") if isinstance(rec_old, dict) else None
             if was != self.settings["recording"]["source"]:
                 raise OptionError(f"{self.folder} holds the track of another recording ({was}); use another --out, "
                                   "or --force to replace it")
-            diffs = [k for k in sorted(set(old) | set(self.settings)) if old.get(k) != json.loads(json.dumps(self.settings.get(k)))]
-            raise OptionError(f"{self.folder} holds a track of other settings ({', '.join(diffs)} differ); use another "
+            diffs = setting_differences(old, self.settings) if isinstance(old, dict) else ["no settings recorded"]
+            raise OptionError(f"{self.folder} holds a track of other settings ({'; '.join(diffs)}); use another "
                               "--out, the same settings, or --force to start the track over")
         raw = []
         if self.jsonl.exists():
@@ -742,59 +745,61 @@ def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None
     recs = [open_recording(x, intrinsics=intrinsics, depth_scale=depth_scale, fps=fps) for x in inputs]
     out = Path(out)
     check_output_folder(out)
-    folders = recording_folders(recs, out)
-    tracker = Tracker(skel, cfg, device=device, recordings=len(recs), progress=search_progress)
-    dev = tracker.device
-    if log:
-        log(f"budgets on {'the CPU' if _device_kind(dev) == 'cpu' else 'the GPU'}: {tracker.config.full_budget:.3g} "
-            f"evaluations for a full search (the first frame), {tracker.config.budget:.3g} a tracked frame")
-    outs, states = [], []
-    for rec, folder in zip(recs, folders):
-        o = _Output(folder, _settings(rec, tracker.skeleton, tracker.config, clean_config, dev, frames), force=force)
-        st = o.resume()
-        outs.append(o)
-        states.append(st if st is not None else TrackState())
-    tracker.states = states
-    totals = [min(r.n_frames, frames) if frames else r.n_frames for r in recs]
-    if log:
-        for o, st, n in zip(outs, states, totals):
-            if st.frame:
-                log(f"{o.folder}: resuming at frame {st.frame} of {n}")
-    clouds: list[dict] = [dict() for _ in recs]  # frame -> cloud for the USD, of this run's frames
-    its = [iter(r.frames(start=st.frame)) for r, st in zip(recs, states)]
-    t_start, done_total = time.perf_counter(), sum(s.frame for s in states)
-    grand = sum(totals)
-    step_frames = 0
-    while True:
-        batch, who, times, names_ = [], [], [], []
-        for r, (rec, st) in enumerate(zip(recs, states)):
-            if st.frame >= totals[r]:
-                continue
-            fr = next(its[r])
-            batch.append(prepare_cloud(fr.depth, rec.intrinsics, clean_config, source=fr.name))
-            who.append(r)
-            times.append(fr.time)
-            names_.append(fr.name)
-        if not batch:
-            break
-        res = tracker.step(batch, recordings=who, times=times, sources=names_)
-        for fr in res:
-            outs[fr.recording].finish_frame(fr, tracker.states[fr.recording])
-            clouds[fr.recording][fr.frame] = _subsample(fr.points, usd_points)
-        step_frames += len(res)
-        done_total += len(res)
-        if progress is not None:
-            el = time.perf_counter() - t_start
-            progress(done_total, grand, step_frames / el if el > 0 else 0.0)
-    summaries = []
-    for r, (rec, o) in enumerate(zip(recs, outs)):
-        summaries.append(_finish(rec, o, clouds[r], totals[r], tracker.skeleton, clean_config, usd=usd, video=video,
-                                 plot=plot, usd_points=usd_points, log=log, redo=bool(clouds[r])))
-    el = time.perf_counter() - t_start
-    for s in summaries:
-        s["frames_per_second"] = step_frames / el if step_frames and el > 0 else None
-        s["frames_this_run"] = step_frames
-    return summaries
+    with output_lock(out):  # one run writes in a folder at a time (jobs.lock)
+        folders = recording_folders(recs, out)
+        tracker = Tracker(skel, cfg, device=device, recordings=len(recs), progress=search_progress)
+        dev = tracker.device
+        if log:
+            log(f"budgets on {'the CPU' if _device_kind(dev) == 'cpu' else 'the GPU'}: {tracker.config.full_budget:.3g} "
+                f"evaluations for a full search (the first frame), {tracker.config.budget:.3g} a tracked frame")
+        outs, states = [], []
+        for rec, folder in zip(recs, folders):
+            o = _Output(folder, {**_settings(rec, tracker.skeleton, tracker.config, clean_config, dev, frames),
+                                 "usd_points": usd_points}, force=force)  # it changes track.usda: a resume must match
+            st = o.resume()
+            outs.append(o)
+            states.append(st if st is not None else TrackState())
+        tracker.states = states
+        totals = [min(r.n_frames, frames) if frames else r.n_frames for r in recs]
+        if log:
+            for o, st, n in zip(outs, states, totals):
+                if st.frame:
+                    log(f"{o.folder}: resuming at frame {st.frame} of {n}")
+        clouds: list[dict] = [dict() for _ in recs]  # frame -> cloud for the USD, of this run's frames
+        its = [iter(r.frames(start=st.frame)) for r, st in zip(recs, states)]
+        t_start, done_total = time.perf_counter(), sum(s.frame for s in states)
+        grand = sum(totals)
+        step_frames = 0
+        while True:
+            batch, who, times, names_ = [], [], [], []
+            for r, (rec, st) in enumerate(zip(recs, states)):
+                if st.frame >= totals[r]:
+                    continue
+                fr = next(its[r])
+                batch.append(prepare_cloud(fr.depth, rec.intrinsics, clean_config, source=fr.name))
+                who.append(r)
+                times.append(fr.time)
+                names_.append(fr.name)
+            if not batch:
+                break
+            res = tracker.step(batch, recordings=who, times=times, sources=names_)
+            for fr in res:
+                outs[fr.recording].finish_frame(fr, tracker.states[fr.recording])
+                clouds[fr.recording][fr.frame] = _subsample(fr.points, usd_points)
+            step_frames += len(res)
+            done_total += len(res)
+            if progress is not None:
+                el = time.perf_counter() - t_start
+                progress(done_total, grand, step_frames / el if el > 0 else 0.0)
+        summaries = []
+        for r, (rec, o) in enumerate(zip(recs, outs)):
+            summaries.append(_finish(rec, o, clouds[r], totals[r], tracker.skeleton, clean_config, usd=usd, video=video,
+                                     plot=plot, usd_points=usd_points, log=log, redo=bool(clouds[r])))
+        el = time.perf_counter() - t_start
+        for s in summaries:
+            s["frames_per_second"] = step_frames / el if step_frames and el > 0 else None
+            s["frames_this_run"] = step_frames
+        return summaries
 
 
 def recording_folders(inputs: list, out) -> list[Path]:
