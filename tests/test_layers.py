@@ -39,7 +39,7 @@ LAYERS = {
     "warpose.errors": "core", "warpose.extras": "core", "warpose.quat": "core", "warpose.camera": "core",
     "warpose.geometry64": "core", "warpose.skel": "core", "warpose.skeleton": "core", "warpose.models": "core",
     "warpose.io": "core", "warpose.clean": "core", "warpose.record": "core", "warpose.result": "core",
-    "warpose.dataset": "core", "warpose.sequence": "core",
+    "warpose.dataset": "core", "warpose.sequence": "core", "warpose.strict_json": "core",
     "warpose.device": "runtime", "warpose.state": "runtime", "warpose.render": "runtime",
     "warpose.models.render": "runtime",
     "warpose.search": "search", "warpose.memory": "search", "warpose.kernel_cache": "search",

@@ -8,7 +8,6 @@ Conventions:
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .strict_json import read_json
 
 __all__ = ["Intrinsics", "INTRINSICS_PRESETS", "camera_to_world", "world_to_camera", "load_intrinsics"]
 
@@ -121,10 +121,7 @@ def load_intrinsics(spec: str | Path | dict | Intrinsics) -> Intrinsics:
         raise InputError(
             f"intrinsics {s!r}: neither a preset ({', '.join(INTRINSICS_PRESETS)}) nor an existing file"
         )
-    try:
-        d = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"{p}: cannot read intrinsics JSON ({e})") from None
+    d = read_json(p, "intrinsics")
     if isinstance(d, dict) and "intrinsics" in d and isinstance(d["intrinsics"], dict):
         d = d["intrinsics"]
     return Intrinsics.from_dict(d, source=str(p))

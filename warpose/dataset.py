@@ -158,10 +158,7 @@ def check_dataset(data_dir) -> None:
     m = d / "dataset.json"
     if not m.is_file():
         return
-    try:
-        info = json.loads(m.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"{m}: cannot read the data-set record ({e})") from None
+    info = read_json(m, "data-set record")
     if not isinstance(info, dict) or info.get("format") != DATASET_FORMAT:
         raise InputError(f"{m}: not a warpose data-set record (expected \"format\": \"{DATASET_FORMAT}\")")
     if info.get("complete") is not True:

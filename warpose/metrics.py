@@ -23,7 +23,6 @@ over sqrt(n)) across images; :func:`format_mean_se` writes "mean ± se".
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from pathlib import Path
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .dataset import check_dataset, load_truth
+from .io import read_json
 from .errors import InputError
 from .geometry64 import (
     capsules_of,
@@ -356,7 +356,7 @@ def evaluate_track(track_path, data_dir) -> dict:
         if np.shape(result.joint_positions) != np.shape(truth.joint_positions):
             raise InputError(f"{track_path}:{n}: the track is of {result.skeleton}, the truth of {truth.skeleton}")
         m = evaluate(result, truth.load_points(), truth.joint_positions)
-        cut = bool(json.loads(tpath.read_text()).get("cut", False))
+        cut = bool(read_json(tpath, "truth").get("cut", False))
         if cut:
             cuts.append(t)
         m.update(frame=t, mode=d["track"].get("mode"), cut=cut, seconds=d["track"].get("seconds"))

@@ -30,7 +30,6 @@ Every frame is a :class:`DepthFrame` of depth in meters (0 = no measurement); ba
 from __future__ import annotations
 
 import glob as _glob
-import json
 import math
 import re
 import tempfile
@@ -42,7 +41,7 @@ import numpy as np
 
 from .camera import Intrinsics, load_intrinsics
 from .errors import InputError, OptionError
-from .io import read_depth_png
+from .io import read_depth_png, read_json
 
 __all__ = ["DepthFrame", "Recording", "open_recording", "recording_kind", "natural_key", "TUM_DEPTH_SCALE", "KINDS"]
 
@@ -171,11 +170,11 @@ def _beside(folder: Path, intrinsics, fps, default_intr: str = "kinect"):
     rate = fps
     if rate is None and (folder / "dataset.json").is_file():
         try:
-            info = json.loads((folder / "dataset.json").read_text())
+            info = read_json(folder / "dataset.json", "data-set record")
             r = (info.get("sequence") or {}).get("fps") if isinstance(info, dict) else None
             if isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r > 0:
                 rate = float(r)
-        except (OSError, UnicodeDecodeError, ValueError):
+        except InputError:
             pass
     return intr, intr_from, float(rate if rate is not None else DEFAULT_FPS)
 

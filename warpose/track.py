@@ -76,7 +76,7 @@ from .clean import clean_cloud
 from .device import resolve_device
 from .errors import InputError, OptionError
 from .extras import require
-from .io import check_output_folder, depth_to_points, to_json
+from .io import check_output_folder, depth_to_points, read_json, to_json
 from .plot import track_plot
 from .result import read_track
 from .search import SearchConfig, run_search
@@ -595,9 +595,11 @@ class _Output:
                                                 source=str(self.run_path)))
             return None
         try:
-            rec = json.loads(self.run_path.read_text())
+            rec = read_json(self.run_path, "track record")
             old = rec["settings"]
-        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
+        except InputError as e:
+            raise InputError(f"{e}; --force to start over") from None
+        except (KeyError, TypeError) as e:
             raise InputError(f"{self.run_path}: cannot read the track's record ({e}); --force to start over") from None
         if old != json.loads(json.dumps(self.settings)):
             diffs = [k for k in sorted(set(old) | set(self.settings)) if old.get(k) != json.loads(json.dumps(self.settings.get(k)))]

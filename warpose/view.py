@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import math
 import threading
 import time
@@ -39,7 +38,7 @@ import numpy as np
 from .camera import Intrinsics, load_intrinsics
 from .clean import CleanConfig, clean_cloud
 from .errors import InputError, OptionError
-from .io import depth_to_points, load_cloud, read_depth_png, read_json_lines
+from .io import depth_to_points, load_cloud, read_depth_png, read_json, read_json_lines
 from .plot import facing, link_colors
 from .plot import posed_of as posed
 from .skeleton import load_skeleton, skeleton_from_dict
@@ -88,10 +87,7 @@ def _check_result(d, where: str) -> dict:
 
 
 def _read_json(p: Path) -> dict:
-    try:
-        return json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"{p}: cannot read result JSON ({e})") from None
+    return read_json(p, "result")
 
 
 def load_frames(target) -> list[Frame]:

@@ -7,10 +7,10 @@ Parsing and printing only: the pipeline (resume, batching, failures, outputs) is
 from __future__ import annotations
 
 import argparse
-import json
 
 from ..distributed import DEFAULT_RETRIES, Progress, infer_dataset, is_uri, local_path
 from ..errors import InputError, OptionError
+from ..io import loads_json
 from ..jobs import (
     RUN_MANIFEST,
     Input,
@@ -141,10 +141,7 @@ def run(args, rep: Reporter) -> int:
 def _storage_options(text: str | None) -> dict:
     if text is None:
         return {}
-    try:
-        opts = json.loads(text)
-    except ValueError as e:
-        raise OptionError(f"--storage-options: not JSON ({e})") from None
+    opts = loads_json(text, source="--storage-options", error=OptionError)
     if not isinstance(opts, dict):
         raise OptionError("--storage-options: give a JSON object of the file system's options")
     return opts

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..device import resolve_device
 from ..errors import InputError, WarposeError
+from ..io import loads_json
 from ..jobs import Input, LoadOptions, Outputs, run_inputs, write_manifest, write_outputs
 from ..jobs.manifest import RUN_MANIFEST
 from ..kernel_cache import compile_kernels
@@ -155,8 +156,10 @@ def row_key(row: dict) -> str:
 def _summary(text: str | None) -> dict:
     """The fields of a result file's text the driver reports (fitness, evaluations, points, seconds)."""
     try:
-        d = json.loads(text) if text else {}
-    except ValueError:
+        d = loads_json(text, "result") if text else {}
+    except InputError:
+        return {}
+    if not isinstance(d, dict):
         return {}
     return {"fitness": d.get("fitness"), "evals": d.get("evals"), "points": d.get("n_points"),
             "seconds": d.get("seconds")}

@@ -37,7 +37,8 @@ from .clouds import (
     write_point_cloud,
 )
 from .depth import depth_to_points, read_depth_png, write_depth_png
-from .files import atomic_write, check_output_file, check_output_folder, read_json, read_json_lines, to_json, write_atomic
+from .files import (atomic_write, check_output_file, check_output_folder, file_mode, loads_json, read_json, read_json_lines,
+                    to_json, write_atomic)
 
 __all__ = [
     "POINT_CLOUD_EXTENSIONS",
@@ -57,6 +58,8 @@ __all__ = [
     "to_json",
     "read_json",
     "read_json_lines",
+    "loads_json",
+    "file_mode",
     "MIN_SPREAD",
 ]
 

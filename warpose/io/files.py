@@ -6,7 +6,12 @@
 * :func:`check_output_folder`, :func:`check_output_file`: can the outputs be written at all
   (checked before a search whose results would otherwise be lost)?
 * :func:`to_json`: strict JSON (no bare ``NaN``), the one serialiser of every JSON warpose writes;
-  :func:`read_json` the one reader of warpose's own JSON files (results, truth files).
+  :func:`read_json` (a file), :func:`loads_json` (text) and :func:`read_json_lines` (JSON lines),
+  from :mod:`warpose.strict_json`, the one reader of every JSON warpose reads: size and depth
+  limits, checked before parsing.
+* :func:`file_mode`: the mode a written file gets: an existing target's, else what ``open()``
+  gives under the process's umask (``0o666 & ~umask``). The umask is read without changing it
+  (Linux: ``/proc/self/status``; elsewhere set and restored once, at import, before any thread).
 """
 
 from __future__ import annotations
@@ -21,9 +26,53 @@ from typing import Callable
 import numpy as np
 
 from ..errors import InputError
+from ..strict_json import (MAX_JSON_BYTES, MAX_JSON_DEPTH, MAX_JSON_LINES_BYTES, json_depth, loads_json, read_json,
+                           read_json_lines)
 
 __all__ = ["atomic_write", "write_atomic", "check_output_folder", "check_output_file", "to_json", "read_json", "read_json_lines",
-           "existing_file"]
+           "loads_json", "json_depth", "file_mode", "process_umask", "MAX_JSON_DEPTH", "MAX_JSON_BYTES",
+           "MAX_JSON_LINES_BYTES", "existing_file"]
+
+
+def _umask_from_proc() -> int | None:
+    """The process's umask from ``/proc/self/status`` (Linux 4.7+), or None where it cannot be read."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _umask_at_import() -> int:
+    m = _umask_from_proc()
+    if m is None:  # set and restored once, here, while the importing thread is the only one that writes files
+        m = os.umask(0o022)
+        os.umask(m)
+    return m
+
+
+_UMASK_AT_IMPORT = _umask_at_import()
+
+
+def process_umask() -> int:
+    """The process's file-mode creation mask, read without changing it (on Linux the current
+    one, elsewhere the one at import)."""
+    m = _umask_from_proc()
+    return _UMASK_AT_IMPORT if m is None else m
+
+
+def file_mode(target=None) -> int:
+    """The permission bits a file written to ``target`` gets: an existing target keeps its own,
+    a new file gets what ``open()`` gives under the umask, ``0o666 & ~umask``."""
+    if target is not None:
+        try:
+            return Path(target).stat().st_mode & 0o777
+        except (OSError, ValueError):
+            pass
+    return 0o666 & ~process_umask()
 
 
 def existing_file(path, what: str) -> Path:
@@ -57,8 +106,8 @@ def atomic_write(path, write: Callable[[str], None], what: str, suffix: str = ".
     os.close(fd)
     try:
         write(tmp)
-        try:  # mkstemp makes the file 0600: give it the target's mode, or rw-r--r-- for a new file
-            os.chmod(tmp, (p.stat().st_mode & 0o777) if p.exists() else 0o644)
+        try:  # mkstemp makes the file 0600: give it the target's mode, or the umask's for a new file
+            os.chmod(tmp, file_mode(p))
         except OSError:
             pass
         with open(tmp, "rb+") as fh:  # flush to disk before the rename makes it visible
@@ -188,51 +237,3 @@ def _finite_or_none(x):
     if isinstance(x, np.ndarray):
         return _finite_or_none(x.tolist())
     return x
-
-
-def read_json(path, what: str):
-    """The JSON in ``path``, a warpose ``what`` file (``result``, ``truth``, ...).
-
-    Raises:
-        InputError: ``{path}: {what} file not found`` or ``{path}: cannot read {what} JSON (...)``.
-    """
-    p = Path(path)
-    try:
-        return json.loads(p.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{p}: {what} file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"{p}: cannot read {what} JSON ({e})") from None
-
-
-def read_json_lines(path, what: str, *, complete_only: bool = False) -> list[tuple[int, object]]:
-    """The JSON value of every non-blank line of a JSON-lines file, with its line number.
-
-    Args:
-        path: the file.
-        what: what the file is (``track``, ``results``), for the messages.
-        complete_only: leave out a last line without its newline (a writer killed part-way).
-
-    Raises:
-        InputError: ``{path}: {what} file not found``, an unreadable file, or
-            ``{path}:{line}: not JSON (...)``.
-    """
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise InputError(f"{p}: {what} file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{p}: cannot read ({e})") from None
-    lines = text.split("\n")
-    if lines and lines[-1] != "" and complete_only:
-        lines = lines[:-1]
-    out = []
-    for n, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            out.append((n, json.loads(line)))
-        except json.JSONDecodeError as e:
-            raise InputError(f"{p}:{n}: not JSON ({e})") from None
-    return out

@@ -16,7 +16,6 @@ it, :attr:`Loaded.extra`) is :func:`load_input`'s.
 from __future__ import annotations
 
 import glob
-import json
 import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,7 +25,7 @@ import numpy as np
 from ..camera import Intrinsics, load_intrinsics
 from ..clean import CleanConfig, clean_cloud
 from ..errors import InputError, OptionError
-from ..io import POINT_CLOUD_EXTENSIONS, depth_to_points, read_depth_png, read_point_cloud
+from ..io import POINT_CLOUD_EXTENSIONS, depth_to_points, read_depth_png, read_json, read_point_cloud
 
 __all__ = ["Input", "Loaded", "LoadOptions", "IntrinsicsFinder", "expand_inputs", "output_names", "load_input",
            "truth_skeleton_warnings", "load_color", "INPUT_EXTENSIONS", "SIDECAR"]
@@ -266,8 +265,8 @@ def truth_skeleton_warnings(files: list[Path], skeleton_name: str) -> list[str]:
         if t is None or not t.is_file():
             continue
         try:
-            name = json.loads(t.read_text()).get("skeleton")
-        except (OSError, UnicodeDecodeError, ValueError, AttributeError):
+            name = read_json(t, "truth").get("skeleton")
+        except (InputError, AttributeError):
             continue
         if not isinstance(name, str):
             continue

@@ -16,7 +16,7 @@ from pathlib import Path
 from .. import __version__
 from ..camera import load_intrinsics
 from ..errors import InputError, OptionError
-from ..io import to_json, write_atomic
+from ..io import read_json, to_json, write_atomic
 from ..search.config import canonical_variant
 
 __all__ = ["RUN_MANIFEST", "RUN_FORMAT", "run_settings", "check_manifest", "write_manifest"]
@@ -63,11 +63,15 @@ def check_manifest(out: Path, settings: dict, *, force: bool, log=None) -> bool:
     if not path.is_file():
         return False
     try:
-        old = json.loads(path.read_text())
+        old = read_json(path, "run record")
         recorded = old["settings"]
         if old.get("format") != RUN_FORMAT or not isinstance(recorded, dict):
             raise ValueError("not a warpose run record")
-    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as e:
+    except InputError as e:
+        if force:
+            return False
+        raise InputError(f"{e}; --force to replace it") from None
+    except (ValueError, KeyError, TypeError, AttributeError) as e:
         if force:
             return False
         raise InputError(f"{path}: cannot read the folder's run record ({e}); --force to replace it") from None
