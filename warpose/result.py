@@ -3,19 +3,23 @@
 A result file is the JSON of :meth:`InferResult.to_dict`, keys in :data:`FILE_ORDER`; commands
 may add keys beside them (``warpose infer`` records the input's intrinsics, depth scale and
 clean-up settings), which :meth:`InferResult.from_dict` ignores. Every field read back is checked
-for its type, so a hand-edited file is refused with the field it got wrong.
+for its type, and every array for its shape against the links and the skeleton (its
+``skeleton_def``, else its preset), so a hand-edited file is refused with the field it got wrong
+before any command computes with it.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, SkeletonError
 from .io import read_json, read_json_lines, to_json, write_atomic
 from .record import PoseRecord
+from .skeleton import PRESETS, Skeleton, load_skeleton, skeleton_from_dict
 
 __all__ = ["InferResult", "RESULT_FORMAT", "FILE_ORDER", "read_track"]
 
@@ -89,6 +93,7 @@ class InferResult(PoseRecord):
                     continue
                 raise InputError(f"{source}: result is missing {name!r}")
             kw[name] = _result_field(name, d[name], source)
+        _check_shapes(kw, source)
         return cls(**kw)
 
     def save(self, path: str | Path) -> Path:
@@ -167,6 +172,66 @@ def _result_field(name: str, v, source: str):
             raise bad("a string or null")
         return v
     return v
+
+
+_SKELETONS: dict[str, Skeleton] = {}  # skeleton_def (JSON text) -> skeleton, for the results of one track
+
+
+def _skeleton_of(kw: dict, source: str) -> Skeleton | None:
+    """The skeleton a result's fields are checked against: its ``skeleton_def``, else its preset
+    (by name), else None."""
+    sdef = kw.get("skeleton_def")
+    try:
+        if sdef:
+            key = json.dumps(sdef, sort_keys=True)
+            if key not in _SKELETONS:
+                if len(_SKELETONS) >= 8:
+                    _SKELETONS.clear()
+                _SKELETONS[key] = skeleton_from_dict(sdef, source=f"{source}: skeleton_def")
+            return _SKELETONS[key]
+        if kw.get("skeleton") in PRESETS:
+            return load_skeleton(kw["skeleton"])
+    except (SkeletonError, TypeError, ValueError) as e:
+        raise InputError(f"{source}: result's skeleton_def is not a valid skeleton ({e})") from None
+    return None
+
+
+def _check_shapes(kw: dict, source: str) -> None:
+    """Every array of a result's fields has the shape its links give, and the links and genome
+    are those of its skeleton (so no command meets a broadcast error or an index out of range).
+
+    Raises:
+        InputError: naming the field, its shape and the shape wanted.
+    """
+    def bad(what: str):
+        return InputError(f"{source}: result field {what}; the result file was changed or is corrupt")
+
+    names = kw["link_names"]
+    n = len(names)
+    want = {"link_origin": (n, 3), "link_rotation": (n, 4), "link_length": (n,), "link_radius": (n,),
+            "joint_positions": (n + 1, 3)}
+    for name, shape in want.items():
+        if kw[name].shape != shape:
+            raise bad(f"{name!r} has shape {kw[name].shape}, {n} links need {shape}")
+    if len(kw["joint_names"]) != n + 1:
+        raise bad(f"'joint_names' has {len(kw['joint_names'])} names, {n} links need {n + 1}")
+    g = kw["genome"]
+    if g.ndim != 1 or g.shape[0] < 7:
+        raise bad(f"'genome' has shape {g.shape}, a genome is (G,) with G >= 7")
+    skel = _skeleton_of(kw, source)
+    if skel is not None:
+        if list(names) != skel.link_names:
+            raise bad(f"'link_names' are not the links of its skeleton {skel.name!r} ({n} names, "
+                      f"{skel.n_links} links: {', '.join(skel.link_names[:4])}{', ...' if skel.n_links > 4 else ''})")
+        if g.shape != (skel.n_genome,):
+            raise bad(f"'genome' has {g.shape[0]} slots, its skeleton {skel.name!r} needs {skel.n_genome}")
+    for j, h in enumerate(kw.get("hypotheses") or []):
+        hg = np.asarray(h["genome"])
+        if hg.shape != g.shape:
+            raise bad(f"'hypotheses' [{j}] genome has shape {hg.shape}, the result's genome {g.shape}")
+        if "joint_positions" in h and np.shape(h["joint_positions"]) != (n + 1, 3):
+            raise bad(f"'hypotheses' [{j}] joint_positions has shape {np.shape(h['joint_positions'])}, "
+                      f"{n} links need {(n + 1, 3)}")
 
 
 def read_track(path) -> list[dict]:
