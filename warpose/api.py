@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 
 from .device import resolve_device
-from .errors import InputError
+from .errors import InputError, OptionError
 from .geometry64 import cloud_sigma
 from .io import validate_cloud, write_atomic
 from .memory import available_bytes, plan_chunks, search_bytes
@@ -58,6 +58,14 @@ def infer_batch(clouds, skeleton="humanoid", *, variant: str | None = None, budg
     skel = load_skeleton(skeleton)
     if not isinstance(clouds, (list, tuple)) or len(clouds) == 0:
         raise InputError("clouds: give a non-empty list of (N, 3) point arrays")
+    if sources is not None:
+        if isinstance(sources, (str, bytes)) or not hasattr(sources, "__len__"):
+            raise OptionError(f"sources: give a list of one name per cloud, got {type(sources).__name__}")
+        if len(sources) != len(clouds):
+            raise OptionError(f"sources: {len(sources)} name(s) for {len(clouds)} cloud(s); give one name per cloud")
+        sources = list(sources)
+    if streams is not None and np.shape(streams) != (len(clouds),):
+        raise OptionError(f"streams: shape {np.shape(streams)} for {len(clouds)} cloud(s); give one stream number per cloud")
     names = sources or [f"cloud {i}" for i in range(len(clouds))]
     pts = [validate_cloud(c, min_points=cfg.predictor_size, source=names[i]) for i, c in enumerate(clouds)]
     dev = resolve_device(device)
