@@ -28,12 +28,16 @@ from ..errors import InputError, OptionError
 from ..io import POINT_CLOUD_EXTENSIONS, depth_to_points, read_depth_png, read_json, read_point_cloud
 
 __all__ = ["Input", "Loaded", "LoadOptions", "IntrinsicsFinder", "expand_inputs", "output_names", "load_input",
-           "truth_skeleton_warnings", "load_color", "INPUT_EXTENSIONS", "SIDECAR"]
+           "truth_skeleton_warnings", "cloud_scale_warning", "load_color", "INPUT_EXTENSIONS", "SIDECAR",
+           "SCALE_FACTOR"]
 
 #: File extensions an input may have (lower case, with the dot): depth PNGs and point clouds.
 INPUT_EXTENSIONS = (".png",) + POINT_CLOUD_EXTENSIONS
 #: The intrinsics file looked for beside a depth PNG (``warpose synth`` writes one).
 SIDECAR = "intrinsics.json"
+#: A cloud whose extent is more than this many times its skeleton's size, or less than its
+#: inverse, gets a warning (:func:`cloud_scale_warning`): most likely not in meters.
+SCALE_FACTOR = 100.0
 
 
 @dataclass
@@ -275,6 +279,30 @@ def truth_skeleton_warnings(files: list[Path], skeleton_name: str) -> list[str]:
             out.append(f"warpose: warning: {t} is the truth of a {name} pose but this run fits {skeleton_name}; "
                        f"give --skeleton {name} to fit the skeleton the data was made with")
     return out
+
+
+def cloud_scale_warning(points, skel, label: str) -> str | None:
+    """A warning when a cloud's extent (the diagonal of its bounding box) is implausible for the
+    skeleton fitted to it: more than :data:`SCALE_FACTOR` times the skeleton's size (the sum of
+    its links' longest lengths, the farthest it can reach) or less than its inverse. A cloud
+    in millimeters read as meters, or scaled by 1e20, is searched all the same (the search
+    cannot tell), but not silently.
+    """
+    try:
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    except (TypeError, ValueError):
+        return None  # the search's own validation says what is wrong
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    size = float(sum(link.length[1] for link in skel.links))
+    if len(pts) < 2 or not size > 0.0:
+        return None
+    extent = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    if SCALE_FACTOR * size >= extent >= size / SCALE_FACTOR:
+        return None
+    how = "larger" if extent > size else "smaller"
+    return (f"warpose: warning: {label}: the cloud spans {extent:.3g} m, {max(extent / size, size / extent):.3g}x {how} "
+            f"than the skeleton {skel.name!r} ({size:.3g} m, its links at their longest); is it in meters? "
+            "(millimeters read as meters are 1000x too large)")
 
 
 def load_color(path, files: list) -> np.ndarray:

@@ -46,7 +46,7 @@ from ..result import InferResult
 from ..search.config import SearchConfig
 from ..skeleton import Skeleton, load_skeleton
 from ..usd import export_results
-from .inputs import Input, IntrinsicsFinder, Loaded, LoadOptions, clean_summary, load_input
+from .inputs import Input, IntrinsicsFinder, Loaded, LoadOptions, clean_summary, cloud_scale_warning, load_input
 from .manifest import check_manifest, write_manifest
 from .outputs import Outputs, output_paths, write_outputs
 
@@ -198,6 +198,9 @@ def run_inputs(inputs, skeleton, config: SearchConfig, out, *, force: bool = Fal
                 continue
             if ld.clean_report is not None:
                 say(f"{inp.label}: {clean_summary(ld.clean_report)}")
+            warning = cloud_scale_warning(ld.points, skel, inp.label)
+            if warning is not None:
+                say(warning)
             loaded.append((inp, ld))
         fits = []
         free = available_bytes(device) * FRACTION
