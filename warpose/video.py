@@ -22,6 +22,7 @@ import numpy as np
 
 from .errors import InputError, OptionError
 from .extras import require
+from .io import file_mode
 from .plot import link_colors, skeleton_pixels
 
 __all__ = ["depth_frame_image", "write_video", "write_track_video", "read_video_frames"]
@@ -121,7 +122,7 @@ def write_video(path, frames, fps: float = 30.0, *, size: tuple[int, int] | None
                 raise InputError(f"{target}: no frame to write")
             for packet in stream.encode():
                 container.mux(packet)
-        os.chmod(tmp, 0o644)
+        os.chmod(tmp, file_mode(target))  # mkstemp makes 0600: the target's mode, or the umask's
         os.replace(tmp, target)
     except BaseException as e:
         try:

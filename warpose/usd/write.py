@@ -10,23 +10,10 @@ import zipfile
 from pathlib import Path
 
 from ..errors import WarposeError
+from ..io import file_mode
 from .base import UsdWriteError, pxr_modules
 
 __all__ = ["write_stage", "export_layer"]
-
-
-def _umask() -> int:
-    """The process's file-mode creation mask, read without changing it where possible."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    m = os.umask(0o022)
-    os.umask(m)
-    return m
 
 
 def export_layer(layer, path: str) -> bool:
@@ -97,7 +84,7 @@ def write_stage(stage, target: Path, ext: str) -> None:
             raise UsdWriteError(f"{target}: cannot write USD ({_one_line(e)})") from None
         _check_written(tmp, ext, target)
         try:
-            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
+            os.chmod(tmp, file_mode(target))  # mkstemp makes 0600: the target's mode, or the umask's
             with open(tmp, "rb+") as fh:  # on disk before the rename makes it visible
                 os.fsync(fh.fileno())
             os.replace(tmp, target)
