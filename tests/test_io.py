@@ -13,6 +13,7 @@ import pytest
 from warpose import io as wio
 from warpose.camera import INTRINSICS_PRESETS, Intrinsics, camera_to_world
 from warpose.errors import InputError, OptionError
+from warpose.io.files import process_umask
 
 # A small camera: 8 x 6 pixels, different focal lengths, non-integer principal point.
 SMALL = Intrinsics(8, 6, 10.0, 12.0, 3.5, 2.5)
@@ -362,7 +363,7 @@ def test_write_leaves_no_temporary_file_and_replaces_from_same_folder(tmp_path, 
     src, dst = calls[0]
     assert dst == target and src.parent == target.parent and src != target
     assert sorted(os.listdir(tmp_path)) == [name]
-    assert target.stat().st_mode & 0o777 == 0o644
+    assert target.stat().st_mode & 0o777 == 0o666 & ~process_umask()  # what open() gives a new file
 
 
 @pytest.mark.parametrize("name,write", WRITERS, ids=[w[0] for w in WRITERS])
