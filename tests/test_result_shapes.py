@@ -191,6 +191,7 @@ def test_the_scale_warning_measure(skel):
     assert w is not None and "larger" in w
     w = cloud_scale_warning(pts * 1e-4, skel, "tiny.npy")
     assert w is not None and "smaller" in w
+    assert cloud_scale_warning(np.tile([[0.1, 2.0, 0.3]], (50, 1)), skel, "same.npy") is None  # refused as degenerate
 
 
 @pytest.mark.parametrize("scale,warned", [(1.0, False), (1e20, True), (1000.0, True), (1e-4, True)])

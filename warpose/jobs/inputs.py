@@ -297,8 +297,8 @@ def cloud_scale_warning(points, skel, label: str) -> str | None:
     if len(pts) < 2 or not size > 0.0:
         return None
     extent = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
-    if SCALE_FACTOR * size >= extent >= size / SCALE_FACTOR:
-        return None
+    if not (0.0 < extent < np.inf) or SCALE_FACTOR * size >= extent >= size / SCALE_FACTOR:
+        return None  # no spread or beyond float64: the cloud's validation refuses it
     how = "larger" if extent > size else "smaller"
     return (f"warpose: warning: {label}: the cloud spans {extent:.3g} m, {max(extent / size, size / extent):.3g}x {how} "
             f"than the skeleton {skel.name!r} ({size:.3g} m, its links at their longest); is it in meters? "
