@@ -47,6 +47,7 @@ import numpy as np
 
 from ..errors import SkeletonError
 from ..quat import quat_from_axis_angle
+from ..strict_json import MAX_JSON_DEPTH, json_depth
 from .model import JointDof, Link, Skeleton, build_skeleton
 
 try:
@@ -307,6 +308,8 @@ def read_skeleton_file(path: Path) -> dict:
     except UnicodeDecodeError:
         raise SkeletonError(f"{path}: skeleton file is not UTF-8 text (expected JSON or TOML)") from None
     kind, parse = ("TOML", tomllib.loads) if suffix == ".toml" else ("JSON", json.loads)
+    if kind == "JSON" and json_depth(text, MAX_JSON_DEPTH) > MAX_JSON_DEPTH:  # before the parser's recursion
+        raise SkeletonError(f"{path}: not valid JSON (nested more than {MAX_JSON_DEPTH} levels deep)")
     try:
         return parse(s)
     except RecursionError:
