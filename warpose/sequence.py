@@ -30,7 +30,6 @@ Every frame is a :class:`DepthFrame` of depth in meters (0 = no measurement); ba
 from __future__ import annotations
 
 import glob as _glob
-import json
 import math
 import os
 import re
@@ -43,7 +42,7 @@ import numpy as np
 
 from .camera import Intrinsics, load_intrinsics
 from .errors import InputError, OptionError
-from .io import read_depth_png
+from .io import read_depth_png, read_json
 
 __all__ = ["DepthFrame", "Recording", "open_recording", "recording_kind", "recording_name", "resolved_source",
            "natural_key", "check_rate", "TUM_DEPTH_SCALE", "KINDS", "MIN_FPS", "MAX_FPS"]
@@ -235,12 +234,13 @@ def _beside(folder: Path, intrinsics, fps, default_intr: str = "kinect"):
     rate = fps
     if rate is None and (folder / "dataset.json").is_file():
         try:
-            info = json.loads((folder / "dataset.json").read_text())
-            r = (info.get("sequence") or {}).get("fps") if isinstance(info, dict) else None
-            if isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r > 0:
-                rate = check_rate(r, f"{folder / 'dataset.json'}: sequence fps", InputError)
-        except (OSError, UnicodeDecodeError, ValueError):
-            pass
+            info = read_json(folder / "dataset.json", "data-set record")
+        except InputError:  # an unreadable record: the default rate
+            info = None
+        r = (info.get("sequence") or {}).get("fps") if isinstance(info, dict) and isinstance(info.get("sequence"), dict) \
+            else None
+        if isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r > 0:
+            rate = check_rate(r, f"{folder / 'dataset.json'}: sequence fps", InputError)
     return intr, intr_from, float(rate if rate is not None else DEFAULT_FPS)
 
 

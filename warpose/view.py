@@ -55,7 +55,7 @@ import numpy as np
 from .camera import Intrinsics, load_intrinsics
 from .clean import CleanConfig, clean_cloud
 from .errors import InputError, OptionError, WarposeError, WarposeWarning
-from .io import depth_to_points, load_cloud, read_depth_png, read_json_lines
+from .io import depth_to_points, load_cloud, read_depth_png, read_json, read_json_lines
 from .plot import facing, link_colors
 from .plot import posed_of as posed
 from .skeleton import load_skeleton, skeleton_from_dict
@@ -126,10 +126,7 @@ def _not_finite(v) -> str:
 
 
 def _read_json(p: Path) -> dict:
-    try:
-        return json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"{p}: cannot read result JSON ({e})") from None
+    return read_json(p, "result")
 
 
 def _warn(msg: str) -> None:
