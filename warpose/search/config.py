@@ -144,7 +144,7 @@ class SearchConfig:
     hypothesis_distance: float = 0.1
     arbitrate: int = 4
     arbitrate_steps: int = 32
-    arbitrate_inject: int = 2
+    arbitrate_inject: int = 0
     cloud_starts: float = 0.0
     history_per_decade: int = 10
     seed: int = 0
