@@ -395,3 +395,27 @@ def test_neutral_genome_is_the_rest_pose_every_link_along_its_direction():
         pose = skel.pose(skel.neutral_genome())
         want = np.array([l.direction for l in skel.links])
         np.testing.assert_allclose(pose.axis, want, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["spider", "humanoid"])
+def test_the_linear_model_round_trips_with_its_genome_layout_and_pairs(name):
+    """CEL's linear model keeps the volumetric genome layout (radius slots, unused) and collision
+    pairs; its file form says so (``radius_slot``, ``solid``), so a CEL result's skeleton_def
+    reads back as the skeleton that was searched (genome length, pairs, kinematics)."""
+    import numpy as np
+
+    from warpose.skeleton import skeleton_from_dict
+
+    vol = load_skeleton(name)
+    lin = vol.linear()
+    back = skeleton_from_dict(lin.to_dict())
+    assert back.n_genome == lin.n_genome == vol.n_genome
+    np.testing.assert_array_equal(back.table.rad_slot, lin.table.rad_slot)
+    np.testing.assert_array_equal(back.table.pairs, lin.table.pairs)
+    g = vol.random_genomes(np.random.default_rng(3), 4)
+    np.testing.assert_allclose(back.pose(g).joints(), lin.pose(g).joints())
+    assert "radius_slot" not in json.dumps(vol.to_dict()) and "solid" not in json.dumps(vol.to_dict())
+    bad = lin.to_dict()
+    bad["links"][0]["radius_slot"] = "yes"
+    with pytest.raises(SkeletonError, match="radius_slot"):
+        skeleton_from_dict(bad)

@@ -142,7 +142,7 @@ class SearchConfig:
     polish_fraction: float = 0.02
     hypotheses: int = 3
     hypothesis_distance: float = 0.1
-    arbitrate: int = 4
+    arbitrate: int = 0
     arbitrate_steps: int = 32
     arbitrate_inject: int = 0
     cloud_starts: float = 0.0

@@ -283,7 +283,17 @@ def skeleton_from_dict(data: dict, *, source: str = "skeleton") -> Skeleton:
         for x in (a, b):
             if x not in by_name:
                 raise SkeletonError(f"{source}: 'exclude_pairs' names unknown link {x!r}")
-    return build_skeleton(str(name), root, tuple(links), float(eps), exclude=tuple((str(a), str(b)) for a, b in exclude))
+    radius_slots = solid = None
+    for key in ("radius_slot", "solid"):
+        for d in raw:
+            if key in d and not isinstance(d[key], bool):
+                raise _err(d["name"], f"'{key}' must be true or false, got {d[key]!r}")
+    if any("radius_slot" in d for d in raw):  # a kept slot of a fixed radius (the CEL linear model)
+        radius_slots = [bool(by_name[l.name].get("radius_slot", l.radius[1] > l.radius[0])) for l in links]
+    if any("solid" in d for d in raw):  # collision membership other than the bounds give
+        solid = [bool(by_name[l.name].get("solid", l.length[1] > 0.0 and l.radius[1] > 0.0)) for l in links]
+    return build_skeleton(str(name), root, tuple(links), float(eps), radius_slots=radius_slots, solid=solid,
+                          exclude=tuple((str(a), str(b)) for a, b in exclude))
 
 
 def read_skeleton_file(path: Path) -> dict:

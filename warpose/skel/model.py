@@ -184,18 +184,24 @@ class Skeleton:
         out = {"name": self.name, "root": self.root, "epsilon": self.epsilon, "links": []}
         if self.exclude_pairs:
             out["exclude_pairs"] = [list(p) for p in self.exclude_pairs]
-        for l in self.links:
-            out["links"].append(
-                {
-                    "name": l.name,
-                    "parent": l.parent,
-                    "length": list(l.length),
-                    "radius": list(l.radius),
-                    "direction": list(l.direction),
-                    "attach": l.attach,
-                    "rotation": [{"lower": list(d.lower), "upper": list(d.upper)} for d in l.rotation],
-                }
-            )
+        t = self.table
+        for k, l in enumerate(self.links):
+            d = {
+                "name": l.name,
+                "parent": l.parent,
+                "length": list(l.length),
+                "radius": list(l.radius),
+                "direction": list(l.direction),
+                "attach": l.attach,
+                "rotation": [{"lower": list(d.lower), "upper": list(d.upper)} for d in l.rotation],
+            }
+            # the linear model of CEL keeps the volumetric genome layout and collision pairs:
+            # say so where they differ from what the link's own bounds give
+            if t.rad_slot[k] >= 0 and not l.radius[1] > l.radius[0]:
+                d["radius_slot"] = True
+            if t.solid is not None and bool(t.solid[k]) != (l.length[1] > 0.0 and l.radius[1] > 0.0):
+                d["solid"] = bool(t.solid[k])
+            out["links"].append(d)
         return out
 
     def describe(self) -> str:

@@ -51,6 +51,7 @@ class DofTable:
         slot_node: (G,) int32 node of each genome slot.
         pairs: (C, 2) int32 link pairs tested for self-collision.
         geometric: (L,) bool, links whose length can be non-zero.
+        solid: (L,) bool, links that take part in collision pairs.
     """
 
     parent: np.ndarray
@@ -71,6 +72,7 @@ class DofTable:
     slot_node: np.ndarray
     pairs: np.ndarray
     geometric: np.ndarray
+    solid: np.ndarray | None = None
 
     @property
     def n_links(self) -> int:
@@ -177,6 +179,7 @@ def compile_table(links, *, radius_slots=None, solid=None, exclude=()) -> DofTab
         slot_node=np.array(slot_node, dtype=np.int32),
         pairs=np.array(pairs, dtype=np.int32).reshape(-1, 2),
         geometric=geometric,
+        solid=np.asarray(solid, dtype=bool),
     )
     return table
 
