@@ -314,3 +314,13 @@ def test_a_track_into_a_folder_another_run_holds_is_refused_and_writes_nothing(t
         holder.wait()
     assert warpose_cli("track", "rec", "--out", "OUT", *TINY, "--quiet", cwd=tmp_path).returncode == 0
     assert (out / "track.jsonl").is_file() and not (out / ".warpose.lock").exists()
+
+
+@pytest.mark.parametrize("uri", ["memory://x", "s3://bucket/t", "file:///tmp/t"])
+def test_a_uri_as_tracks_out_is_refused_by_name(tmp_path, uri):
+    """warpose track writes into a local folder: a URI given as --out (with or without --ray) is
+    refused in one line naming it, instead of becoming a local folder such as ``memory:/x``."""
+    _rec(tmp_path / "rec")
+    for extra in ([], ["--ray"]):
+        one_line_error(warpose_cli("track", "rec", "--out", uri, *TINY, *extra, cwd=tmp_path), [uri, "local folder"])
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["rec"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -34,7 +35,8 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                        f"and {CPU['full_budget']:.0e} on the CPU (sized for a CPU: about 20 s for the humanoid on two "
                        "cores); a full search shows its progress.")
     t.add_argument("inputs", nargs="*", help="recordings: folders, glob patterns, .bag or .npy files")
-    t.add_argument("--out", type=Path, default=Path("warpose-track"), help="output folder")
+    t.add_argument("--out", type=_local_folder, default=Path("warpose-track"),
+                   help="output folder (a local path: a URI such as s3:// or memory:// is refused)")
     tg = t.add_argument_group("tracking")
     tg.add_argument("--skeleton", default="humanoid", help="skeleton preset, file or model (.urdf, MJCF .xml, .usd*)")
     tg.add_argument("--budget", type=budget_arg, default=None, help="fitness evaluations per tracked frame (default: "
@@ -78,6 +80,16 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                     what="track over Ray, one recording a worker (a GPU each, or a CPU core where there is no GPU)")
     add_common(t, search=False)
     return t
+
+
+def _local_folder(text: str) -> Path:
+    """--out of warpose track: a local folder. A URI is refused by name: argparse would make
+    ``memory://x`` the local folder ``memory:/x``, and a tracked recording's folder must be one
+    the tracker can lock, resume and rename files in."""
+    if re.match(r"^[A-Za-z][A-Za-z0-9+.-]*://", text):
+        raise argparse.ArgumentTypeError(f"{text}: warpose track writes into a local folder; URIs "
+                                         "(s3://, memory://, file://) are not taken, give a path")
+    return Path(text)
 
 
 def run(args, rep: Reporter) -> int:
