@@ -384,3 +384,41 @@ def test_a_word_after_ray_that_names_an_input_is_still_an_input(tmp_path):
         a.ray, a.inputs, a.workers = word, ["b.png"], None
         ray_inputs(a, "infer")
         assert a.ray == word
+
+
+_HOLD_LOCK = """
+import sys, time
+from pathlib import Path
+from warpose.jobs.lock import output_lock
+with output_lock(sys.argv[1]):
+    Path(sys.argv[2]).write_text("held")
+    time.sleep(120)
+"""
+
+
+def test_infer_over_ray_into_a_folder_another_run_holds_is_refused_before_ray_starts(tmp_path):
+    """The driver of infer_dataset takes the local output folder's lock (jobs.lock) before it
+    starts or joins Ray: a second writer is refused naming the holder, and nothing is written."""
+    import subprocess
+    import sys
+
+    from warpose.jobs import FolderInUseError
+
+    out, ready = tmp_path / "out", tmp_path / "ready"
+    cloud = tmp_path / "c.npy"
+    np.save(cloud, spider_scene().points)
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD_LOCK, str(out), str(ready)])
+    try:
+        t = time.time()
+        while not ready.exists():
+            assert holder.poll() is None and time.time() - t < 60
+            time.sleep(0.05)
+        before = files_under(out)
+        t = time.time()
+        api_refuses(FolderInUseError, infer_dataset, [str(cloud)], "spider", config=SearchConfig(budget=3e5, population=16),
+                    out=out, device="cpu", names=[str(out), f"pid {holder.pid}"])
+        assert time.time() - t < 20
+        assert files_under(out) == before
+    finally:
+        holder.kill()
+        holder.wait()

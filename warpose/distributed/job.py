@@ -33,6 +33,7 @@ import tempfile
 import time
 import uuid
 import warnings
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Callable
@@ -48,6 +49,7 @@ from ..jobs import (
     Outputs,
     check_manifest,
     expand_inputs,
+    output_lock,
     run_settings,
 )
 from ..search.config import SearchConfig
@@ -397,30 +399,34 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
         loc.check()
     if outputs.stage and (loc is None or loc.remote):
         raise OptionError("a USD stage of every result (--usd) needs a local output folder")
-    dataset = _is_dataset(paths_or_dataset)
-    rows, missing = ([], []) if dataset else _input_rows(paths_or_dataset, storage_options)
-    conn = connect(address, num_cpus=num_cpus, log=say)
-    try:
-        plan = plan_workers(device, workers, reads=dataset)
-        settings = run_settings(skel, cfg, _Kind(plan.device), load, outputs) if (record_settings and loc is not None) else None
-        recorded = False
-        if settings is not None:
-            recorded = (check_manifest(loc.local, settings, force=force, log=say) if loc.local is not None
-                        else _check_remote_manifest(loc, settings, force, say))
-        spec = WorkerSpec(job=uuid.uuid4().hex[:12], device=plan.device, cpu_threads=plan.cpu_threads, skeleton=skel,
-                          config=cfg, load=load, outputs=outputs, out=loc, force=force,
-                          settings=None if recorded else settings, storage_options=dict(storage_options or {}))
-        bs = int(batch_size or (DEFAULT_CUDA_BATCH if plan.device == "cuda" else 1))
-        summary = _execute(paths_or_dataset if dataset else rows, spec, plan, worker_cls, bs, int(retries),
-                           missing, progress, say)
-    finally:
-        conn.close()
-    if outputs.stage and loc is not None:
-        paths = [r.result_path for r in summary.items if r.status != "failed" and r.result_path]
-        if paths:
-            summary.stage = str(export_results(paths, loc.local / outputs.stage))
-            say(f"USD stage of {len(paths)} frame(s): {summary.stage}")
-    return summary
+    held = ExitStack()
+    if loc is not None and loc.local is not None:  # one run a folder (jobs.lock): the driver holds it
+        held.enter_context(output_lock(loc.local))
+    with held:
+        dataset = _is_dataset(paths_or_dataset)
+        rows, missing = ([], []) if dataset else _input_rows(paths_or_dataset, storage_options)
+        conn = connect(address, num_cpus=num_cpus, log=say)
+        try:
+            plan = plan_workers(device, workers, reads=dataset)
+            settings = run_settings(skel, cfg, _Kind(plan.device), load, outputs) if (record_settings and loc is not None) else None
+            recorded = False
+            if settings is not None:
+                recorded = (check_manifest(loc.local, settings, force=force, log=say) if loc.local is not None
+                            else _check_remote_manifest(loc, settings, force, say))
+            spec = WorkerSpec(job=uuid.uuid4().hex[:12], device=plan.device, cpu_threads=plan.cpu_threads, skeleton=skel,
+                              config=cfg, load=load, outputs=outputs, out=loc, force=force,
+                              settings=None if recorded else settings, storage_options=dict(storage_options or {}))
+            bs = int(batch_size or (DEFAULT_CUDA_BATCH if plan.device == "cuda" else 1))
+            summary = _execute(paths_or_dataset if dataset else rows, spec, plan, worker_cls, bs, int(retries),
+                               missing, progress, say)
+        finally:
+            conn.close()
+        if outputs.stage and loc is not None:
+            paths = [r.result_path for r in summary.items if r.status != "failed" and r.result_path]
+            if paths:
+                summary.stage = str(export_results(paths, loc.local / outputs.stage))
+                say(f"USD stage of {len(paths)} frame(s): {summary.stage}")
+        return summary
 
 
 def map_items(items, fn, *, names=None, address: str | None = None, device: str | None = None,
