@@ -96,6 +96,16 @@ def test_results_equal_the_plain_run_and_the_summary_says_who_did_what(data, tmp
     # a rerun skips every finished input, without searching
     again = infer_dataset(data["files"], "humanoid", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES)
     assert len(again.skipped) == len(data["files"]) and not again.done and not again.workers
+    # a result file cut part-way (a killed writer, a full disk) is no finished result: redone, with a word
+    cut = sorted((tmp_path / "out").glob("*_result.json"))[0]
+    cut.write_text(cut.read_text()[:200])
+    said = []
+    third = infer_dataset(data["files"], "humanoid", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES,
+                          log=said.append)
+    assert [r.name + "_result.json" for r in third.done] == [cut.name]
+    assert len(third.skipped) == len(data["files"]) - 1
+    assert any(cut.name in m and "redone" in m for m in said), said
+    _assert_equal_to_plain(data, tmp_path / "out")
 
 
 def test_results_without_an_output_folder_come_back_in_the_summary(data):

@@ -58,7 +58,7 @@ from ..usd import export_results
 from .cluster import WorkerPlan, check_address, connect, job_context, plan_workers
 from .rows import encode_input
 from .storage import RESULT_SUFFIX, Location, expand_remote, is_uri, local_path
-from .worker import CallWorker, SearchWorker, WorkerSpec, drop_ledger, ledger_errors, row_key
+from .worker import CallWorker, SearchWorker, WorkerSpec, drop_ledger, ledger_errors, finished, row_key
 
 __all__ = ["infer_dataset", "map_items", "JobSummary", "ItemRecord", "WorkerStats", "Progress", "DEFAULT_RETRIES"]
 
@@ -494,7 +494,8 @@ def _execute(source, spec: WorkerSpec, plan: WorkerPlan, worker_cls, batch: int,
         for row in source:
             key = row["name"]
             order.append(key)
-            if row["name"] in before and "input" in row:
+            if row["name"] in before and "input" in row and finished(loc, row["name"], spec.skeleton,
+                                                                      spec.config.budget, warn=say):
                 records[key] = ItemRecord(index=row["index"], name=row["name"], label=row["label"], status="skipped",
                                           outputs={"result": loc.name_of(row["name"] + RESULT_SUFFIX)})
                 say(f"{row['label']}: already done ({loc.name_of(row['name'] + RESULT_SUFFIX)}); --force to redo")

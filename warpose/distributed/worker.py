@@ -36,7 +36,7 @@ import numpy as np
 from ..device import resolve_device
 from ..errors import InputError, WarposeError
 from ..io import loads_json
-from ..jobs import Input, LoadOptions, Outputs, run_inputs, write_manifest, write_outputs
+from ..jobs import Input, LoadOptions, Outputs, result_problem, run_inputs, write_manifest, write_outputs
 from ..jobs.manifest import RUN_MANIFEST
 from ..kernel_cache import compile_kernels
 from ..search.config import SearchConfig
@@ -221,6 +221,24 @@ class _Worker:
         raise NotImplementedError
 
 
+
+def finished(out: Location, name: str, skeleton: Skeleton | None = None, budget: float | None = None,
+             warn=None) -> bool:
+    """Whether input ``name`` has a finished result in ``out``: its result file exists and, in a
+    local folder, reads whole as a finite result of ``skeleton`` and ``budget``
+    (:func:`warpose.jobs.result_problem`; a spoilt one is redone, with ``warn`` told why). In a
+    remote folder the file's presence decides (reading every result back would cost a
+    download each)."""
+    if not out.exists(name + RESULT_SUFFIX):
+        return False
+    if out.local is None:
+        return True
+    why = result_problem(out.local / (name + RESULT_SUFFIX), skeleton, budget)
+    if why is not None and warn is not None:
+        warn(f"{why}: redone")
+    return why is None
+
+
 class SearchWorker(_Worker):
     """The actor that searches: ``map_batches(SearchWorker, fn_constructor_args=(spec,), ...)``.
 
@@ -249,7 +267,8 @@ class SearchWorker(_Worker):
                                error=" ".join(fetcher.unstage(str(e)).split()))
                     continue
                 rec.update(name=inp.name, label=label)
-                if spec.out is not None and not spec.force and spec.out.exists(inp.name + RESULT_SUFFIX):
+                if spec.out is not None and not spec.force and finished(spec.out, inp.name, spec.skeleton,
+                                                                        spec.config.budget):
                     rec.update(status="skipped", outputs={"result": spec.out.name_of(inp.name + RESULT_SUFFIX)},
                                **_summary(spec.out.read_text(inp.name + RESULT_SUFFIX)))
                     continue
