@@ -128,3 +128,37 @@ def spider_scene():
     from warpose.synth import random_scene
 
     return random_scene("spider", np.random.default_rng(11), intrinsics=SMALL, device="cpu")
+
+
+_HOLD_LOCK = """
+import sys, time
+from pathlib import Path
+from warpose.jobs.lock import output_lock
+with output_lock(sys.argv[1]):
+    Path(sys.argv[2]).write_text("held")
+    time.sleep(120)
+"""
+
+
+@pytest.fixture
+def lock_holder(tmp_path):
+    """A function that makes another process hold ``folder``'s output lock (jobs.lock) and
+    returns that process (killed at the end of the test)."""
+    import time
+
+    procs = []
+
+    def hold(folder):
+        ready = tmp_path / f"lock-ready-{len(procs)}"
+        p = subprocess.Popen([sys.executable, "-c", _HOLD_LOCK, str(folder), str(ready)])
+        procs.append(p)
+        t = time.time()
+        while not ready.exists():
+            assert p.poll() is None and time.time() - t < 60, "the lock holder did not start"
+            time.sleep(0.05)
+        return p
+
+    yield hold
+    for p in procs:
+        p.kill()
+        p.wait()

@@ -24,7 +24,7 @@ import pytest
 ray = pytest.importorskip("ray", reason="the ray extra is not installed")
 pytest.importorskip("ray.data", reason="Ray Data is not installed (pip install 'ray[data]')")
 
-from faultkit import API_FAST, FAST, api_refuses, files_under, one_line_error, spider_scene, warpose_cli  # noqa: E402
+from faultkit import API_FAST, FAST, api_refuses, files_under, lock_holder, one_line_error, spider_scene, warpose_cli  # noqa: E402,F401
 from warpose.camera import Intrinsics  # noqa: E402
 from warpose.distributed import infer_dataset  # noqa: E402
 from warpose.distributed.cluster import LOCAL_HOST, connect, parse_address, probe_address  # noqa: E402
@@ -386,39 +386,18 @@ def test_a_word_after_ray_that_names_an_input_is_still_an_input(tmp_path):
         assert a.ray == word
 
 
-_HOLD_LOCK = """
-import sys, time
-from pathlib import Path
-from warpose.jobs.lock import output_lock
-with output_lock(sys.argv[1]):
-    Path(sys.argv[2]).write_text("held")
-    time.sleep(120)
-"""
-
-
-def test_infer_over_ray_into_a_folder_another_run_holds_is_refused_before_ray_starts(tmp_path):
+def test_infer_over_ray_into_a_folder_another_run_holds_is_refused_before_ray_starts(tmp_path, lock_holder):
     """The driver of infer_dataset takes the local output folder's lock (jobs.lock) before it
     starts or joins Ray: a second writer is refused naming the holder, and nothing is written."""
-    import subprocess
-    import sys
-
     from warpose.jobs import FolderInUseError
 
-    out, ready = tmp_path / "out", tmp_path / "ready"
+    out = tmp_path / "out"
     cloud = tmp_path / "c.npy"
     np.save(cloud, spider_scene().points)
-    holder = subprocess.Popen([sys.executable, "-c", _HOLD_LOCK, str(out), str(ready)])
-    try:
-        t = time.time()
-        while not ready.exists():
-            assert holder.poll() is None and time.time() - t < 60
-            time.sleep(0.05)
-        before = files_under(out)
-        t = time.time()
-        api_refuses(FolderInUseError, infer_dataset, [str(cloud)], "spider", config=SearchConfig(budget=3e5, population=16),
-                    out=out, device="cpu", names=[str(out), f"pid {holder.pid}"])
-        assert time.time() - t < 20
-        assert files_under(out) == before
-    finally:
-        holder.kill()
-        holder.wait()
+    holder = lock_holder(out)
+    before = files_under(out)
+    t = time.time()
+    api_refuses(FolderInUseError, infer_dataset, [str(cloud)], "spider", config=SearchConfig(budget=3e5, population=16),
+                out=out, device="cpu", names=[str(out), f"pid {holder.pid}"])
+    assert time.time() - t < 20
+    assert files_under(out) == before

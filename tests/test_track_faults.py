@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from faultkit import SMALL, api_refuses, files_under, one_line_error, warpose_cli  # noqa: E402
+from faultkit import SMALL, api_refuses, files_under, lock_holder, one_line_error, warpose_cli  # noqa: E402,F401
 
 from warpose.errors import InputError, OptionError  # noqa: E402
 from warpose.search import SearchConfig  # noqa: E402
@@ -281,37 +281,18 @@ def _cloud(rec: Path) -> np.ndarray:
 
 # --------------------------------------------------------------------------- the folder lock
 
-_HOLD = """
-import sys, time
-from pathlib import Path
-from warpose.jobs.lock import output_lock
-with output_lock(sys.argv[1]):
-    Path(sys.argv[2]).write_text("held")
-    time.sleep(120)
-"""
-
-
-def test_a_track_into_a_folder_another_run_holds_is_refused_and_writes_nothing(tmp_path):
+def test_a_track_into_a_folder_another_run_holds_is_refused_and_writes_nothing(tmp_path, lock_holder):
     """The track job takes the output folder's lock (jobs.lock) like infer and synth: a second
     writer is refused in one line naming the holder's PID, and the folder is left as it was."""
-    import subprocess
-    import time
-
     _rec(tmp_path / "rec")
-    out, ready = tmp_path / "OUT", tmp_path / "ready"
-    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out), str(ready)])
-    try:
-        t = time.time()
-        while not ready.exists():
-            assert holder.poll() is None and time.time() - t < 60
-            time.sleep(0.05)
-        before = _snapshot(out)
-        one_line_error(warpose_cli("track", "rec", "--out", "OUT", *TINY, cwd=tmp_path),
-                       ["OUT", "in use by another warpose run", f"pid {holder.pid}"])
-        assert _snapshot(out) == before
-    finally:
-        holder.kill()
-        holder.wait()
+    out = tmp_path / "OUT"
+    holder = lock_holder(out)
+    before = _snapshot(out)
+    one_line_error(warpose_cli("track", "rec", "--out", "OUT", *TINY, cwd=tmp_path),
+                   ["OUT", "in use by another warpose run", f"pid {holder.pid}"])
+    assert _snapshot(out) == before
+    holder.kill()
+    holder.wait()
     assert warpose_cli("track", "rec", "--out", "OUT", *TINY, "--quiet", cwd=tmp_path).returncode == 0
     assert (out / "track.jsonl").is_file() and not (out / ".warpose.lock").exists()
 
