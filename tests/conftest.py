@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import zlib
 
 import numpy as np
@@ -60,3 +61,23 @@ for _mod, _files in _NEEDS.items():
         __import__(_mod)
     except ImportError:
         collect_ignore.extend(_files)
+
+
+#: Debian's Chromium, which Playwright drives for the browser tests of ``warpose view``.
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.fixture
+def browser():
+    """A headless Chromium (Playwright with Debian's browser: no browser download)."""
+    if CHROMIUM is None:
+        pytest.fail("Debian's chromium is not installed (apt-get install chromium; .ci/run installs it)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM,
+                               args=["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"])
+        try:
+            yield b
+        finally:
+            b.close()

@@ -13,7 +13,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -27,7 +26,6 @@ pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 L_HUMANOID = 17
 
 
@@ -84,20 +82,6 @@ class Viewer:
         out, err = self.proc.communicate(timeout=30)
         return self.proc.returncode, out, err
 
-
-@pytest.fixture
-def browser():
-    if CHROMIUM is None:
-        pytest.fail("Debian's chromium is not installed (apt-get install chromium; .ci/run installs it)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=CHROMIUM,
-                               args=["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"])
-        try:
-            yield b
-        finally:
-            b.close()
 
 
 def _open(browser, url):

@@ -24,7 +24,6 @@ import json
 import math
 import os
 import re
-import shutil
 import signal
 import socket
 import subprocess
@@ -40,7 +39,6 @@ from warpose.errors import InputError, OptionError, WarposeWarning
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 VISER = importlib.metadata.version("viser")
 XSS_IMG = '<img src=x onerror="window.__xss=1;document.title=\'pwned\'">'
 XSS_SCRIPT = "<script>window.__xss2=1</script>**not bold** [link](http://evil.example) `code` www.evil.example &lt;"
@@ -184,20 +182,6 @@ def test_the_host_and_origin_check_directly():
 
 # ----------------------------------------------------------------------- Security 4: stored XSS
 
-
-@pytest.fixture
-def browser():
-    if CHROMIUM is None:
-        pytest.fail("Debian's chromium is not installed (apt-get install chromium; .ci/run installs it)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=CHROMIUM,
-                               args=["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"])
-        try:
-            yield b
-        finally:
-            b.close()
 
 
 @pytest.mark.slow
