@@ -28,6 +28,7 @@ __all__ = [
     "PURPOSE_RANDOM_PREDICTOR",
     "PURPOSE_REFINE",
     "PURPOSE_ARBITRATE",
+    "PURPOSE_LOCAL",
 ]
 
 # What a stream is for (the second link of every key chain).
@@ -40,6 +41,7 @@ PURPOSE_PREDICTOR = wp.constant(6)
 PURPOSE_RANDOM_PREDICTOR = wp.constant(7)
 PURPOSE_REFINE = wp.constant(8)
 PURPOSE_ARBITRATE = wp.constant(9)
+PURPOSE_LOCAL = wp.constant(10)
 
 # Counters below this are for named draws (a node, a scale); per-slot normals start here.
 SLOT_COUNTER = wp.constant(16)

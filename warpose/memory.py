@@ -26,7 +26,7 @@ FRACTION = 0.7
 def search_bytes(skel: Skeleton, cfg: SearchConfig, n_points: int, device) -> int:
     """Device memory one image's search needs [bytes]: its cloud and predictor-usage counts,
     the two population buffers of 2P + 1 genomes, the posed capsules of the population,
-    the trainers, the best and the arbitration's rows, and the predictors (see :class:`warpose.search.state.SearchState`)."""
+    the trainers, the best and the arbitration's rows, the predictors and the local search's scratch (see :class:`warpose.search.state.SearchState`)."""
     G, L, P = skel.n_genome, skel.n_links, cfg.population
     M = 2 * P + 1
     Q, K, T, C = cfg.n_predictors, cfg.predictor_size, cfg.n_trainers, 2
@@ -37,7 +37,9 @@ def search_bytes(skel: Skeleton, cfg: SearchConfig, n_points: int, device) -> in
     scoring = (T + C + 1 + A) * (caps_row + 8 * G + 4 * chunks)
     predictors = 4 * (2 * Q * K + Q + T * Q + T * Q)
     cloud = 16 * n_points
-    return int(population + scoring + predictors + cloud + 64)
+    E, D = int(skel.table.rot_start[-1]), G - 1
+    local = M * (2 * L * 60 + 12 * max(1, E) + 4 * G + 2 * D * (D + 1) + 12 * D) if cfg.local_steps else 0
+    return int(population + scoring + predictors + cloud + local + 64)
 
 
 def available_bytes(device) -> int:

@@ -86,6 +86,13 @@ class SearchConfig:
         hill_climb_steps: random steps per individual and generation; a generation scores
             every individual once and then takes these steps, (steps + 1) x rows x predictor
             size evaluations.
+        local_steps: Levenberg-Marquardt steps of the gradient local search per individual and
+            generation (:mod:`kernels.gauss_newton`), taken before the random steps on the
+            current predictor's points and ``local_points`` points drawn from the cloud, each
+            costing 2 x (predictor size + local_points) evaluations (0: off; not in the paper).
+        local_points: points drawn from the cloud for each individual's local search.
+        local_damping: the Levenberg-Marquardt damping of a call's first step (relative to
+            the normal equations' diagonal).
         n_predictors, predictor_size, n_trainers: 8, 64, 8.
         predictor_every: evaluations of the population's search per round of predictor
             evolution (Algorithm 1 evolves the predictors once per iteration of about 1e5
@@ -132,6 +139,9 @@ class SearchConfig:
     exchange: float = 0.05
     half_turn: float = 0.05
     hill_climb_steps: int = 16
+    local_steps: int = 0
+    local_points: int = 192
+    local_damping: float = 0.01
     n_predictors: int = 8
     predictor_size: int = 64
     n_trainers: int = 8
@@ -156,7 +166,8 @@ class SearchConfig:
         every iteration, trainers refreshed every 100 iterations, the best individual by the
         predictor returned, no elite archive, no refinement."""
         kw = dict(hill_climb_steps=2, predictor_every=1e5, trainer_every=1e7, initial_predictor_rounds=1,
-                  elite=False, polish_fraction=0.0, exchange=0.0, half_turn=0.0, hypotheses=0, arbitrate=0, cloud_starts=0.0)
+                  elite=False, polish_fraction=0.0, exchange=0.0, half_turn=0.0, hypotheses=0, arbitrate=0, cloud_starts=0.0,
+                  local_steps=0)
         kw.update(overrides)
         return cls(**kw)
 
@@ -187,6 +198,10 @@ class SearchConfig:
             (number(self.exchange) and 0.0 <= self.exchange <= 1.0, f"exchange probability must be in [0, 1], got {self.exchange!r}"),
             (number(self.half_turn) and 0.0 <= self.half_turn <= 1.0, f"half-turn probability must be in [0, 1], got {self.half_turn!r}"),
             (integer(self.hill_climb_steps, 0), f"hill-climb steps must be an integer >= 0, got {self.hill_climb_steps!r}"),
+            (integer(self.local_steps, 0), f"local steps must be an integer >= 0, got {self.local_steps!r}"),
+            (integer(self.local_points, 0), f"local points must be an integer >= 0, got {self.local_points!r}"),
+            (number(self.local_damping) and self.local_damping > 0,
+             f"local damping must be a positive number, got {self.local_damping!r}"),
             (integer(self.n_predictors, 2), f"predictors must be an integer of at least 2, got {self.n_predictors!r}"),
             (integer(self.predictor_size, 1), f"predictor size must be an integer of at least 1, got {self.predictor_size!r}"),
             (integer(self.n_trainers, 2), f"trainers must be an integer of at least 2, got {self.n_trainers!r}"),

@@ -199,7 +199,9 @@ class SearchModel:
         counts: (B,) int64 points per cloud; sigma: (B,) float64 [m].
         B, P, M: images, population, rows of a generation (parents, offspring, immigrant).
         G, L: genome slots, links. K, Q, T: predictor size, predictors, trainers.
-        S: hill-climbing steps per generation. H: candidates scored for the runner-up
+        S: hill-climbing steps per generation. S_local, X_local: Levenberg-Marquardt steps per
+            individual and generation and the cloud points drawn for them. E: rotation entries.
+            H: candidates scored for the runner-up
             hypotheses at the end (4 x ``cfg.hypotheses``, at most P).
         n_children: offspring per generation (2 * (P // 2)).
         pair_bits, predictor_bits: Feistel widths of the pairings.
@@ -237,6 +239,9 @@ class SearchModel:
     arb_maps: np.ndarray | None = None
     arb_turns: np.ndarray | None = None
     arb_bases: int = 0
+    S_local: int = 0
+    X_local: int = 0
+    E: int = 0
 
     @property
     def A(self) -> int:
@@ -292,4 +297,7 @@ def make_model(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, strea
         arb_maps=arb_maps,
         arb_turns=arb_turns,
         arb_bases=min(int(cfg.arbitrate), P) if arbitrates else 0,
+        S_local=int(cfg.local_steps) if variant.searches else 0,
+        X_local=int(cfg.local_points),
+        E=int(skel.table.rot_start[-1]),
     )

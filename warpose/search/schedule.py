@@ -35,7 +35,8 @@ class Schedule:
 
     Attributes:
         limit: (B,) generations image b runs.
-        generation_cost: evaluations of one generation's hill-climbing (rows x (steps + 1) x K).
+        generation_cost: evaluations of one generation's local search and hill-climbing
+            (rows x (2 local steps (K + local points) + (steps + 1) K)).
         predictor_rounds: rounds of predictor evolution in a generation that evolves them.
         evolve_every: generations between generations that evolve the predictors (0: never).
         refresh_every: generations between trainer refreshes (0: never).
@@ -120,7 +121,7 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
     B, P, M, K, Q, T = model.B, model.P, model.M, model.K, model.Q, model.T
     budget = float(cfg.budget)
     rows = M if v.genetic else P
-    gen_cost = rows * (model.S + 1) * K
+    gen_cost = rows * (model.S + 1) * K + rows * model.S_local * 2 * (K + model.X_local)
     n_children = 2 * (Q // 2)
     coevolved = v.coevolved and n_children > 0
     round_cost = T * n_children * K

@@ -9,9 +9,10 @@ import numpy as np
 import warp as wp
 
 from ..kernels import batch as kbatch
+from ..kernels import gauss_newton as kgn
 from .model import SearchModel
 
-__all__ = ["Capsules", "SearchState", "make_state", "FULL_CHUNK", "NO_FITNESS"]
+__all__ = ["Capsules", "SearchState", "make_state", "local_scratch", "FULL_CHUNK", "NO_FITNESS"]
 
 FULL_CHUNK = 16  # points per thread of the full-cloud fitness (short chains: low latency on a GPU)
 NO_FITNESS = -3.0e38  # the elite's fitness before anything was scored on the full cloud
@@ -93,6 +94,8 @@ class SearchState:
             best; arb_fitness (B, A) float32 their fitness on the predictor; arb_caps their
             capsules and full-cloud fitness; arb_steps (B,) int32 their hill-climbing steps;
             arb_clock a Clock whose images are those taking part in the arbitration.
+    The local search (allocated when the model takes local steps):
+        local: :class:`kernels.gauss_newton.GaussNewtonScratch` of the M rows.
     Counting and the clock:
         evals: (B,) int64 pose-point evaluations done (counted on the device).
         clock: kernels.batch.Clock, generation (B,) int32 done and limit (B,) int32.
@@ -144,6 +147,7 @@ class SearchState:
     arb_caps: Capsules | None = None
     arb_steps: wp.array | None = None
     arb_clock: kbatch.Clock | None = None
+    local: kgn.GaussNewtonScratch | None = None
     history_slots: int = 0
     extra: dict = field(default_factory=dict)
 
@@ -156,6 +160,34 @@ class SearchState:
     def read(self, name: str) -> np.ndarray:
         """A state array as NumPy (a device read: for results and tests, not inside the search)."""
         return getattr(self, name).numpy()
+
+
+def local_scratch(B: int, R: int, L: int, E: int, G: int, device) -> kgn.GaussNewtonScratch:
+    """Scratch of the gradient local search for R rows per image (L links, E rotation
+    entries, G genome slots): :class:`kernels.gauss_newton.GaussNewtonScratch`."""
+    D = G - 1
+    z = lambda shape, dtype: wp.zeros(shape, dtype=dtype, device=device)  # noqa: E731
+    s = kgn.GaussNewtonScratch()
+    for pre in ("", "t_"):
+        setattr(s, pre + "origin", z((B, R, L), wp.vec3))
+        setattr(s, pre + "rot", z((B, R, L), wp.quat))
+        setattr(s, pre + "length", z((B, R, L), float))
+        setattr(s, pre + "radius", z((B, R, L), float))
+        setattr(s, pre + "seg_a", z((B, R, L), wp.vec3))
+        setattr(s, pre + "seg_b", z((B, R, L), wp.vec3))
+    s.axis = z((B, R, max(1, E)), wp.vec3)
+    s.trial = z((B, R, G), float)
+    s.normal = z((B, R, D * (D + 1) // 2), float)
+    s.rhs = z((B, R, D), float)
+    s.jrow = z((B, R, D), float)
+    s.jidx = z((B, R, D), wp.int32)
+    return s
+
+
+def local_scratch_bytes(R: int, L: int, E: int, G: int) -> int:
+    """Bytes per image of :func:`local_scratch`."""
+    D = G - 1
+    return int(R * (2 * L * (12 + 16 + 4 + 4 + 12 + 12) + 12 * max(1, E) + 4 * G + 4 * D * (D + 1) // 2 + 12 * D))
 
 
 def _clock(B: int, limit, device) -> kbatch.Clock:
@@ -204,5 +236,6 @@ def make_state(model: SearchModel, *, history_slots: int = 1) -> SearchState:
         steps=wp.array(np.full(B, model.S, dtype=np.int32), dtype=wp.int32, device=d),
         no_steps=z(B, wp.int32),
         history_slots=int(history_slots),
+        local=local_scratch(B, M, L, model.E, G, d) if model.S_local > 0 else None,
         **arb,
     )

@@ -15,6 +15,7 @@ import warp as wp
 
 from ..kernels import batch as kbatch
 from ..kernels import fitness as kfit
+from ..kernels import gauss_newton as kgn
 from ..kernels import kinematics as kkin
 from ..kernels import operators as kops
 from ..kernels import predictors as kpred
@@ -31,6 +32,7 @@ __all__ = [
     "upload_population",
     "offspring",
     "hill_climb",
+    "local_search",
     "select",
     "random_predictor",
     "evolve_predictors",
@@ -121,6 +123,26 @@ def hill_climb(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, 
             block_dim=block,
             device=model.device,
         )
+
+    policy.parallel([lambda c=c, a=a, b=b: launch(c, a, b) for c, (a, b) in enumerate(parts)])
+    for c in counters[1:]:
+        wp.launch(_add_counts, dim=model.B, inputs=[c], outputs=[state.evals], device=model.device)
+
+
+def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, cfg) -> None:
+    """The gradient local search of rows 0..M-1 (:mod:`kernels.gauss_newton`):
+    ``model.S_local`` Levenberg-Marquardt steps each on the current predictor's points and
+    ``model.X_local`` points drawn from the cloud."""
+    rows = model.M
+    parts = policy.split_rows(rows)
+    counters = [state.evals] + [_thread_counter(model, state, c) for c in range(1, len(parts))]
+    wp.load_module(kgn, device=model.device)  # before any thread launches it
+
+    def launch(copy: int, r0: int, r1: int):
+        wp.launch(kgn.gauss_newton, dim=(model.B, r1 - r0),
+                  inputs=[model.skel, model.images, state.clock, state.subsets, state.current, int(model.X_local),
+                          int(model.S_local), float(cfg.local_damping), int(krand.PURPOSE_LOCAL), int(r0)],
+                  outputs=[state.genome, state.local, counters[copy]], device=model.device)
 
     policy.parallel([lambda c=c, a=a, b=b: launch(c, a, b) for c, (a, b) in enumerate(parts)])
     for c in counters[1:]:
@@ -349,6 +371,8 @@ def step(model: SearchModel, state: SearchState, policy: LaunchPolicy, cfg, plan
         offspring(model, state, cfg)
     if v.predictors == "random":
         random_predictor(model, state)
+    if model.S_local > 0:
+        local_search(model, state, policy, cfg)
     hill_climb(model, state, policy)
     if v.genetic:
         select(model, state)

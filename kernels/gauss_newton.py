@@ -1,0 +1,430 @@
+"""A gradient local search on the device: damped Gauss-Newton (Levenberg-Marquardt) steps of
+every individual on a sample of its image's points, with iteratively reweighted least
+squares for Eq. 1's heavy-tailed loss.
+
+One thread per individual. A call takes ``iterations`` steps on one sample: the current
+predictor's K points and ``n_extra`` points drawn uniformly from the cloud. Each step
+
+1. poses the individual (forward kinematics, with the world axis of every rotation entry);
+2. for every sample point finds its nearest capsule surface (Eq. 2-3), the signed distance
+   ``d`` = |p - c| - r to it and the row of the articulated Jacobian of ``d`` with respect to
+   the search's degrees of freedom (:func:`point_jacobian`), and adds ``w J^T J`` and
+   ``w d J`` to the normal equations, ``w`` = rho'(|d|) / |d| the IRLS weight of
+   rho(|d|) = ln(1 + |d| / sigma) (|d| floored at ``FLOOR_SHARE * sigma``);
+3. solves (H + lambda diag(H) + mu I) delta = -g by Cholesky and applies delta (root rotation
+   through the exponential map, link parameters clamped to [0, 1]);
+4. scores the trial on the same sample with Eq. 1 (self-collisions included) and keeps it
+   only when it is fitter (lambda falls by 3 after a kept step and grows by 10 after a
+   rejected one).
+
+Degrees of freedom (D = G - 1): the root translation [m] (0-2), the root rotation as a
+rotation vector in the world frame about the root (3-5), then genome slot s >= 7 as dof s - 1.
+A step costs 2 (K + n_extra) evaluations (a Jacobian row counts one, a trial point one).
+
+The Jacobian of a point's distance follows from the envelope theorem: at the nearest point
+c of the capsule (its parameter u along the core held), d changes as -n . dc with
+n = (p - c) / |p - c|, and c moves with its link: by the root's translation and rotation,
+by each ancestor's rotation entries about that ancestor's origin, by each ancestor's length
+along that ancestor's axis (through the child's attachment), and by its own length and
+radius along its own axis.
+"""
+
+import warp as wp
+
+from .batch import Clock, Images, active
+from .fitness import collision_count
+from .kinematics import SkeletonModel
+from .random import below, key_of
+
+__all__ = ["GaussNewtonScratch", "FLOOR_SHARE", "pose_with_axes", "nearest_capsule", "point_jacobian",
+           "gauss_newton", "jacobian_rows", "tri"]
+
+FLOOR_SHARE = wp.constant(0.02)  # IRLS floor of |d| as a share of sigma (about 1 cm on a person)
+
+
+@wp.struct
+class GaussNewtonScratch:
+    """Per-row scratch of the local search (R rows, L links, E rotation entries, D dofs).
+
+    The current pose: origin, rot, length, radius (B, R, L) and seg_a, seg_b (B, R, L) the
+    capsule core [m]; axis (B, R, E) the world axis of each rotation entry. The trial pose:
+    t_origin .. t_radius, trial (B, R, G) its genome. The normal equations: normal
+    (B, R, D (D + 1) / 2) packed lower triangle, rhs (B, R, D); one Jacobian row: jrow
+    (B, R, D) values at the dofs listed in jidx (B, R, D)."""
+
+    origin: wp.array3d[wp.vec3]
+    rot: wp.array3d[wp.quat]
+    length: wp.array3d[float]
+    radius: wp.array3d[float]
+    seg_a: wp.array3d[wp.vec3]
+    seg_b: wp.array3d[wp.vec3]
+    axis: wp.array3d[wp.vec3]
+    t_origin: wp.array3d[wp.vec3]
+    t_rot: wp.array3d[wp.quat]
+    t_length: wp.array3d[float]
+    t_radius: wp.array3d[float]
+    t_seg_a: wp.array3d[wp.vec3]
+    t_seg_b: wp.array3d[wp.vec3]
+    trial: wp.array3d[float]
+    normal: wp.array3d[float]
+    rhs: wp.array3d[float]
+    jrow: wp.array3d[float]
+    jidx: wp.array3d[wp.int32]
+
+
+@wp.func
+def tri(r: int, c: int) -> int:
+    """Index of (r, c), r >= c, in a packed lower triangle."""
+    return r * (r + 1) // 2 + c
+
+
+@wp.func
+def pose_with_axes(
+    model: SkeletonModel,
+    genome: wp.array3d[float],
+    b: int,
+    i: int,
+    with_axes: int,
+    # Data out (rows b, i):
+    origin: wp.array3d[wp.vec3],
+    rot: wp.array3d[wp.quat],
+    length: wp.array3d[float],
+    radius: wp.array3d[float],
+    seg_a: wp.array3d[wp.vec3],
+    seg_b: wp.array3d[wp.vec3],
+    axis: wp.array3d[wp.vec3],
+):
+    """Forward kinematics of row (b, i) (as :func:`kernels.kinematics.pose_individual`) and,
+    with ``with_axes``, the world axis of every rotation entry."""
+    root_p = wp.vec3(genome[b, i, 0], genome[b, i, 1], genome[b, i, 2])
+    root_q = wp.normalize(wp.quat(genome[b, i, 3], genome[b, i, 4], genome[b, i, 5], genome[b, i, 6]))
+    z = wp.vec3(0.0, 0.0, 1.0)
+    for k in range(model.n_links):
+        lk = model.len_lo[k]
+        if model.len_slot[k] >= 0:
+            lk = lk + (model.len_hi[k] - model.len_lo[k]) * genome[b, i, model.len_slot[k]]
+        fk = model.rad_lo[k]
+        if model.rad_slot[k] >= 0:
+            fk = fk + (model.rad_hi[k] - model.rad_lo[k]) * genome[b, i, model.rad_slot[k]]
+        rk = fk * 0.5 * lk
+        p = model.parent[k]
+        o = root_p
+        frame = root_q
+        if p >= 0:
+            qp = rot[b, i, p]
+            o = origin[b, i, p] + wp.quat_rotate(qp, z) * (model.attach[k] * length[b, i, p])
+            frame = qp
+        for e in range(model.rot_start[k], model.rot_start[k + 1]):
+            frame = frame * model.rot_q_lo[e]
+            slot = model.rot_slot[e]
+            if slot >= 0:
+                if with_axes != 0:
+                    axis[b, i, e] = wp.quat_rotate(frame, model.rot_axis[e])
+                frame = frame * wp.quat_from_axis_angle(model.rot_axis[e], model.rot_angle[e] * genome[b, i, slot])
+        q = wp.normalize(frame)
+        ax = wp.quat_rotate(q, z)
+        origin[b, i, k] = o
+        rot[b, i, k] = q
+        length[b, i, k] = lk
+        radius[b, i, k] = rk
+        seg_a[b, i, k] = o + ax * rk
+        seg_b[b, i, k] = o + ax * (lk - rk)
+
+
+@wp.func
+def nearest_capsule(
+    model: SkeletonModel,
+    pt: wp.vec3,
+    seg_a: wp.array3d[wp.vec3],
+    seg_b: wp.array3d[wp.vec3],
+    radius: wp.array3d[float],
+    length: wp.array3d[float],
+    b: int,
+    i: int,
+) -> wp.vec3:
+    """(link, u, d) of the capsule surface nearest to ``pt``: the link (-1: none), the
+    parameter u in [0, 1] of the nearest core point and the signed distance d = |p - c| - r
+    (negative inside); the nearest is the one of least |d|, as Eq. 1 takes it."""
+    best = float(1.0e30)
+    bj = int(-1)
+    bu = float(0.0)
+    bd = float(0.0)
+    for j in range(model.n_links):
+        if model.len_hi[j] > 0.0:
+            a = seg_a[b, i, j]
+            ab = seg_b[b, i, j] - a
+            dpa = pt - a
+            dm = dpa - 0.5 * ab
+            reach = 0.5 * length[b, i, j] + best
+            if wp.dot(dm, dm) < reach * reach:
+                l2 = wp.dot(ab, ab)
+                u = float(0.0)
+                if l2 > 0.0:
+                    u = wp.clamp(wp.dot(dpa, ab) / l2, 0.0, 1.0)
+                d = wp.length(dpa - u * ab) - radius[b, i, j]
+                if wp.abs(d) < best:
+                    best = wp.abs(d)
+                    bj = j
+                    bu = u
+                    bd = d
+    return wp.vec3(float(bj), bu, bd)
+
+
+@wp.func
+def point_jacobian(
+    model: SkeletonModel,
+    pt: wp.vec3,
+    j: int,
+    u: float,
+    root_p: wp.vec3,
+    s: GaussNewtonScratch,
+    b: int,
+    i: int,
+) -> int:
+    """The Jacobian row of the signed distance from ``pt`` to link j's surface (nearest core
+    parameter ``u``) into ``s.jrow[b, i]`` at the dofs listed in ``s.jidx[b, i, 0:n]``; returns n
+    (0 when p sits on the core, where the normal is undefined)."""
+    z = wp.vec3(0.0, 0.0, 1.0)
+    a = s.seg_a[b, i, j]
+    c = a + u * (s.seg_b[b, i, j] - a)
+    e = pt - c
+    el = wp.length(e)
+    if el <= 1.0e-9:
+        return 0
+    nrm = e / el
+    n = int(0)
+    # the root: translation, then rotation about the root in the world frame
+    for x in range(3):
+        s.jidx[b, i, n] = x
+        s.jrow[b, i, n] = -nrm[x]
+        n += 1
+    vxn = wp.cross(c - root_p, nrm)
+    for x in range(3):
+        s.jidx[b, i, n] = 3 + x
+        s.jrow[b, i, n] = -vxn[x]
+        n += 1
+    k = j
+    child = int(-1)
+    while k >= 0:
+        ok = s.origin[b, i, k]
+        axk = wp.quat_rotate(s.rot[b, i, k], z)
+        cxn = wp.cross(c - ok, nrm)
+        for en in range(model.rot_start[k], model.rot_start[k + 1]):
+            slot = model.rot_slot[en]
+            if slot >= 0:
+                s.jidx[b, i, n] = slot - 1
+                s.jrow[b, i, n] = -model.rot_angle[en] * wp.dot(s.axis[b, i, en], cxn)
+                n += 1
+        ls = model.len_slot[k]
+        if ls >= 0:
+            dl = model.len_hi[k] - model.len_lo[k]
+            lk = s.length[b, i, k]
+            fk = float(0.0)  # the radius as a share of half the length
+            if lk > 0.0:
+                fk = s.radius[b, i, k] / (0.5 * lk)
+            v = float(0.0)
+            if child < 0:  # its own capsule: both core ends and the radius move
+                v = -wp.dot(nrm, axk) * (0.5 * fk * (1.0 - 2.0 * u) + u) - 0.5 * fk
+            else:  # a descendant's: the child's joint slides along this link
+                v = -wp.dot(nrm, axk) * model.attach[child]
+            s.jidx[b, i, n] = ls - 1
+            s.jrow[b, i, n] = dl * v
+            n += 1
+        rs = model.rad_slot[k]
+        if rs >= 0 and child < 0:
+            dr = (model.rad_hi[k] - model.rad_lo[k]) * 0.5 * s.length[b, i, k]
+            s.jidx[b, i, n] = rs - 1
+            s.jrow[b, i, n] = dr * (-wp.dot(nrm, axk) * (1.0 - 2.0 * u) - 1.0)
+            n += 1
+        child = k
+        k = model.parent[k]
+    return n
+
+
+@wp.func
+def _sample_point(images: Images, subsets: wp.array3d[wp.int32], q: int, key: wp.uint32, b: int, m: int) -> wp.vec3:
+    K = subsets.shape[2]
+    pi = int(0)
+    if m < K:
+        pi = subsets[b, q, m]
+    else:
+        pi = below(key, m, images.n_points[b])
+    return images.points[b, pi]
+
+
+@wp.func
+def _sample_loss(
+    model: SkeletonModel,
+    images: Images,
+    subsets: wp.array3d[wp.int32],
+    q: int,
+    key: wp.uint32,
+    n_sample: int,
+    seg_a: wp.array3d[wp.vec3],
+    seg_b: wp.array3d[wp.vec3],
+    radius: wp.array3d[float],
+    length: wp.array3d[float],
+    b: int,
+    i: int,
+) -> float:
+    """Eq. 1 of row (b, i)'s pose on the sample (its collisions included)."""
+    inv_s = images.inv_sigma[b]
+    acc = float(0.0)
+    for m in range(n_sample):
+        pt = _sample_point(images, subsets, q, key, b, m)
+        near = nearest_capsule(model, pt, seg_a, seg_b, radius, length, b, i)
+        acc += wp.log(1.0 + wp.abs(near[2]) * inv_s)
+    hits = collision_count(model, seg_a, seg_b, radius, length, b, i)
+    return -(1.0 + model.epsilon * float(hits)) * acc / float(n_sample)
+
+
+@wp.kernel
+def gauss_newton(
+    # Model:
+    model: SkeletonModel,
+    images: Images,
+    clock: Clock,
+    # Data in:
+    subsets: wp.array3d[wp.int32],  # (B, Q, K) point indices of the predictors
+    predictor: wp.array[wp.int32],  # (B,) the current predictor
+    n_extra: int,  # points drawn from the cloud beside the predictor's
+    iterations: int,  # Levenberg-Marquardt steps per row
+    damping: float,  # lambda of the first step (relative to diag(H))
+    purpose: int,  # stream purpose of the extra points
+    row0: int,  # first row of this launch
+    # Data in/out:
+    genome: wp.array3d[float],  # (B, M, G)
+    scratch: GaussNewtonScratch,
+    evals_out: wp.array[wp.int64],  # (B,) += pose-point evaluations done
+):
+    b, r = wp.tid()
+    i = r + row0
+    if not active(clock, b):
+        return
+    G = genome.shape[2]
+    D = G - 1
+    K = subsets.shape[2]
+    n_sample = K + n_extra
+    q = predictor[b]
+    key = key_of(key_of(key_of(images.key[b], purpose), clock.generation[b]), i)
+    sigma = 1.0 / images.inv_sigma[b]
+    floor = FLOOR_SHARE * sigma
+    lam = damping
+    s = scratch
+    for it in range(iterations):
+        pose_with_axes(model, genome, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
+        for x in range(D * (D + 1) // 2):
+            s.normal[b, i, x] = 0.0
+        for x in range(D):
+            s.rhs[b, i, x] = 0.0
+        root_p = wp.vec3(genome[b, i, 0], genome[b, i, 1], genome[b, i, 2])
+        acc = float(0.0)
+        for m in range(n_sample):
+            pt = _sample_point(images, subsets, q, key, b, m)
+            near = nearest_capsule(model, pt, s.seg_a, s.seg_b, s.radius, s.length, b, i)
+            j = int(near[0])
+            if j >= 0:
+                d = near[2]
+                ad = wp.abs(d)
+                acc += wp.log(1.0 + ad / sigma)
+                w = 1.0 / ((wp.max(ad, floor)) * (sigma + ad))
+                nz = point_jacobian(model, pt, j, near[1], root_p, s, b, i)
+                for x in range(nz):
+                    rx = s.jidx[b, i, x]
+                    vx = s.jrow[b, i, x]
+                    s.rhs[b, i, rx] = s.rhs[b, i, rx] + w * d * vx
+                    for y in range(nz):
+                        ry = s.jidx[b, i, y]
+                        if ry <= rx:
+                            t = tri(rx, ry)
+                            s.normal[b, i, t] = s.normal[b, i, t] + w * vx * s.jrow[b, i, y]
+        hits = collision_count(model, s.seg_a, s.seg_b, s.radius, s.length, b, i)
+        f_cur = -(1.0 + model.epsilon * float(hits)) * acc / float(n_sample)
+        # damped Cholesky in place: A = H + lam diag(H) + mu I
+        big = float(0.0)
+        for x in range(D):
+            big = wp.max(big, s.normal[b, i, tri(x, x)])
+        mu = 1.0e-6 * big + 1.0e-12
+        for x in range(D):
+            t = tri(x, x)
+            s.normal[b, i, t] = s.normal[b, i, t] * (1.0 + lam) + mu
+        for c in range(D):
+            acc_c = s.normal[b, i, tri(c, c)]
+            for kk in range(c):
+                lv = s.normal[b, i, tri(c, kk)]
+                acc_c -= lv * lv
+            lcc = wp.sqrt(wp.max(acc_c, 1.0e-30))
+            s.normal[b, i, tri(c, c)] = lcc
+            for rr in range(c + 1, D):
+                v = s.normal[b, i, tri(rr, c)]
+                for kk in range(c):
+                    v -= s.normal[b, i, tri(rr, kk)] * s.normal[b, i, tri(c, kk)]
+                s.normal[b, i, tri(rr, c)] = v / lcc
+        # L y = -g (into rhs), then L^T delta = y (into jrow)
+        for x in range(D):
+            v = -s.rhs[b, i, x]
+            for kk in range(x):
+                v -= s.normal[b, i, tri(x, kk)] * s.rhs[b, i, kk]
+            s.rhs[b, i, x] = v / s.normal[b, i, tri(x, x)]
+        for xr in range(D):
+            xb = D - 1 - xr
+            v = s.rhs[b, i, xb]
+            for kk in range(xb + 1, D):
+                v -= s.normal[b, i, tri(kk, xb)] * s.jrow[b, i, kk]
+            s.jrow[b, i, xb] = v / s.normal[b, i, tri(xb, xb)]
+        # the trial genome
+        for x in range(3):
+            s.trial[b, i, x] = genome[b, i, x] + s.jrow[b, i, x]
+        wv = wp.vec3(s.jrow[b, i, 3], s.jrow[b, i, 4], s.jrow[b, i, 5])
+        ang = wp.length(wv)
+        q0 = wp.normalize(wp.quat(genome[b, i, 3], genome[b, i, 4], genome[b, i, 5], genome[b, i, 6]))
+        q1 = q0
+        if ang > 1.0e-12:
+            q1 = wp.normalize(wp.quat_from_axis_angle(wv / ang, ang) * q0)
+        for x in range(4):
+            s.trial[b, i, 3 + x] = q1[x]
+        for x in range(7, G):
+            s.trial[b, i, x] = wp.clamp(genome[b, i, x] + s.jrow[b, i, x - 1], 0.0, 1.0)
+        pose_with_axes(model, s.trial, b, i, 0, s.t_origin, s.t_rot, s.t_length, s.t_radius, s.t_seg_a, s.t_seg_b,
+                       s.axis)
+        f_try = _sample_loss(model, images, subsets, q, key, n_sample, s.t_seg_a, s.t_seg_b, s.t_radius, s.t_length,
+                             b, i)
+        if f_try > f_cur:
+            for x in range(G):
+                genome[b, i, x] = s.trial[b, i, x]
+            lam = lam * 0.3
+        else:
+            lam = lam * 10.0
+    wp.atomic_add(evals_out, b, wp.int64(2 * iterations * n_sample))
+
+
+@wp.kernel
+def jacobian_rows(
+    # Model:
+    model: SkeletonModel,
+    # Data in:
+    genome: wp.array3d[float],  # (B, R, G)
+    points: wp.array3d[wp.vec3],  # (B, R, n) points to differentiate at
+    scratch: GaussNewtonScratch,
+    # Data out:
+    link_out: wp.array3d[wp.int32],  # (B, R, n) nearest link (-1 none)
+    dist_out: wp.array3d[float],  # (B, R, n) signed distance [m]
+    jac_out: wp.array4d[float],  # (B, R, n, D) the Jacobian row of each point
+):
+    """For tests and tools: each point's nearest link, signed distance and dense Jacobian row
+    (the rows the local search uses)."""
+    b, i = wp.tid()
+    s = scratch
+    G = genome.shape[2]
+    pose_with_axes(model, genome, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
+    root_p = wp.vec3(genome[b, i, 0], genome[b, i, 1], genome[b, i, 2])
+    for m in range(points.shape[2]):
+        pt = points[b, i, m]
+        near = nearest_capsule(model, pt, s.seg_a, s.seg_b, s.radius, s.length, b, i)
+        j = int(near[0])
+        link_out[b, i, m] = j
+        dist_out[b, i, m] = near[2]
+        if j >= 0:
+            nz = point_jacobian(model, pt, j, near[1], root_p, s, b, i)
+            for x in range(nz):
+                jac_out[b, i, m, s.jidx[b, i, x]] = jac_out[b, i, m, s.jidx[b, i, x]] + s.jrow[b, i, x]

@@ -1,0 +1,208 @@
+"""The gradient local search (kernels/gauss_newton.py): its articulated Jacobian against
+float64 finite differences of the reference kinematics, on every device present, at random
+poses, at the parameters' bounds and at the capsules' end caps; and its steps."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from warpose.kernels import gauss_newton as kgn
+from warpose.quat import quat_from_axis_angle, quat_mul, quat_normalize
+from warpose.search.model import skeleton_model
+from warpose.search.state import local_scratch
+from warpose.skeleton import load_skeleton
+
+DEVICES = ["cpu"] + (["cuda:0"] if wp.get_cuda_device_count() > 0 else [])
+
+
+def _genomes(skel, rng, n, at_bounds=False):
+    G = skel.n_genome
+    g = rng.uniform(0.05, 0.95, size=(n, G))
+    if at_bounds:  # every other link parameter exactly at 0 or 1
+        idx = np.arange(7, G)
+        pick = idx[rng.random(len(idx)) < 0.5]
+        g[:, pick] = rng.integers(0, 2, size=(n, len(pick))).astype(float)
+    g[:, 0:3] = rng.normal(0.0, 0.5, size=(n, 3))
+    g[:, 3:7] = quat_normalize(rng.normal(size=(n, 4)))
+    return g
+
+
+def _points(skel, g, rng, m, caps=False):
+    """m points near random capsules of pose g: beside the core, or (caps) beyond its ends."""
+    pose = skel.pose(g)
+    a, b = pose.segments()
+    live = np.flatnonzero(skel.table.len_hi > 0)
+    pts = []
+    for _ in range(m):
+        j = rng.choice(live)
+        u = rng.choice([-0.4, 1.4]) * rng.uniform(0.3, 1.0) if caps else rng.uniform(0.1, 0.9)
+        c = a[j] + u * (b[j] - a[j])
+        v = rng.normal(size=3)
+        v /= np.linalg.norm(v)
+        pts.append(c + v * pose.radius[j] * rng.uniform(0.5, 2.0) + rng.normal(0, 0.002, 3))
+    return np.array(pts)
+
+
+def _signed(skel, g, p, j):
+    pose = skel.pose(g)
+    a, b = pose.segments()
+    ab = b[j] - a[j]
+    l2 = ab @ ab
+    u = np.clip((p - a[j]) @ ab / l2, 0.0, 1.0) if l2 > 0 else 0.0
+    return np.linalg.norm(p - a[j] - u * ab) - pose.radius[j]
+
+
+def _perturbed(g, x, h):
+    g2 = g.copy()
+    if x < 3:
+        g2[x] += h
+    elif x < 6:
+        e = np.zeros(3)
+        e[x - 3] = 1.0
+        g2[3:7] = quat_normalize(quat_mul(quat_from_axis_angle(e, h), quat_normalize(g[3:7])))
+    else:
+        g2[x + 1] += h
+    return g2
+
+
+def _fd_row(skel, g, p, j, h=1e-6):
+    D = skel.n_genome - 1
+    row = np.zeros(D)
+    for x in range(D):
+        if x >= 6 and g[x + 1] >= 1.0:  # one-sided inward at the upper bound (second order)
+            f0, f1, f2 = (_signed(skel, _perturbed(g, x, -k * h), p, j) for k in (0, 1, 2))
+            row[x] = (3 * f0 - 4 * f1 + f2) / (2 * h)
+        elif x >= 6 and g[x + 1] <= 0.0:
+            f0, f1, f2 = (_signed(skel, _perturbed(g, x, k * h), p, j) for k in (0, 1, 2))
+            row[x] = (-3 * f0 + 4 * f1 - f2) / (2 * h)
+        else:
+            row[x] = (_signed(skel, _perturbed(g, x, h), p, j) - _signed(skel, _perturbed(g, x, -h), p, j)) / (2 * h)
+    return row
+
+
+def _kernel_rows(skel, genomes, points, device):
+    B, R = 1, len(genomes)
+    n = points.shape[1]
+    G = skel.n_genome
+    D = G - 1
+    t = skel.table
+    sm = skeleton_model(skel, device)
+    scratch = local_scratch(B, R, t.n_links, int(t.rot_start[-1]), G, device)
+    link = wp.zeros((B, R, n), dtype=wp.int32, device=device)
+    dist = wp.zeros((B, R, n), dtype=float, device=device)
+    jac = wp.zeros((B, R, n, D), dtype=float, device=device)
+    wp.launch(kgn.jacobian_rows, dim=(B, R),
+              inputs=[sm, wp.array(genomes[None].astype(np.float32), dtype=float, device=device),
+                      wp.array(points[None].astype(np.float32), dtype=wp.vec3, device=device), scratch],
+              outputs=[link, dist, jac], device=device)
+    return link.numpy()[0], dist.numpy()[0], jac.numpy()[0]
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("name", ["humanoid", "spider"])
+@pytest.mark.parametrize("case", ["random", "bounds", "caps"])
+def test_jacobian_matches_float64_finite_differences(device, name, case):
+    skel = load_skeleton(name)
+    rng = np.random.default_rng({"random": 1, "bounds": 2, "caps": 3}[case] + 10 * len(name))
+    R, m = 4, 12
+    g = _genomes(skel, rng, R, at_bounds=case == "bounds")
+    g32 = g.astype(np.float32).astype(np.float64)  # the kernel sees float32 genomes: differentiate at those
+    pts = np.stack([_points(skel, g32[r], rng, m, caps=case == "caps") for r in range(R)])
+    link, dist, jac = _kernel_rows(skel, g32, pts, device)
+    worst = 0.0
+    for r in range(R):
+        for k in range(m):
+            j = int(link[r, k])
+            assert j >= 0
+            assert dist[r, k] == pytest.approx(_signed(skel, g32[r], pts[r, k], j), abs=2e-5)
+            fd = _fd_row(skel, g32[r], pts[r, k], j)
+            err = np.linalg.norm(jac[r, k] - fd) / np.linalg.norm(fd)
+            worst = max(worst, err)
+    assert worst <= 1e-4, f"largest relative error of a Jacobian row {worst:.2e}"
+
+
+# ---------------------------------------------------------------------------------------------
+# the local search in a search
+
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_search import eq1_ref, humanoid_cloud, joint_error  # noqa: E402
+
+from warpose.search import SearchConfig, run_search  # noqa: E402
+from warpose.search import step as sstep  # noqa: E402
+from warpose.search.launch import LaunchPolicy  # noqa: E402
+from warpose.search.model import make_model  # noqa: E402
+from warpose.search.state import make_state  # noqa: E402
+
+
+def _local_setup(device, genomes, cloud, subset, steps, extra=0):
+    """A model and state of one image whose rows are ``genomes`` (M, G) and whose current
+    predictor is ``subset`` (K,), with the clock letting one generation run."""
+    skel = load_skeleton("humanoid")
+    M = len(genomes)
+    cfg = SearchConfig(population=M, local_steps=steps, local_points=extra, predictor_size=len(subset),
+                       variant="CHV")
+    model = make_model(skel, [cloud], cfg, device)
+    state = make_state(model)
+    state.genome.assign(genomes[None].astype(np.float32))
+    sub = np.zeros((1, model.Q, model.K), dtype=np.int32)
+    sub[0, :] = subset
+    state.subsets.assign(sub)
+    state.clock.limit.fill_(1)
+    return skel, cfg, model, state
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_local_steps_never_lower_the_sample_fitness_and_mostly_raise_it(device):
+    """On its sample alone (no extra points), a row's Eq. 1 never falls (float64 reference),
+    rises for most rows started near the truth, and every step is counted: 2 K per step."""
+    skel, truth, cloud = humanoid_cloud(seed=7, n=1200)
+    rng = np.random.default_rng(4)
+    M, K, steps = 12, 96, 4
+    g = np.repeat(truth[None], M, axis=0)
+    g[:, 7:] = np.clip(g[:, 7:] + rng.normal(0, 0.08, size=g[:, 7:].shape), 0, 1)
+    g[:, 0:3] += rng.normal(0, 0.03, size=(M, 3))
+    g = g.astype(np.float32).astype(np.float64)
+    subset = rng.choice(len(cloud), size=K, replace=False)
+    skel, cfg, model, state = _local_setup(device, g, cloud, subset, steps)
+    pts = cloud[subset]
+    before = np.array([eq1_ref(skel, x, pts) for x in g])
+    sstep.local_search(model, state, LaunchPolicy(device), cfg)
+    after_g = state.genome.numpy()[0].astype(np.float64)
+    after = np.array([eq1_ref(skel, x, pts) for x in after_g])
+    assert np.all(after >= before - 1e-5), (before, after)
+    assert np.mean(after > before + 1e-4) >= 0.75, (before, after)
+    assert np.all((after_g[:, 7:] >= 0) & (after_g[:, 7:] <= 1))
+    np.testing.assert_allclose(np.linalg.norm(after_g[:, 3:7], axis=1), 1.0, atol=1e-5)
+    assert int(state.evals.numpy()[0]) == M * steps * 2 * K
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_local_steps_pull_a_perturbed_pose_back_toward_the_truth(device):
+    """Twenty steps on the predictor and 200 points from the cloud bring poses perturbed
+    from the truth (about 0.1 m mean joint error) at least halfway back, on average."""
+    skel, truth, cloud = humanoid_cloud(seed=9, n=3000)
+    rng = np.random.default_rng(5)
+    M = 8
+    g = np.repeat(truth[None], M, axis=0)
+    g[:, 7:] = np.clip(g[:, 7:] + rng.normal(0, 0.1, size=g[:, 7:].shape), 0, 1)
+    g[:, 0:3] += rng.normal(0, 0.05, size=(M, 3))
+    start = np.array([joint_error(skel, x, truth) for x in g])
+    subset = rng.choice(len(cloud), size=64, replace=False)
+    skel, cfg, model, state = _local_setup(device, g, cloud, subset, 20, extra=200)
+    sstep.local_search(model, state, LaunchPolicy(device), cfg)
+    end = np.array([joint_error(skel, x, truth) for x in state.genome.numpy()[0].astype(np.float64)])
+    assert end.mean() <= 0.5 * start.mean(), (start, end)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_search_with_local_steps_counts_what_its_schedule_says(device):
+    """The device's count equals the schedule's, within the budget, with the local search on."""
+    skel, truth, cloud = humanoid_cloud(seed=3, n=800)
+    for budget in (2e6, 5e6):
+        cfg = SearchConfig(budget=budget, population=16, local_steps=2, local_points=32, hill_climb_steps=4, seed=1)
+        out = run_search(skel, [cloud], cfg, device)
+        np.testing.assert_array_equal(out.evals, out.planned_evals)
+        assert np.all(out.evals <= budget) and np.all(out.evals > 0.5 * budget)
