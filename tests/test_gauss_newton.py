@@ -12,7 +12,6 @@ from warpose.search.model import skeleton_model
 from warpose.search.state import local_scratch
 from warpose.skeleton import load_skeleton
 
-DEVICES = ["cpu"] + (["cuda:0"] if wp.get_cuda_device_count() > 0 else [])
 
 
 def _genomes(skel, rng, n, at_bounds=False):
@@ -98,7 +97,6 @@ def _kernel_rows(skel, genomes, points, device):
     return link.numpy()[0], dist.numpy()[0], jac.numpy()[0]
 
 
-@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("name", ["humanoid", "spider"])
 @pytest.mark.parametrize("case", ["random", "bounds", "caps"])
 def test_jacobian_matches_float64_finite_differences(device, name, case):
@@ -154,7 +152,6 @@ def _local_setup(device, genomes, cloud, subset, steps, extra=0):
     return skel, cfg, model, state
 
 
-@pytest.mark.parametrize("device", DEVICES)
 def test_local_steps_never_lower_the_sample_fitness_and_mostly_raise_it(device):
     """On its sample alone (no extra points), a row's Eq. 1 never falls (float64 reference),
     rises for most rows started near the truth, and every step is counted: 2 K per step."""
@@ -179,7 +176,6 @@ def test_local_steps_never_lower_the_sample_fitness_and_mostly_raise_it(device):
     assert int(state.evals.numpy()[0]) == M * steps * 2 * K
 
 
-@pytest.mark.parametrize("device", DEVICES)
 def test_local_steps_pull_a_perturbed_pose_back_toward_the_truth(device):
     """Twenty steps on the predictor and 200 points from the cloud bring poses perturbed
     from the truth (about 0.1 m mean joint error) at least halfway back, on average."""
@@ -197,7 +193,6 @@ def test_local_steps_pull_a_perturbed_pose_back_toward_the_truth(device):
     assert end.mean() <= 0.5 * start.mean(), (start, end)
 
 
-@pytest.mark.parametrize("device", DEVICES)
 def test_a_search_with_local_steps_counts_what_its_schedule_says(device):
     """The device's count equals the schedule's, within the budget, with the local search on."""
     skel, truth, cloud = humanoid_cloud(seed=3, n=800)
