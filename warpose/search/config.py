@@ -122,6 +122,10 @@ class SearchConfig:
             the ``arbitrate_inject`` fittest replace the population's worst (age 0). 0: off
             (the paper has no such step; off without ``elite``).
         arbitrate_steps: hill-climbing steps of each image at an arbitration.
+        arbitrate_local_steps: Levenberg-Marquardt steps of each image at an arbitration, before
+            its hill-climbing (on the current predictor and ``local_points`` cloud points); with
+            an arbitration the search also ends with one, after its last generation, so the
+            result is never a relabelled or upside-down body that its image explains better.
         cloud_starts: share of the initial population whose root is read from the cloud (its
             centroid and principal axes, :mod:`search.starts`) instead of drawn as in the
             paper (0: none).
@@ -154,6 +158,7 @@ class SearchConfig:
     hypothesis_distance: float = 0.1
     arbitrate: int = 0
     arbitrate_steps: int = 32
+    arbitrate_local_steps: int = 8
     arbitrate_inject: int = 0
     cloud_starts: float = 0.0
     history_per_decade: int = 10
@@ -217,6 +222,8 @@ class SearchConfig:
              f"hypothesis distance must be >= 0 m, got {self.hypothesis_distance!r}"),
             (integer(self.arbitrate, 0), f"arbitrate must be an integer >= 0, got {self.arbitrate!r}"),
             (integer(self.arbitrate_steps, 0), f"arbitrate steps must be an integer >= 0, got {self.arbitrate_steps!r}"),
+            (integer(self.arbitrate_local_steps, 0),
+             f"arbitrate local steps must be an integer >= 0, got {self.arbitrate_local_steps!r}"),
             (integer(self.arbitrate_inject, 0), f"arbitrate inject must be an integer >= 0, got {self.arbitrate_inject!r}"),
             (number(self.cloud_starts) and 0.0 <= self.cloud_starts <= 1.0,
              f"cloud starts must be a share in [0, 1], got {self.cloud_starts!r}"),

@@ -200,7 +200,8 @@ class SearchModel:
         B, P, M: images, population, rows of a generation (parents, offspring, immigrant).
         G, L: genome slots, links. K, Q, T: predictor size, predictors, trainers.
         S: hill-climbing steps per generation. S_local, X_local: Levenberg-Marquardt steps per
-            individual and generation and the cloud points drawn for them. E: rotation entries.
+            individual and generation and the cloud points drawn for them; S_arb_local: those of
+            each image at an arbitration. E: rotation entries.
             H: candidates scored for the runner-up
             hypotheses at the end (4 x ``cfg.hypotheses``, at most P).
         n_children: offspring per generation (2 * (P // 2)).
@@ -241,6 +242,7 @@ class SearchModel:
     arb_bases: int = 0
     S_local: int = 0
     X_local: int = 0
+    S_arb_local: int = 0
     E: int = 0
 
     @property
@@ -298,6 +300,7 @@ def make_model(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, strea
         arb_turns=arb_turns,
         arb_bases=min(int(cfg.arbitrate), P) if arbitrates else 0,
         S_local=int(cfg.local_steps) if variant.searches else 0,
+        S_arb_local=int(cfg.arbitrate_local_steps) if arbitrates else 0,
         X_local=int(cfg.local_points),
         E=int(skel.table.rot_start[-1]),
     )

@@ -52,8 +52,9 @@ class Schedule:
         counts: (B,) points per cloud.
         arbitrate_after: sorted generation counts m after which an arbitration runs (before
             generation m, for the images that run it): 16, 32, 64, ... (empty without one).
-        arbitrate_cost: (B,) evaluations of one arbitration (A rows hill-climbed on the
-            predictor, then scored on the full cloud).
+        arbitrate_cost: (B,) evaluations of one arbitration (A rows given local steps and
+            hill-climbed on the predictor, then scored on the full cloud); one more ends the
+            search (in ``final_cost``).
     """
 
     limit: np.ndarray
@@ -143,9 +144,11 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
     polish_rate = np.round(1000.0 * float(cfg.polish_fraction) * gen_cost / N).astype(np.int64) if elite \
         else np.zeros(B, dtype=np.int64)
     record_cost = np.zeros(B, dtype=np.int64) if elite else N.copy()
-    final_cost = (np.zeros(B, dtype=np.int64) if elite else N.copy()) + model.H * N
     A = model.A
-    arb_cost = (A * (int(cfg.arbitrate_steps) + 1) * K + A * N).astype(np.int64)
+    arb_cost = (A * (int(cfg.arbitrate_steps) + 1) * K + A * model.S_arb_local * 2 * (K + model.X_local)
+                + A * N).astype(np.int64)
+    # the end: the final arbitration, then the runner-up candidates
+    final_cost = (np.zeros(B, dtype=np.int64) if elite else N.copy()) + model.H * N + (arb_cost if A > 0 else 0)
     arb_after = ARBITRATE_FIRST * 2 ** np.arange(40, dtype=np.int64) if A > 0 else np.zeros(0, dtype=np.int64)
     arb_after = arb_after[arb_after <= int(budget // gen_cost) + 2]
     marks = checkpoints(budget, int(cfg.history_per_decade))

@@ -95,7 +95,7 @@ class SearchState:
             capsules and full-cloud fitness; arb_steps (B,) int32 their hill-climbing steps;
             arb_clock a Clock whose images are those taking part in the arbitration.
     The local search (allocated when the model takes local steps):
-        local: :class:`kernels.gauss_newton.GaussNewtonScratch` of the M rows.
+        local: :class:`kernels.gauss_newton.GaussNewtonScratch` of max(M, A) rows.
     Counting and the clock:
         evals: (B,) int64 pose-point evaluations done (counted on the device).
         clock: kernels.batch.Clock, generation (B,) int32 done and limit (B,) int32.
@@ -236,6 +236,6 @@ def make_state(model: SearchModel, *, history_slots: int = 1) -> SearchState:
         steps=wp.array(np.full(B, model.S, dtype=np.int32), dtype=wp.int32, device=d),
         no_steps=z(B, wp.int32),
         history_slots=int(history_slots),
-        local=local_scratch(B, M, L, model.E, G, d) if model.S_local > 0 else None,
+        local=local_scratch(B, max(M, A), L, model.E, G, d) if model.S_local > 0 or model.S_arb_local > 0 else None,
         **arb,
     )

@@ -129,20 +129,25 @@ def hill_climb(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, 
         wp.launch(_add_counts, dim=model.B, inputs=[c], outputs=[state.evals], device=model.device)
 
 
-def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, cfg) -> None:
-    """The gradient local search of rows 0..M-1 (:mod:`kernels.gauss_newton`):
-    ``model.S_local`` Levenberg-Marquardt steps each on the current predictor's points and
-    ``model.X_local`` points drawn from the cloud."""
-    rows = model.M
+def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, cfg, *, rows: int | None = None,
+                 genome=None, steps: int | None = None, clock=None) -> None:
+    """The gradient local search of rows 0..rows-1 of ``genome`` (default the population's M)
+    (:mod:`kernels.gauss_newton`): ``steps`` (default ``model.S_local``) Levenberg-Marquardt
+    steps each on the current predictor's points and ``model.X_local`` points drawn from the
+    cloud."""
+    rows = model.M if rows is None else rows
+    genome = state.genome if genome is None else genome
+    steps = model.S_local if steps is None else steps
+    clock = state.clock if clock is None else clock
     parts = policy.split_rows(rows)
     counters = [state.evals] + [_thread_counter(model, state, c) for c in range(1, len(parts))]
     wp.load_module(kgn, device=model.device)  # before any thread launches it
 
     def launch(copy: int, r0: int, r1: int):
         wp.launch(kgn.gauss_newton, dim=(model.B, r1 - r0),
-                  inputs=[model.skel, model.images, state.clock, state.subsets, state.current, int(model.X_local),
-                          int(model.S_local), float(cfg.local_damping), int(krand.PURPOSE_LOCAL), int(r0)],
-                  outputs=[state.genome, state.local, counters[copy]], device=model.device)
+                  inputs=[model.skel, model.images, clock, state.subsets, state.current, int(model.X_local),
+                          int(steps), float(cfg.local_damping), int(krand.PURPOSE_LOCAL), int(r0)],
+                  outputs=[genome, state.local, counters[copy]], device=model.device)
 
     policy.parallel([lambda c=c, a=a, b=b: launch(c, a, b) for c, (a, b) in enumerate(parts)])
     for c in counters[1:]:
@@ -338,18 +343,22 @@ def score_candidates(model: SearchModel, state: SearchState) -> None:
     score_full(model, state, state.candidate_caps, clock=state.forever)
 
 
-def arbitrate(model: SearchModel, state: SearchState, policy: LaunchPolicy, images: np.ndarray, active: np.ndarray,
-              generation: int, steps: int) -> None:
-    """An arbitration: the (B, A, G) ``images`` of the elite and the population's best
-    hill-climbed ``steps`` steps on the current predictor and scored on the full cloud, for
-    the images ``active`` (B,) bool; the fittest enters the elite (when fitter)."""
+def arbitrate(model: SearchModel, state: SearchState, policy: LaunchPolicy, cfg, images: np.ndarray,
+              active: np.ndarray, generation, steps: int) -> None:
+    """An arbitration: the (B, A, G) ``images`` of the elite and the population's best, each
+    given ``model.S_arb_local`` local steps and hill-climbed ``steps`` steps on the current
+    predictor, then scored on the full cloud, for the images ``active`` (B,) bool at their
+    ``generation`` (an int or (B,)); the fittest enters the elite (when fitter)."""
     d = model.device
     A = model.A
     c = state.arb_clock
-    c.generation.fill_(int(generation))
-    c.limit.assign(np.where(active, generation + 1, generation).astype(np.int32))
+    gen = np.broadcast_to(np.asarray(generation, dtype=np.int64), (model.B,))
+    c.generation.assign(np.minimum(gen, np.iinfo(np.int32).max - 1).astype(np.int32))
+    c.limit.assign(np.minimum(np.where(active, gen + 1, gen), np.iinfo(np.int32).max).astype(np.int32))
     state.arb_genome.assign(images.astype(np.float32))
     state.arb_steps.fill_(int(steps))
+    if model.S_arb_local > 0:
+        local_search(model, state, policy, cfg, rows=A, genome=state.arb_genome, steps=model.S_arb_local, clock=c)
     hill_climb(model, state, policy, rows=A, genome=state.arb_genome, fitness=state.arb_fitness, use_full=False,
                score_first=True, steps=state.arb_steps, clock=c, purpose=krand.PURPOSE_ARBITRATE)
     pose(model, state.arb_genome, state.arb_caps, A)
