@@ -329,15 +329,14 @@ def gauss_newton(
                 acc += wp.log(1.0 + ad / sigma)
                 w = 1.0 / ((wp.max(ad, floor)) * (sigma + ad))
                 nz = point_jacobian(model, pt, j, near[1], root_p, s, b, i)
-                for x in range(nz):
+                for x in range(nz):  # each unordered pair of the row's dofs once
                     rx = s.jidx[b, i, x]
-                    vx = s.jrow[b, i, x]
-                    s.rhs[b, i, rx] = s.rhs[b, i, rx] + w * d * vx
-                    for y in range(nz):
+                    wx = w * s.jrow[b, i, x]
+                    s.rhs[b, i, rx] = s.rhs[b, i, rx] + wx * d
+                    for y in range(x, nz):
                         ry = s.jidx[b, i, y]
-                        if ry <= rx:
-                            t = tri(rx, ry)
-                            s.normal[b, i, t] = s.normal[b, i, t] + w * vx * s.jrow[b, i, y]
+                        t = tri(wp.max(rx, ry), wp.min(rx, ry))
+                        s.normal[b, i, t] = s.normal[b, i, t] + wx * s.jrow[b, i, y]
         hits = collision_count(model, s.seg_a, s.seg_b, s.radius, s.length, b, i)
         f_cur = -(1.0 + model.epsilon * float(hits)) * acc / float(n_sample)
         # damped Cholesky in place: A = H + lam diag(H) + mu I
@@ -348,24 +347,27 @@ def gauss_newton(
         for x in range(D):
             t = tri(x, x)
             s.normal[b, i, t] = s.normal[b, i, t] * (1.0 + lam) + mu
-        for c in range(D):
-            acc_c = s.normal[b, i, tri(c, c)]
+        for c in range(D):  # row c of the packed triangle starts at c (c + 1) / 2
+            base_c = c * (c + 1) // 2
+            acc_c = s.normal[b, i, base_c + c]
             for kk in range(c):
-                lv = s.normal[b, i, tri(c, kk)]
+                lv = s.normal[b, i, base_c + kk]
                 acc_c -= lv * lv
             lcc = wp.sqrt(wp.max(acc_c, 1.0e-30))
-            s.normal[b, i, tri(c, c)] = lcc
+            s.normal[b, i, base_c + c] = lcc
             for rr in range(c + 1, D):
-                v = s.normal[b, i, tri(rr, c)]
+                base_r = rr * (rr + 1) // 2
+                v = s.normal[b, i, base_r + c]
                 for kk in range(c):
-                    v -= s.normal[b, i, tri(rr, kk)] * s.normal[b, i, tri(c, kk)]
-                s.normal[b, i, tri(rr, c)] = v / lcc
+                    v -= s.normal[b, i, base_r + kk] * s.normal[b, i, base_c + kk]
+                s.normal[b, i, base_r + c] = v / lcc
         # L y = -g (into rhs), then L^T delta = y (into jrow)
         for x in range(D):
+            base_x = x * (x + 1) // 2
             v = -s.rhs[b, i, x]
             for kk in range(x):
-                v -= s.normal[b, i, tri(x, kk)] * s.rhs[b, i, kk]
-            s.rhs[b, i, x] = v / s.normal[b, i, tri(x, x)]
+                v -= s.normal[b, i, base_x + kk] * s.rhs[b, i, kk]
+            s.rhs[b, i, x] = v / s.normal[b, i, base_x + x]
         for xr in range(D):
             xb = D - 1 - xr
             v = s.rhs[b, i, xb]
