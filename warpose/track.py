@@ -87,6 +87,7 @@ from .search.model import cloud_sigma
 from .search.score import Scorer
 from .sequence import Recording, open_recording, recording_name
 from .skeleton import Skeleton, load_skeleton
+from .track_loss import fresh_population, loss_threshold, probe_beats, reason_text, reinit_population
 from .usd import export_usd
 from .video import write_track_video
 
@@ -95,6 +96,7 @@ __all__ = ["TrackConfig", "TrackState", "FrameResult", "Tracker", "track", "trac
            "DEVICE_BUDGETS"]
 
 TRACK_STREAM = 0x7EAC  # third word of the fresh individuals' generator
+PROBE_STREAM = 1 << 40  # frame t's probe (a short search from scratch) searches on stream PROBE_STREAM + t
 STATE_FORMAT = "warpose-track-state/1"
 RUN_FORMAT = "warpose-track-run/1"
 MODES = ("start", "track", "reinit")
@@ -102,6 +104,10 @@ MODES = ("start", "track", "reinit")
 #: search gets the paper's single-image budget; the CPU's is sized for a CPU (the humanoid's
 #: first frame in about 20 s on two cores, where 1e9 took over 15 minutes).
 DEVICE_BUDGETS = {"cuda": {"budget": 1e7, "full_budget": 1e9}, "cpu": {"budget": 1e7, "full_budget": 1e8}}
+
+
+#: A probe left at None gets this many tracked frames' budgets.
+PROBE_BUDGETS = 5
 
 
 def _device_kind(device) -> str:
@@ -125,7 +131,19 @@ class TrackConfig:
             each frame (0.1).
         loss_factor: a frame is lost when its fitness is below ``loss_factor`` x the reference
             (fitness is <= 0, so 1.5 means half as bad again); ``math.inf`` never re-searches.
-        loss_window: frames since the last full search whose median fitness is the reference.
+        loss_window: good frames since the last full search whose fitness median and MAD are the
+            loss test's level (:mod:`warpose.track_loss`).
+        loss_mad: the loss test's robust margin in scaled MADs: a frame is suspect below
+            ``median - max(loss_mad x 1.4826 x MAD, (loss_factor - 1) x |median|)`` (4).
+        loss_frames: consecutive suspect frames that re-initialise without a probe's verdict (3:
+            a hard frame, and the frames its disturbed population takes to come back, do not);
+            a probe that beats the track re-initialises at once.
+        probe_budget: evaluations of the short search from scratch that a suspect frame gets
+            (its fitness ``loss_factor`` times better than the track's: the track is lost);
+            None: ``PROBE_BUDGETS`` (5) x ``budget``; 0: no probe (only ``loss_frames``
+            suspect frames re-initialise).
+        reinit_cloud_starts: share of a re-initialisation's (and a probe's) starts from scratch
+            whose root is read from the cloud (:func:`warpose.search.starts.cloud_starts`).
         temporal_weight: weight of the temporal term (0: off; see the module docstring).
         temporal_candidates: hypotheses of the population the temporal term chooses among.
         track_steps: hill-climb steps per individual and generation in a tracked frame (None:
@@ -140,6 +158,10 @@ class TrackConfig:
     fresh_fraction: float = 0.1
     loss_factor: float = 1.5
     loss_window: int = 10
+    loss_mad: float = 4.0
+    loss_frames: int = 3
+    probe_budget: float | None = None
+    reinit_cloud_starts: float = 0.25
     temporal_weight: float = 0.0
     temporal_candidates: int = 16
     track_steps: int | None = None
@@ -156,8 +178,8 @@ class TrackConfig:
             ok = [v for v, spec in VARIANT_TABLE.items() if spec.searches]
             raise OptionError(f"variant {search.variant} does not search, so it cannot track; track with "
                               f"{', '.join(ok[:-1])} or {ok[-1]}")
-        for name in ("budget", "full_budget"):
-            if getattr(self, name) is not None:  # None: the device's default (for_device)
+        for name in ("budget", "full_budget", "probe_budget"):
+            if getattr(self, name) is not None and not (name == "probe_budget" and self.probe_budget == 0):  # None: the device's default (for_device)
                 replace(search, budget=getattr(self, name)).validate()  # the search's own budget rules
         checks = [
             (number(self.fresh_fraction) and 0.0 <= self.fresh_fraction < 1.0,
@@ -165,6 +187,11 @@ class TrackConfig:
             (number(self.loss_factor) and self.loss_factor > 1.0,
              f"loss factor must be a number above 1 (math.inf: never re-search), got {self.loss_factor!r}"),
             (integer(self.loss_window, 1), f"loss window must be an integer >= 1 frame, got {self.loss_window!r}"),
+            (number(self.loss_mad) and math.isfinite(self.loss_mad) and self.loss_mad >= 0,
+             f"loss MAD factor must be a number >= 0, got {self.loss_mad!r}"),
+            (integer(self.loss_frames, 1), f"loss frames must be an integer >= 1 frame, got {self.loss_frames!r}"),
+            (number(self.reinit_cloud_starts) and 0.0 <= self.reinit_cloud_starts <= 1.0,
+             f"re-initialisation cloud starts must be a share in [0, 1], got {self.reinit_cloud_starts!r}"),
             (number(self.temporal_weight) and math.isfinite(self.temporal_weight) and self.temporal_weight >= 0,
              f"temporal weight must be a number >= 0, got {self.temporal_weight!r}"),
             (integer(self.temporal_candidates, 0) and self.temporal_candidates <= search.population,
@@ -182,8 +209,9 @@ class TrackConfig:
         """This config with a budget left at None set to the device's default
         (:data:`DEVICE_BUDGETS`: a CPU gets budgets sized for a CPU)."""
         d = DEVICE_BUDGETS[_device_kind(device)]
-        return replace(self, budget=d["budget"] if self.budget is None else self.budget,
-                       full_budget=d["full_budget"] if self.full_budget is None else self.full_budget)
+        budget = d["budget"] if self.budget is None else self.budget
+        return replace(self, budget=budget, full_budget=d["full_budget"] if self.full_budget is None else self.full_budget,
+                       probe_budget=PROBE_BUDGETS * budget if self.probe_budget is None else self.probe_budget)
 
     def n_fresh(self) -> int:
         """Rows replaced by fresh individuals each tracked frame."""
@@ -204,9 +232,12 @@ class TrackState:
         population: (P, G) float64 the last frame's final population (best by predictor first).
         age: (P,) int64 their ages [generations].
         best: (G,) float64 the last frame's pose.
-        window: fitness of the frames since the last full search (the last ``loss_window``).
+        window: fitness of the good frames since the last full search (the last ``loss_window``).
         centroid: (3,) the last frame's cloud centroid [m].
-        anchor: fitness of the last full search's frame.
+        anchor: fitness of the last full search's frame (recorded; the loss test does not use it).
+        evidence: consecutive frames on which the evidence of a loss held (:mod:`warpose.track_loss`).
+        good: (G,) the last good frame's pose (no evidence of a loss), the re-initialisation's
+            first start; good_centroid: (3,) that frame's cloud centroid.
     """
 
     frame: int = 0
@@ -216,14 +247,15 @@ class TrackState:
     window: list = field(default_factory=list)
     centroid: np.ndarray | None = None
     anchor: float | None = None
+    evidence: int = 0
+    good: np.ndarray | None = None
+    good_centroid: np.ndarray | None = None
 
     def reference(self) -> float | None:
-        """The loss test's reference: the better of the recent frames' median and the last full
-        search's fitness (so a slow drift away from the last full search counts too)."""
+        """The loss test's level: the median fitness of the window (None: no window)."""
         if not self.window:
             return None
-        med = float(np.median(self.window))
-        return med if self.anchor is None else max(med, float(self.anchor))
+        return float(np.median(self.window))
 
 
 @dataclass
@@ -236,9 +268,14 @@ class FrameResult:
             a batch.
         mode: ``start`` (first frame, full search), ``track`` (started from the previous
             frame), ``reinit`` (track lost: a full search again).
-        lost: the tracked search fell below the loss threshold.
+        lost: the loss test re-initialised this frame (mode ``reinit``).
         tracked_fitness: fitness of the tracked search (before a re-search), or None.
-        reference: the loss test's reference fitness, or None.
+        reference: the loss test's level (the window's median fitness), or None.
+        threshold: the fitness below which the frame was suspect, or None.
+        suspect: the tracked fitness was below ``threshold``.
+        probe_fitness: fitness of the suspect frame's short search from scratch, or None.
+        evidence: consecutive frames on which the evidence of a loss has held (this one included).
+        reinit_reason: why the frame was re-initialised (None: it was not; ``start``: the first frame).
         seconds: wall-clock of the frame's step [s] (of the whole batch's step, clean-up
             excluded).
         points: (N, 3) the cloud searched (not saved).
@@ -254,6 +291,11 @@ class FrameResult:
     seconds: float
     recording: int = 0
     points: np.ndarray | None = field(default=None, repr=False)
+    threshold: float | None = None
+    suspect: bool = False
+    probe_fitness: float | None = None
+    evidence: int = 0
+    reinit_reason: str | None = None
 
     @property
     def fitness(self) -> float:
@@ -263,11 +305,12 @@ class FrameResult:
         d = self.result.to_dict()
         d["track"] = {"frame": int(self.frame), "time": float(self.time), "mode": self.mode, "lost": bool(self.lost),
                       "tracked_fitness": self.tracked_fitness, "reference": self.reference,
-                      "seconds": float(self.seconds), "recording": int(self.recording)}
+                      "seconds": float(self.seconds), "recording": int(self.recording),
+                      "threshold": self.threshold, "suspect": bool(self.suspect), "probe_fitness": self.probe_fitness,
+                      "evidence": int(self.evidence), "reinit_reason": self.reinit_reason}
         return d
 
     def line(self) -> str:
-
         return to_json(self.to_dict(), indent=None, source=f"frame {self.frame}")
 
 
@@ -384,6 +427,20 @@ class Tracker:
             pop[: P - n_fresh, 0:3] += np.mean(points, axis=0) - state.centroid
         return pop, age
 
+    def _rng(self, t: int, k: int) -> np.random.Generator:
+        """Frame t's generator number k (1: the re-initialisation's starts, 2: the probe's)."""
+        return np.random.default_rng([int(self.config.search.seed), int(t), TRACK_STREAM, int(k)])
+
+    def _reinit_population(self, state: TrackState, points: np.ndarray, t: int, tracked: _Run,
+                           probe: _Run | None) -> np.ndarray:
+        """A re-initialisation's initial population (:func:`warpose.track_loss.reinit_population`)."""
+        pop, _ = reinit_population(self.skeleton, points, self.config.search.population, self._rng(t, 1),
+                                   good=state.good if state.good is not None else state.best,
+                                   good_centroid=state.good_centroid if state.good is not None else state.centroid,
+                                   seeds=[tracked.genome, None if probe is None else probe.genome],
+                                   cloud_share=self.config.reinit_cloud_starts)
+        return pop
+
     def _temporal(self, run: _Run, points: np.ndarray, previous: np.ndarray | None) -> tuple[np.ndarray, float, int]:
         """(genome, fitness, extra evaluations) chosen by the temporal term."""
         w, C = float(self.config.temporal_weight), int(self.config.temporal_candidates)
@@ -430,6 +487,10 @@ class Tracker:
         lost = [False] * n
         refs = [self.states[r].reference() for r in idx]
         carry = [i for i in range(n) if self.states[idx[i]].population is not None]
+        checks: list = [None] * n
+        probe: list = [None] * n
+        evidence = [0] * n
+        reasons: list = [None] * n
         if carry:
             seeded = [self._seeded_population(self.states[idx[i]], pts[i], frames[i]) for i in carry]
             got = self._search([pts[i] for i in carry], cfg.budget, [2 * frames[i] for i in carry],
@@ -439,23 +500,50 @@ class Tracker:
             for i, o in zip(carry, got):
                 runs[i] = o
                 tracked_fit[i] = o.fitness
-                ref = refs[i]
-                if ref is not None and math.isfinite(cfg.loss_factor) and o.fitness < cfg.loss_factor * min(ref, -1e-9):
+                checks[i] = loss_threshold(self.states[idx[i]].window, o.fitness, factor=cfg.loss_factor,
+                                           mad_k=cfg.loss_mad)
+            suspects = [i for i in carry if checks[i].suspect]
+            if suspects and cfg.probe_budget:  # step 2: a short search from scratch on each suspect frame
+                P = cfg.search.population
+                init = np.stack([fresh_population(self.skeleton, pts[i], P, self._rng(frames[i], 2),
+                                                  cfg.reinit_cloud_starts) for i in suspects])
+                for i, o in zip(suspects, self._search([pts[i] for i in suspects], cfg.probe_budget,
+                                                       [PROBE_STREAM + frames[i] for i in suspects], initial=init)):
+                    probe[i] = o
+            for i in carry:  # step 3: a full search again on a probe that beats the track, or a persistent loss
+                evidence[i] = self.states[idx[i]].evidence + 1 if checks[i].suspect else 0
+                beaten = probe[i] is not None and probe_beats(probe[i].fitness, runs[i].fitness, cfg.loss_factor)
+                if beaten or evidence[i] >= cfg.loss_frames:
                     lost[i] = True
-        full = [i for i in range(n) if runs[i] is None or lost[i]]
-        if full:
+                    reasons[i] = reason_text(fitness=runs[i].fitness, check=checks[i],
+                                             probe=None if probe[i] is None else probe[i].fitness,
+                                             beaten=beaten, frames=evidence[i], need=cfg.loss_frames)
+                elif probe[i] is not None:
+                    runs[i].evals += probe[i].evals
+        starts = [i for i in range(n) if runs[i] is None]
+        again = [i for i in range(n) if lost[i]]
+        for full, reseed in ((starts, False), (again, True)):
+            if not full:
+                continue
             what = (f"frame {frames[full[0]]}" if len(set(frames[i] for i in full)) == 1 else "frames") + (
                 f", {len(full)} recordings" if len(full) > 1 else "")
-            again = any(runs[i] is not None for i in full)
+            init = elite = None
+            if reseed:  # the track's own poses, their images and cloud-read starts (track_loss.reinit_population)
+                init = np.stack([self._reinit_population(self.states[idx[i]], pts[i], frames[i], runs[i], probe[i])
+                                 for i in full])
+                if cfg.search.elite:
+                    elite = np.stack([runs[i].genome if probe[i] is None or runs[i].fitness >= probe[i].fitness
+                                      else probe[i].genome for i in full])
             got = self._search([pts[i] for i in full], cfg.full_budget, [2 * frames[i] + 1 for i in full],
-                               label=f"{what}: full search" + (" again (track lost)" if again else ""))
+                               initial=init, initial_elite=elite,
+                               label=f"{what}: full search" + (" again (track lost)" if reseed else ""))
             for i, o in zip(full, got):
+                spent = (0 if runs[i] is None else runs[i].evals) + (0 if probe[i] is None else probe[i].evals)
                 if runs[i] is None or o.fitness >= runs[i].fitness:
-                    if runs[i] is not None:
-                        o.evals += runs[i].evals
+                    o.evals += spent
                     runs[i] = o
                 else:
-                    runs[i].evals += o.evals
+                    runs[i].evals += o.evals + (0 if probe[i] is None else probe[i].evals)
         seconds = time.perf_counter() - t0
         chosen = [self._temporal(runs[i], pts[i], self.states[idx[i]].best) for i in range(n)]
         hyps = [runs[i].hypotheses if np.array_equal(chosen[i][0], runs[i].genome) else () for i in range(n)]
@@ -470,10 +558,13 @@ class Tracker:
             genome, fitness, extra = chosen[i]
             st.population, st.age, st.best = o.population.copy(), o.age.copy(), np.asarray(genome, dtype=np.float64)
             st.centroid = np.mean(pts[i], axis=0)
-            st.window = ([] if mode != "track" else st.window) + [fitness]
-            st.window = st.window[-cfg.loss_window:]
-            if mode != "track":
-                st.anchor = float(fitness)
+            st.evidence = evidence[i] if mode == "track" else 0
+            if mode != "track":  # a full search: the window starts again from it
+                st.window, st.anchor = [fitness], float(fitness)
+            elif not evidence[i]:  # a good frame: the level follows it (a suspect frame never joins)
+                st.window = (st.window + [fitness])[-cfg.loss_window:]
+            if not evidence[i]:
+                st.good, st.good_centroid = st.best.copy(), st.centroid.copy()
             st.frame = frames[i] + 1
             t = frames[i] / 30.0 if times is None else float(times[i])
             src = sources[i] if sources else None
@@ -484,7 +575,11 @@ class Tracker:
                                 hypothesis_poses=poses[hyp_at[i]:hyp_at[i + 1]])
             out.append(FrameResult(result=res, frame=frames[i], time=t, mode=mode, lost=lost[i],
                                    tracked_fitness=tracked_fit[i], reference=refs[i], seconds=seconds,
-                                   recording=idx[i], points=pts[i]))
+                                   recording=idx[i], points=pts[i],
+                                   threshold=None if checks[i] is None else checks[i].threshold,
+                                   suspect=bool(checks[i] is not None and checks[i].suspect),
+                                   probe_fitness=None if probe[i] is None else float(probe[i].fitness),
+                                   evidence=evidence[i], reinit_reason="start" if mode == "start" else reasons[i]))
         return out
 
 
@@ -591,7 +686,9 @@ def prepare_cloud(depth: np.ndarray, intrinsics, clean_config=None, *, source: s
 def _state_arrays(s: TrackState) -> dict:
     return {"frame": np.int64(s.frame), "population": s.population, "age": s.age, "best": s.best,
             "window": np.asarray(s.window, dtype=np.float64), "centroid": s.centroid,
-            "anchor": np.float64(np.nan if s.anchor is None else s.anchor)}
+            "anchor": np.float64(np.nan if s.anchor is None else s.anchor), "evidence": np.int64(s.evidence),
+            "good": s.best if s.good is None else s.good,
+            "good_centroid": s.centroid if s.good_centroid is None else s.good_centroid}
 
 
 def save_state(path: Path, state: TrackState, last_line: str, settings_hash: str) -> None:
@@ -617,7 +714,9 @@ def load_state(path: Path) -> tuple[TrackState, str, str]:
             st = TrackState(frame=int(z["frame"]), population=z["population"].astype(np.float64),
                             age=z["age"].astype(np.int64), best=z["best"].astype(np.float64),
                             window=[float(x) for x in z["window"]], centroid=z["centroid"].astype(np.float64),
-                            anchor=None if np.isnan(float(z["anchor"])) else float(z["anchor"]))
+                            anchor=None if np.isnan(float(z["anchor"])) else float(z["anchor"]),
+                            evidence=int(z["evidence"]), good=z["good"].astype(np.float64),
+                            good_centroid=z["good_centroid"].astype(np.float64))
             return st, str(z["last_line"]), str(z["settings"])
     except (OSError, ValueError, KeyError, EOFError, TypeError, IndexError, zipfile.BadZipFile) as e:
         # a cut or corrupt file (BadZipFile): refused, not guessed at; the lines stay as they are
