@@ -563,7 +563,7 @@ class Tracker:
                 st.window, st.anchor = [fitness], float(fitness)
             elif not evidence[i]:  # a good frame: the level follows it (a suspect frame never joins)
                 st.window = (st.window + [fitness])[-cfg.loss_window:]
-            if not evidence[i]:
+            if mode != "track" or not evidence[i]:  # a full search's pose, or a good frame's
                 st.good, st.good_centroid = st.best.copy(), st.centroid.copy()
             st.frame = frames[i] + 1
             t = frames[i] / 30.0 if times is None else float(times[i])

@@ -1,0 +1,137 @@
+"""The tracker's loss test and its re-initialisation (issue 28, :mod:`warpose.track_loss`).
+
+The recordings are the synthetic spiders of ``test_track`` (a 160 x 120 camera, 32
+individuals, 2e5 evaluations a tracked frame, 2e6 a full search, the probe's default 1e6), so
+every track here is a few seconds on the CPU. A **hard frame** is a frame whose cloud got 2.5 cm
+of Gaussian noise on every point: the tracked pose is still right there, but its fitness drops
+about as far as at a cut. Accuracy is Joint* (the spider's eight legs are alike).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from test_track import CFG, _errors, _seq, job  # noqa: F401  (job: the on-disk track fixture)
+from warpose.errors import OptionError
+from warpose.metrics import recovery
+from warpose.search.model import arbitration_images, symmetric_images
+from warpose.skeleton import load_skeleton
+from warpose.track import TrackConfig, read_track, track
+from warpose.track_loss import MAD_SCALE, fresh_population, loss_threshold, probe_beats, reinit_population
+
+CUT = 10
+HARD = (4, 15)  # noise bursts: one frame each, before and after the cut
+NOISE = 0.025  # [m]
+RECOVER_FRAMES = 5  # the bound: Joint* back within 1.5x of its level before the cut within 5 frames
+#: the old rule alone: a frame below 1.5 x the window's median re-initialises, no probe, no persistence
+RATIO_ONLY = dict(loss_mad=0.0, probe_budget=0, loss_frames=1)
+
+
+def _hard_recording(seed):
+    seq = _seq(cuts=(CUT,), seed=seed)
+    rng = np.random.default_rng([seed, 28])
+    pts = [p + rng.normal(size=p.shape) * NOISE if t in HARD else p for t, p in enumerate(seq.points)]
+    return seq, pts
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_one_cut_among_hard_frames_re_initialises_once_at_the_cut_and_recovers_within_5_frames(seed):
+    """A 20-frame recording with a cut at frame 10 and two hard frames (4, 15): exactly one
+    re-initialisation, at the cut or the frame right after, with its reason recorded, and
+    Joint* back within 1.5x of its level before the cut within 5 frames. The plain ratio rule
+    on the same frames re-initialises at a hard frame too (so they are hard)."""
+    seq, pts = _hard_recording(seed)
+    out = list(track(pts, "spider", config=CFG, device="cpu"))
+    reinit = [r.frame for r in out if r.mode == "reinit"]
+    assert len(reinit) == 1 and reinit[0] in (CUT, CUT + 1), [(r.frame, r.mode, r.reinit_reason) for r in out]
+    r = out[reinit[0]]
+    assert r.lost and r.suspect and r.reinit_reason and "below" in r.reinit_reason
+    assert r.fitness >= r.tracked_fitness  # the full search never makes the frame worse than the track
+    for t in HARD:  # suspect, probed, and kept: the probe from scratch did not beat the track
+        assert out[t].mode == "track" and out[t].suspect and out[t].probe_fitness is not None, out[t]
+        assert out[t].reinit_reason is None
+    _, js = _errors(seq, out)
+    rec = recovery(js, [CUT])[0]
+    assert rec["frames_to_recover"] is not None and rec["frames_to_recover"] <= RECOVER_FRAMES, (js.round(3), rec)
+    ratio = list(track(pts, "spider", config=replace(CFG, **RATIO_ONLY), device="cpu"))
+    assert {r.frame for r in ratio if r.mode == "reinit"} & set(HARD), [(r.frame, r.mode) for r in ratio]
+
+
+def test_without_a_probe_a_loss_re_initialises_after_loss_frames_consecutive_suspect_frames():
+    """probe_budget 0: the cut's frame and the next are suspect, the second re-initialises
+    (loss_frames 2), and its reason says so; a single hard frame never does."""
+    seq, pts = _hard_recording(2)
+    out = list(track(pts, "spider", config=replace(CFG, probe_budget=0, loss_frames=2), device="cpu"))
+    assert out[CUT].suspect and out[CUT].mode == "track" and out[CUT].evidence == 1
+    assert out[CUT + 1].mode == "reinit" and out[CUT + 1].evidence == 2, [(r.frame, r.mode) for r in out]
+    assert "suspect 2 consecutive" in out[CUT + 1].reinit_reason and "short search" not in out[CUT + 1].reinit_reason
+    assert all(out[t].mode == "track" and out[t].probe_fitness is None for t in HARD)
+
+
+def test_the_loss_threshold_is_the_median_less_the_larger_of_the_mad_and_the_relative_margin():
+    w = [-0.10, -0.11, -0.09, -0.10, -0.30]  # one outlier: the median and MAD barely move
+    c = loss_threshold(w, -0.2, factor=1.5, mad_k=2.0)
+    assert c.median == pytest.approx(-0.10) and c.mad == pytest.approx(0.01)
+    assert c.threshold == pytest.approx(-0.10 - 0.05) and c.suspect  # 0.5 x |median| > 2 x 1.4826 x 0.01
+    wide = loss_threshold(w, -0.2, factor=1.5, mad_k=8.0)  # 8 MADs = 0.119: the spread wins
+    assert wide.threshold == pytest.approx(-0.10 - 8 * MAD_SCALE * 0.01) and not wide.suspect
+    assert not loss_threshold([], -1.0, factor=1.5, mad_k=4.0).suspect
+    assert not loss_threshold(w, -9.0, factor=float("inf"), mad_k=4.0).suspect
+    assert loss_threshold(w, float("nan"), factor=1.5, mad_k=4.0).suspect
+    assert probe_beats(-0.06, -0.1, 1.5) and not probe_beats(-0.07, -0.1, 1.5)  # 1.5x better: -0.0667
+
+
+def test_a_re_initialisation_starts_from_the_last_good_pose_its_images_and_cloud_starts():
+    skel = load_skeleton("spider")
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(500, 3)) * 0.1 + [0.3, 0.0, 2.0]
+    good = skel.random_genomes(np.random.default_rng(1), 1, pts)[0]
+    was = np.mean(pts, axis=0) - [0.05, 0.0, 0.0]  # the cloud moved 5 cm along x since the good frame
+    seeds = [skel.random_genomes(np.random.default_rng(k), 1, pts)[0] for k in (2, 3)]
+    pop, n = reinit_population(skel, pts, 64, np.random.default_rng(4), good=good, good_centroid=was, seeds=seeds,
+                               cloud_share=0.5)
+    maps, turns = arbitration_images(skel)
+    moved = good.copy()
+    moved[0:3] += [0.05, 0.0, 0.0]
+    T = len(maps)
+    assert pop.shape == (64, skel.n_genome) and n == T + 2 and T >= 4
+    np.testing.assert_allclose(pop[:T], symmetric_images(skel, moved, maps, turns))  # row 0 the pose itself
+    np.testing.assert_allclose(pop[0], moved)
+    np.testing.assert_allclose(pop[T:T + 2], np.stack(seeds))
+    rest = pop[n:]
+    k = int(round(0.5 * len(rest)))
+    np.testing.assert_allclose(rest, fresh_population(skel, pts, len(rest), np.random.default_rng(4), 0.5))
+    # cloud-read starts: roots placed from the cloud's centre and axes, the rest on cloud points
+    assert np.all(np.abs(np.linalg.norm(rest[:k, 3:7], axis=1) - 1) < 1e-9)
+    assert np.all(np.isin(rest[k:, 0], pts[:, 0]))
+    tiny, m = reinit_population(skel, pts, 4, np.random.default_rng(4), good=good, good_centroid=was, seeds=seeds,
+                                cloud_share=0.5)
+    assert tiny.shape[0] == 4 and m == 3  # the track fills all rows but one start from scratch
+
+
+def test_bad_loss_settings_are_one_option_error_each():
+    for kw, what in ((dict(loss_mad=-1.0), "loss MAD"), (dict(loss_frames=0), "loss frames"),
+                     (dict(loss_frames=1.5), "loss frames"), (dict(reinit_cloud_starts=1.5), "cloud starts"),
+                     (dict(probe_budget=-5.0), "budget")):
+        with pytest.raises(OptionError, match=what):
+            TrackConfig(**{**CFG.__dict__, **kw}).validate()
+    assert TrackConfig(probe_budget=0).validate().probe_budget == 0
+    assert TrackConfig(budget=2e5).for_device("cpu").probe_budget == 1e6  # 5 tracked frames' budgets
+
+
+def test_the_track_jsonl_says_why_each_frame_was_re_initialised(job):  # noqa: F811
+    _, out, _ = job
+    rows = read_track(out / "track.jsonl")
+    recs = [d["track"] for d in rows]
+    assert recs[0]["reinit_reason"] == "start"
+    for r in recs[1:]:
+        assert set(r) >= {"threshold", "suspect", "probe_fitness", "evidence", "reinit_reason"}
+        assert (r["reinit_reason"] is not None) == (r["mode"] == "reinit"), r
+        if r["mode"] == "reinit":
+            assert r["suspect"] and "below" in r["reinit_reason"] and r["threshold"] is not None
+    assert any(r["mode"] == "reinit" for r in recs), recs
+    json.dumps(rows)  # plain JSON all through
