@@ -135,3 +135,97 @@ def test_the_track_jsonl_says_why_each_frame_was_re_initialised(job):  # noqa: F
             assert r["suspect"] and "below" in r["reinit_reason"] and r["threshold"] is not None
     assert any(r["mode"] == "reinit" for r in recs), recs
     json.dumps(rows)  # plain JSON all through
+
+
+# --------------------------------------------------------------------------- the eval of a track (issue 26)
+
+
+def test_a_track_that_never_held_never_reads_as_a_recovery():
+    """Issue 26: 30 frames at 1.1 m, a cut, and no better after it: "never within", not "back
+    within 1.5x after 0 frame(s)"; a track off before its cut that then holds is measured
+    against its best level, with the frames truly within counted."""
+    from warpose.metrics import recovery, recovery_line
+
+    never = recovery([1.1] * 30 + [1.1] * 30, [30], size=1.9)[0]
+    assert never["frames_to_recover"] is None and never["within"] == 0 and not never["on_before"]
+    text = recovery_line(never)
+    assert "never within 1.5x" in text and "back within" not in text and "off before the cut" in text
+    later = recovery([1.1] * 30 + [1.1, 0.5, 0.12] + [0.1] * 27, [30], size=1.9)[0]
+    assert later["reference"] == pytest.approx(0.1) and later["frames_to_recover"] == 2 and later["within"] == 28
+    assert "back within 1.5x of 0.100 m and on the body (<= 0.38 m) after 2 frame(s) (28 of 30" in recovery_line(later)
+    held = recovery([0.1] * 10 + [0.6, 0.12, 0.1], [10], size=1.9)[0]  # on before the cut: its own level
+    assert held["on_before"] and held["reference"] == pytest.approx(0.1) and held["frames_to_recover"] == 1
+    # the absolute test reads body_joint (Joint*): swapped like limbs are still on the body
+    swapped = recovery([0.1] * 10 + [0.5] * 3, [10], size=1.0, body_joint=[0.05] * 13)[0]
+    assert swapped["on_before"] and swapped["within"] == 0  # 0.5 > 1.5 x 0.1 on Joint itself
+
+
+def test_warpose_eval_of_a_track_off_its_body_says_never_within(job, tmp_path, capsys):  # noqa: F811
+    """The eval of a track whose every pose sits 2 m off the body prints "never within" for its cut."""
+    from warpose.cli import main
+
+    data, out, _ = job
+    rows = read_track(out / "track.jsonl")
+    for d in rows:
+        d["joint_positions"] = (np.asarray(d["joint_positions"]) + [2.0, 0.0, 0.0]).tolist()
+    bad = tmp_path / "track.jsonl"
+    bad.write_text("".join(json.dumps(d) + "\n" for d in rows))
+    assert main(["eval", str(bad), "--data", str(data)]) == 0
+    text = capsys.readouterr().out
+    line = [x for x in text.splitlines() if "cut at frame 5" in x]
+    assert line and "never within 1.5x" in line[0] and "back within" not in line[0], text
+
+
+# --------------------------------------------------------------------------- CPU-sized defaults (issue 26)
+
+
+def test_a_cpu_track_says_its_full_searches_are_cpu_sized_and_a_gpu_one_does_not():
+    from warpose.track import DEVICE_BUDGETS, budget_note
+
+    assert budget_note(TrackConfig(), "cpu") == "CPU: full searches at 1e8; pass --full-budget 1e9 for the paper's budget"
+    assert budget_note(TrackConfig(), "cuda:0") is None
+    assert budget_note(TrackConfig(full_budget=1e8), "cpu") is None  # a budget given: nothing to say
+    assert TrackConfig().for_device("cpu").full_budget == 1e8 == DEVICE_BUDGETS["cpu"]["full_budget"]
+    assert TrackConfig().for_device("cuda").full_budget == 1e9
+
+
+def test_warpose_track_prints_the_cpu_note_on_stderr_and_help_names_the_papers_budget(tmp_path, capsys, monkeypatch):
+    """The CLI takes the note and the defaults from warpose.track (the CPU's default full
+    budget made small here, so that the run stays cheap: the note follows it)."""
+    from warpose.cli import main
+    from warpose.synth_sequence import write_sequence
+    from warpose.track import DEVICE_BUDGETS
+    from test_track import SMALL
+    from warpose.synth_sequence import SequenceSpec
+
+    data = tmp_path / "rec"
+    write_sequence("spider", SequenceSpec(frames=2, key_every=10, motion=0.2, turn=0.3, wander=0.08), data, seed=4,
+                   intrinsics=SMALL)
+    monkeypatch.setitem(DEVICE_BUDGETS["cpu"], "full_budget", 2e6)
+    args = ["track", str(data), "--skeleton", "spider", "--population", "32", "--budget", "2e5", "--clean", "off",
+            "--device", "cpu", "--no-video", "--no-usd", "--no-plot"]
+    assert main(args + ["--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    assert "CPU: full searches at 2e6; pass --full-budget 1e9 for the paper's budget" in err, err
+    assert main(args + ["--out", str(tmp_path / "out2"), "--full-budget", "2e6"]) == 0
+    assert "CPU: full searches" not in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["track", "--help"])
+    helptext = " ".join(capsys.readouterr().out.split())
+    assert "for the paper's budget" in helptext and "--probe-budget" in helptext
+
+
+# --------------------------------------------------------------------------- the benchmark's figures
+
+
+def test_the_benchmark_counts_spurious_re_initialisations_and_the_frames_between_cuts():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "track_bench.py"
+    spec = importlib.util.spec_from_file_location("track_bench", path)
+    tb = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tb)
+    assert tb.spurious_reinits([19, 75, 76, 78, 79, 150, 242], [75, 150, 225]) == [19, 79, 242]
+    assert tb.between_cuts(range(0, 300, 10), [75, 150, 225], 300) == [f for f in range(0, 300, 10) if f != 150]
+    assert tb.between_cuts([74, 75, 79, 80, 151], [75, 150], 300) == [74, 80]

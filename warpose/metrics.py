@@ -64,6 +64,7 @@ __all__ = [
     "display_exponent",
     "evaluate_track",
     "recovery",
+    "recovery_line",
 ]
 
 METRICS = ("Fit", "Abs", "RMS", "Joint", "JointSym")
@@ -295,41 +296,88 @@ def format_mean_se(mean: float, se: float, *, exponent: int = 0) -> str:
 RECOVERY_FACTOR = 1.5
 #: Frames before a cut whose mean Joint is that level.
 RECOVERY_WINDOW = 5
+#: A frame is on the body only with Joint at most this share of the body's size (the diagonal
+#: of its true joints' bounding box): 1.1 m on a 1.8 m humanoid is off, whatever came before.
+OFF_BODY = 0.2
 
 
-def recovery(joint, cuts, *, factor: float = RECOVERY_FACTOR, window: int = RECOVERY_WINDOW) -> list[dict]:
-    """Frames to recover after each cut of a track.
+def recovery(joint, cuts, *, factor: float = RECOVERY_FACTOR, window: int = RECOVERY_WINDOW,
+             size: float | None = None, off_body: float = OFF_BODY, body_joint=None) -> list[dict]:
+    """Frames to recover after each cut of a track, and the frames truly within.
 
     Args:
         joint: (T,) per-frame Joint [m].
         cuts: frames that start a cut.
         factor, window: the level before cut c is the mean Joint of frames
-            ``max(previous cut, c - window) .. c - 1``; the track has recovered at the first
-            frame f >= c with Joint <= factor x that level.
+            ``max(previous cut, c - window) .. c - 1``. The **reference** is that level when the
+            track was on before the cut (the level within ``factor`` of the track's best: the
+            lowest mean Joint of ``window`` frames in a row between two cuts), else that best
+            (a track off before the cut is not "back" at a level as bad). A frame is within
+            when its Joint is at most ``factor`` x the reference (and, with ``size``, at most
+            ``off_body`` x size); the track has recovered at the first frame f >= c within.
+        size: the body's size [m] (None: no absolute test).
+        off_body: see ``size``.
+        body_joint: (T,) the error the absolute test reads (default ``joint``; a track's eval
+            gives Joint*, so a body whose like limbs swapped labels is still on the body).
 
     Returns:
-        Per cut: ``{"frame", "before", "factor", "recovered_at", "frames_to_recover"}`` (the
-        last two None when Joint is not back before the next cut or the end; 0: the cut's
-        own frame was already back).
+        Per cut: ``{"frame", "before", "reference", "factor", "on_before", "recovered_at",
+        "frames_to_recover", "within", "frames", "next", "on_body"}``: ``on_before`` the track was on before
+        the cut; ``recovered_at`` and ``frames_to_recover`` None when no frame is within before the
+        next cut or the end (0: the cut's own frame is); ``within`` the frames within out of
+        ``frames`` from the cut to the next cut (``next`` true) or the end; ``on_body`` the
+        absolute bound ``off_body x size`` [m] (None without ``size``).
     """
     j = np.asarray(joint, dtype=np.float64)
     cuts = sorted(int(c) for c in cuts if 0 < int(c) < len(j))
+    bounds = [0] + cuts + [len(j)]
+    w = max(1, int(window))
+    runs = []  # the mean Joint of every `window` frames in a row between two cuts (fewer in a shorter piece)
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        k = min(w, b - a)
+        runs += [float(np.mean(j[i:i + k])) for i in range(a, b - k + 1)] if k > 0 else []
+    best = min(runs) if runs else float("nan")
+    cap = math.inf if size is None else float(off_body) * float(size)
+    bj = j if body_joint is None else np.asarray(body_joint, dtype=np.float64)
     out = []
     for n, c in enumerate(cuts):
-        lo = max(cuts[n - 1] if n else 0, c - int(window))
+        lo = max(cuts[n - 1] if n else 0, c - w)
         before = float(np.mean(j[lo:c]))
+        on = bool(before <= factor * best and float(np.mean(bj[lo:c])) <= cap)
+        ref = before if on else best
         end = cuts[n + 1] if n + 1 < len(cuts) else len(j)
-        ok = np.flatnonzero(j[c:end] <= factor * before)
+        ok = np.flatnonzero((j[c:end] <= factor * ref) & (bj[c:end] <= cap))
         at = int(c + ok[0]) if len(ok) else None
-        out.append({"frame": c, "before": before, "factor": float(factor), "recovered_at": at,
-                    "frames_to_recover": None if at is None else at - c})
+        out.append({"frame": c, "before": before, "reference": float(ref), "factor": float(factor), "on_before": on,
+                    "recovered_at": at, "frames_to_recover": None if at is None else at - c,
+                    "within": int(len(ok)), "frames": int(end - c), "next": n + 1 < len(cuts),
+                    "on_body": None if size is None else cap})
     return out
+
+
+def recovery_line(c: dict) -> str:
+    """One cut of :func:`recovery` in words (``warpose eval`` of a track): the level before the
+    cut, then "back within Fx of R m after N frame(s)" only when a frame truly is, else "never
+    within Fx of R m", with the frames within out of the frames up to the next cut or the end,
+    and a note when the track was off before the cut (so "back" would mean nothing)."""
+    s = f"cut at frame {c['frame']}: Joint before {c['before']:.3f} m"
+    if not c.get("on_before", True):
+        s += " (the track was off before the cut)"
+    ref = f"{c['factor']:g}x of {c.get('reference', c['before']):.3f} m"
+    if c.get("on_body") is not None:
+        ref += f" and on the body (<= {c['on_body']:.2f} m)"
+    rec = c["frames_to_recover"]
+    s += f", back within {ref} after {rec} frame(s)" if rec is not None else f", never within {ref}"
+    if "within" in c:
+        s += f" ({c['within']} of {c['frames']} frame(s) to the {'next cut' if c.get('next') else 'end'} within)"
+    return s
 
 
 def evaluate_track(track_path, data_dir) -> dict:
     """The metrics of every frame of a ``track.jsonl`` against a synthetic recording
     (``warpose synth --sequence``: frame i's truth is ``NNNN_truth.json`` with NNNN = i), and
-    the recovery after each of its cuts (:func:`recovery`).
+    the recovery after each of its cuts (:func:`recovery`, the body's size the largest diagonal
+    of the true joints' bounding box over the frames).
 
     Returns:
         ``{"frames": [per-frame metrics with "frame", "mode", "cut"], "summary": {metric:
@@ -345,7 +393,7 @@ def evaluate_track(track_path, data_dir) -> dict:
     rows = read_track(track_path)
     if not rows:
         raise InputError(f"{track_path}: holds no tracked frame")
-    frames, cuts = [], []
+    frames, cuts, size = [], [], 0.0
     for n, d in enumerate(rows, 1):
         t = int(d["track"]["frame"])
         tpath = ddir / f"{t:04d}_truth.json"
@@ -356,6 +404,8 @@ def evaluate_track(track_path, data_dir) -> dict:
         if np.shape(result.joint_positions) != np.shape(truth.joint_positions):
             raise InputError(f"{track_path}:{n}: the track is of {result.skeleton}, the truth of {truth.skeleton}")
         m = evaluate(result, truth.load_points(), truth.joint_positions)
+        tj = np.asarray(truth.joint_positions, dtype=np.float64)
+        size = max(size, float(np.linalg.norm(tj.max(axis=0) - tj.min(axis=0))))  # the body's size (OFF_BODY)
         cut = bool(read_json(tpath, "truth").get("cut", False))
         if cut:
             cuts.append(t)
@@ -363,5 +413,6 @@ def evaluate_track(track_path, data_dir) -> dict:
         frames.append(m)
     frames.sort(key=lambda r: r["frame"])
     joint = [r["Joint"] for r in frames]
-    return {"frames": frames, "summary": summarize(frames), "cuts": recovery(joint, cuts),
+    return {"frames": frames, "summary": summarize(frames), "cuts": recovery(joint, cuts, size=size,
+                                                                            body_joint=[r["JointSym"] for r in frames]),
             "track": str(track_path), "data": str(ddir)}

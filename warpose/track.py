@@ -93,7 +93,7 @@ from .video import write_track_video
 
 __all__ = ["TrackConfig", "TrackState", "FrameResult", "Tracker", "track", "track_batch", "run_track",
            "prepare_cloud", "read_track", "recording_folders", "TRACK_STREAM", "STATE_FORMAT", "RUN_FORMAT",
-           "DEVICE_BUDGETS"]
+           "DEVICE_BUDGETS", "PAPER_FULL_BUDGET", "PROBE_BUDGETS", "budget_note"]
 
 TRACK_STREAM = 0x7EAC  # third word of the fresh individuals' generator
 PROBE_STREAM = 1 << 40  # frame t's probe (a short search from scratch) searches on stream PROBE_STREAM + t
@@ -108,6 +108,23 @@ DEVICE_BUDGETS = {"cuda": {"budget": 1e7, "full_budget": 1e9}, "cpu": {"budget":
 
 #: A probe left at None gets this many tracked frames' budgets.
 PROBE_BUDGETS = 5
+
+
+#: The full search's budget of the paper (a single image's), the GPU's default.
+PAPER_FULL_BUDGET = DEVICE_BUDGETS["cuda"]["full_budget"]
+
+
+def budget_note(config: "TrackConfig", device) -> str | None:
+    """The line ``warpose track`` prints on stderr when a CPU run takes the CPU's smaller full
+    search by default (``config.full_budget`` None): ``CPU: full searches at 1e8; pass
+    --full-budget 1e9 for the paper's budget``. None on a GPU or with a budget given."""
+    if config.full_budget is not None or _device_kind(device) != "cpu":
+        return None
+    cpu = DEVICE_BUDGETS["cpu"]["full_budget"]
+    if cpu >= PAPER_FULL_BUDGET:
+        return None
+    return f"CPU: full searches at {cpu:.0e}; pass --full-budget {PAPER_FULL_BUDGET:.0e} for the paper's budget".replace(
+        "e+0", "e")
 
 
 def _device_kind(device) -> str:

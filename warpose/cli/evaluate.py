@@ -61,8 +61,5 @@ def run_track(args, rep: Reporter) -> int:
         unit = metrics.UNITS.get(k, "")
         rep.out(f"  mean {metrics.LABELS[k]:<7}{metrics.format_mean_se(m, se)}{' ' + unit if unit else ''}")
     for c in ev["cuts"]:
-        rec = c["frames_to_recover"]
-        rep.out(f"  cut at frame {c['frame']}: Joint before {c['before']:.3f} m, "
-                + (f"back within {c['factor']:g}x after {rec} frame(s)" if rec is not None else
-                   f"not back within {c['factor']:g}x by the next cut or the end"))
+        rep.out(f"  {metrics.recovery_line(c)}")
     return EXIT_OK

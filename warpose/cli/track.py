@@ -11,7 +11,7 @@ from pathlib import Path
 from ..distributed import DEFAULT_RETRIES
 from ..distributed.track import track_recordings
 from ..errors import InputError
-from ..track import DEVICE_BUDGETS, TrackConfig, run_track
+from ..track import DEVICE_BUDGETS, PAPER_FULL_BUDGET, TrackConfig, budget_note, run_track
 from .common import (DEFAULTS, EXIT_FAILED_INPUTS, EXIT_OK, Reporter, add_clean_options, add_common, add_ray_options,
                      budget_arg, clean_config, fmt_evals, json_text, load_skeleton_arg, nonneg_int, positive_float,
                      positive_int, ray_inputs, resolve_device_arg, search_config, seed_arg)
@@ -33,7 +33,10 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                        "(named after the recording, NAME_1, NAME_2 where names repeat). The default budgets depend on "
                        f"the device: a full search (the first frame) gets {GPU['full_budget']:.0e} evaluations on a GPU "
                        f"and {CPU['full_budget']:.0e} on the CPU (sized for a CPU: about 20 s for the humanoid on two "
-                       "cores); a full search shows its progress.")
+                       f"cores; pass --full-budget {PAPER_FULL_BUDGET:.0e} for the paper's budget); a full search shows "
+                       "its progress. A frame whose fitness drops below the recent frames' level gets a short search "
+                       "from scratch (--probe-budget): it re-initialises when that search does clearly better, or "
+                       "after --loss-frames such frames in a row; track.jsonl says why each time.")
     t.add_argument("inputs", nargs="*", help="recordings: folders, glob patterns, .bag or .npy files")
     t.add_argument("--out", type=_local_folder, default=Path("warpose-track"),
                    help="output folder (a local path: a URI such as s3:// or memory:// is refused)")
@@ -44,7 +47,7 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                        f"{GPU['budget']:.0e} on a GPU, {CPU['budget']:.0e} on the CPU") + ")")
     tg.add_argument("--full-budget", type=budget_arg, default=None, help="evaluations of a full search (the first frame "
                     f"and a frame where the track was lost; default: {GPU['full_budget']:.0e} on a GPU, "
-                    f"{CPU['full_budget']:.0e} on the CPU)")
+                    f"{CPU['full_budget']:.0e} on the CPU, where the paper's is {PAPER_FULL_BUDGET:.0e})")
     tg.add_argument("--population", type=positive_int(2), default=DEFAULTS.population, help="population size after selection")
     tg.add_argument("--variant", default=DEFAULTS.variant, help="CEV, REV, CHV or CEL (Table 1 of the paper)")
     tg.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and "
@@ -55,9 +58,17 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     tg.add_argument("--fresh", type=float, default=TRACK.fresh_fraction, help="share of the carried population replaced by fresh random "
                     "individuals each frame")
     tg.add_argument("--loss-factor", type=float, default=TRACK.loss_factor, help="a frame is lost when its fitness is below this "
-                    "times the reference: the better of the recent frames' median and the last full search's "
-                    "(fitness <= 0); inf: never re-search")
-    tg.add_argument("--loss-window", type=positive_int(1), default=TRACK.loss_window, help="recent frames of the loss test's median")
+                    "times the recent good frames' median (fitness <= 0; the suspect test's relative margin, and the "
+                    "probe's: see --probe-budget); inf: never re-search")
+    tg.add_argument("--loss-window", type=positive_int(1), default=TRACK.loss_window, help="recent good frames of the "
+                    "loss test's median and MAD")
+    tg.add_argument("--loss-mad", type=float, default=TRACK.loss_mad, help="a frame is suspect below the median less "
+                    "the larger of this many scaled MADs and (loss factor - 1) x |median|")
+    tg.add_argument("--loss-frames", type=positive_int(1), default=TRACK.loss_frames, help="consecutive suspect "
+                    "frames that re-initialise without the probe's verdict")
+    tg.add_argument("--probe-budget", type=float, default=TRACK.probe_budget, help="evaluations of a suspect frame's "
+                    "short search from scratch (default: 5 x --budget; 0: none): clearly better than the track "
+                    "(loss factor times), it re-initialises at once")
     tg.add_argument("--temporal-weight", type=float, default=TRACK.temporal_weight, help="temporal term: choose among the frame's best "
                     "hypotheses by fitness - W x mean joint move [m] / sigma (0: off, the paper's fitness alone)")
     tg.add_argument("--frames", type=positive_int(1), default=None, help="track only the first N frames")
@@ -100,11 +111,15 @@ def run(args, rep: Reporter) -> int:
         search = replace(search, budget=args.budget)  # (the search's own budget is not used: a record of it)
     cfg = TrackConfig(search=search, budget=args.budget, full_budget=args.full_budget,
                       fresh_fraction=args.fresh, loss_factor=args.loss_factor, loss_window=args.loss_window,
+                      loss_mad=args.loss_mad, loss_frames=args.loss_frames, probe_budget=args.probe_budget,
                       temporal_weight=args.temporal_weight, track_steps=args.track_steps).validate()
     clean_cfg = clean_config(args) if args.clean == "on" else None
     if args.ray is not None:
         return _run_ray(args, rep, skel, cfg, clean_cfg)
     dev = resolve_device_arg(args.device, rep)
+    note = budget_note(cfg, dev)
+    if note:
+        rep.info(f"warpose: {note}")
     t0 = time.perf_counter()
     summaries = run_track(args.inputs, args.out, skel, cfg, device=str(dev), clean_config=clean_cfg,
                           intrinsics=args.intrinsics, depth_scale=args.depth_scale, fps=args.fps, frames=args.frames,
