@@ -12,8 +12,8 @@ baseline on the same frames and their ratio, and issue 28's three figures:
 
 * **spurious re-initialisations**: frames re-initialised with no cut within ``--near`` (3)
   frames before them (the cut's own frame included);
-* **frames to recover** after each cut (Joint back within 1.5x of its level before the cut:
-  :func:`warpose.metrics.recovery`);
+* **frames to recover** after each cut (Joint back within 1.5x of its level before the cut,
+  and on the body, as ``warpose eval`` counts it: :func:`warpose.metrics.recovery`);
 * **Joint between cuts**: the mean Joint of the baseline's frames that lie outside the
   ``--settle`` (5) frames from each cut on (the frames where the track should hold), against
   the single-image baseline on the same frames (target ratio <= 1.0).
@@ -103,7 +103,8 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
     fps_tracked = len(tracked) / sum(r["seconds"] for r in tracked) if tracked else float("nan")
     fps_all = len(rows) / wall
     joint = np.array([r["Joint"] for r in rows])
-    rec = recovery(joint, spec.cuts)
+    size = float(np.max(np.linalg.norm(truth.max(axis=1) - truth.min(axis=1), axis=-1)))  # the body's size [m]
+    rec = recovery(joint, spec.cuts, size=size, body_joint=[r["JointSym"] for r in rows])  # as warpose eval
 
     # -- the single-image baseline on the same frames ----------------------------------------
     frames = list(range(0, args.frames, max(1, args.single_every)))
@@ -152,6 +153,13 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
     return out, seq
 
 
+def _recovered(c: dict) -> str:
+    """A cut's cell: the frames to recover, or "never within 1.5x" (warpose.metrics.recovery)."""
+    got = c["frames_to_recover"]
+    s = f"frame {c['frame']}: " + (str(got) if got is not None else f"never within {c['factor']:g}x")
+    return s + ("" if c.get("on_before", True) else " (off before the cut)")
+
+
 def _table(args, runs: list, multi) -> None:
     dev = runs[0]["device"]
     print()
@@ -182,9 +190,7 @@ def _table(args, runs: list, multi) -> None:
          for r in runs])
     for k in range(max(len(r["recovery"]) for r in runs)):
         row(f"cut {k + 1}: frames to recover (target <= 5)",
-            [(f"frame {r['recovery'][k]['frame']}: " + (str(r['recovery'][k]['frames_to_recover'])
-              if r['recovery'][k]['frames_to_recover'] is not None else "not recovered"))
-             if k < len(r["recovery"]) else "" for r in runs])
+            [_recovered(r["recovery"][k]) if k < len(r["recovery"]) else "" for r in runs])
     row("frames re-initialised after a track loss", [str(r["reinits"]) for r in runs])
     row(f"spurious re-initialisations (no cut within {args.near} frames before; target 0)",
         [f"{len(r['spurious_reinits'])} {r['spurious_reinits']}" for r in runs])

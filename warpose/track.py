@@ -17,12 +17,16 @@ the search of :mod:`warpose.search` once per frame:
   (``run_search(initial_elite=...)``, scored on the new cloud first), so the elite's polish
   refines it on the full cloud from the first generation and a frame never returns a pose
   worse on its cloud than the previous one;
-* **track loss**: a frame whose best fitness (Eq. 1 on its cloud, <= 0) falls below
-  ``loss_factor`` times the reference gets a full search again from a fresh random
-  population; the better of the two poses (by fitness) is the frame's, and the reference
-  starts again from it. The reference is the better of the median fitness of the last
-  ``loss_window`` frames since the last full search (a sudden loss) and the fitness of that
-  full search's frame (a slow drift away from it). No manual step;
+* **track loss** (:mod:`warpose.track_loss`, which holds the rules): a tracked frame whose
+  fitness is below the recent good frames' level by more than their own spread (median and
+  MAD over ``loss_window`` frames, or ``loss_factor`` x the median) is *suspect*; it gets a
+  short search from scratch (``probe_budget``, stream ``PROBE_STREAM + t``). The frame gets a
+  full search again when that probe does ``loss_factor`` times better than the track, or after
+  ``loss_frames`` suspect frames in a row; a hard frame (suspect once, the probe no better)
+  keeps its tracked pose. The full search is seeded from the track (the last good pose, its
+  symmetric and inverted images, the tracked and the probe's best, cloud-read starts) and the
+  better of it and the track is the frame's; the window starts again from it. Each
+  re-initialisation's reason is written into its line (``reinit_reason``). No manual step;
 * **temporal term** (off by default: ``temporal_weight`` 0 is the paper's fitness alone). It
   is a post-hoc selection among hypotheses, not a term inside the kernels: the frame's best
   pose and the ``temporal_candidates`` best of its final population (by predictor) are
@@ -43,7 +47,8 @@ recording a folder of outputs:
 
     track.jsonl      one result per line (an InferResult's JSON with a "track" record:
                      frame, time, mode start|track|reinit, lost, fitness of the tracked
-                     search, reference, seconds), appended and flushed as frames finish
+                     search, reference, threshold, suspect, probe_fitness, evidence,
+                     reinit_reason, seconds), appended and flushed as frames finish
     track-state.npz  the carried population after the last finished frame (for a resume)
     track-run.json   the settings the lines were made with (a resume must match them)
     track.usda       one SkelAnimation with a time sample per frame at the recording's rate,

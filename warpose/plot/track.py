@@ -37,7 +37,7 @@ def track_plot(path, rows, *, title: str | None = None) -> Path:
     ref = [r["track"].get("reference") for r in rows]
     rf = np.array([np.nan if x is None else x for x in ref], dtype=np.float64)
     if np.isfinite(rf).any():
-        ax1.plot(frame, rf, color="tab:gray", lw=0.8, ls=":", label="loss reference (recent median, last full search)")
+        ax1.plot(frame, rf, color="tab:gray", lw=0.8, ls=":", label="loss level (median of the recent good frames)")
     for kind, color, label in (("start", "tab:green", "full search (first frame)"),
                                ("reinit", "tab:red", "track lost: full search again")):
         sel = [i for i, m in enumerate(mode) if m == kind]
