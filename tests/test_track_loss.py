@@ -229,3 +229,54 @@ def test_the_benchmark_counts_spurious_re_initialisations_and_the_frames_between
     assert tb.spurious_reinits([19, 75, 76, 78, 79, 150, 242], [75, 150, 225]) == [19, 79, 242]
     assert tb.between_cuts(range(0, 300, 10), [75, 150, 225], 300) == [f for f in range(0, 300, 10) if f != 150]
     assert tb.between_cuts([74, 75, 79, 80, 151], [75, 150], 300) == [74, 80]
+
+
+def test_the_re_initialisations_full_search_is_seeded_from_the_track(monkeypatch):
+    """The cut's full search gets an initial population whose first row is the last good pose
+    moved with the cloud, then its images, then the tracked (and probe's) best; its elite starts
+    from the better of those two; a first frame's full search is drawn on the device as before."""
+    from warpose.track import Tracker
+
+    seq, pts = _hard_recording(2)
+    tr = Tracker("spider", CFG, device="cpu")
+    calls = []
+    real = tr._search
+
+    def spy(clouds, budget, streams, initial=None, **kw):
+        out = real(clouds, budget, streams, initial=initial, **kw)
+        calls.append((budget, None if initial is None else np.array(initial), kw.get("initial_elite"), out))
+        return out
+
+    monkeypatch.setattr(tr, "_search", spy)
+    for t in range(CUT):
+        tr.step([pts[t]])
+    assert calls[0][0] == CFG.full_budget and calls[0][1] is None  # the start: no initial population
+    good, centroid = tr.states[0].good.copy(), tr.states[0].good_centroid.copy()
+    calls.clear()
+    r = tr.step([pts[CUT]])[0]
+    assert r.mode == "reinit", r.reinit_reason
+    full = [c for c in calls if c[0] == CFG.full_budget]
+    assert len(full) == 1
+    _, init, elite, _ = full[0]
+    moved = good.copy()
+    moved[0:3] += np.mean(pts[CUT], axis=0) - centroid
+    np.testing.assert_allclose(init[0, 0], moved)
+    T = len(arbitration_images(tr.skeleton)[0])
+    tracked = calls[0][3][0]  # the tracked search's run
+    np.testing.assert_allclose(init[0, T], tracked.genome)
+    probe = [c for c in calls if c[0] == tr.config.probe_budget][0][3][0]
+    np.testing.assert_allclose(init[0, T + 1], probe.genome)
+    np.testing.assert_allclose(elite[0], probe.genome if probe.fitness > tracked.fitness else tracked.genome)
+
+
+def test_the_state_file_keeps_the_loss_tests_count_and_the_last_good_pose(tmp_path):
+    from warpose.track import TrackState, load_state, save_state
+
+    st = TrackState(frame=7, population=np.zeros((4, 3)), age=np.arange(4), best=np.ones(3), window=[-0.1, -0.2],
+                    centroid=np.array([0.0, 0.1, 2.0]), anchor=-0.1, evidence=2, good=np.full(3, 0.5),
+                    good_centroid=np.array([0.0, 0.0, 2.0]))
+    save_state(tmp_path / "s.npz", st, "{}", "h")
+    back, line, h = load_state(tmp_path / "s.npz")
+    assert (back.evidence, line, h) == (2, "{}", "h")
+    np.testing.assert_array_equal(back.good, st.good)
+    np.testing.assert_array_equal(back.good_centroid, st.good_centroid)
