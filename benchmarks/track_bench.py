@@ -212,7 +212,7 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=float, default=1e7, help="evaluations per tracked frame")
     ap.add_argument("--full-budget", type=float, default=1e9, help="evaluations of a full search (first and lost frames)")
     ap.add_argument("--probe-budget", type=float, default=None, help="evaluations of a suspect frame's short search "
-                    "from scratch (TrackConfig.probe_budget; default: 5 x --budget; 0: none)")
+                    "from scratch (TrackConfig.probe_budget; default: 5 x --budget, at most --full-budget; 0: none)")
     ap.add_argument("--single-budget", type=float, default=1e9, help="evaluations of the single-image baseline")
     ap.add_argument("--single-every", type=int, default=10, help="baseline on every k-th frame (1: all; 10 keeps a "
                     "300-frame run within a few minutes of GPU time)")

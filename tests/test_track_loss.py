@@ -116,11 +116,13 @@ def test_a_re_initialisation_starts_from_the_last_good_pose_its_images_and_cloud
 def test_bad_loss_settings_are_one_option_error_each():
     for kw, what in ((dict(loss_mad=-1.0), "loss MAD"), (dict(loss_frames=0), "loss frames"),
                      (dict(loss_frames=1.5), "loss frames"), (dict(reinit_cloud_starts=1.5), "cloud starts"),
-                     (dict(probe_budget=-5.0), "budget")):
+                     (dict(probe_budget=-5.0), "probe budget: budget must be")):
         with pytest.raises(OptionError, match=what):
             TrackConfig(**{**CFG.__dict__, **kw}).validate()
     assert TrackConfig(probe_budget=0).validate().probe_budget == 0
     assert TrackConfig(budget=2e5).for_device("cpu").probe_budget == 1e6  # 5 tracked frames' budgets
+    assert TrackConfig(budget=2e5, full_budget=3e5).for_device("cpu").probe_budget == 3e5  # never above a full search
+    assert TrackConfig().for_device("cuda").probe_budget == 5e7
 
 
 def test_the_track_jsonl_says_why_each_frame_was_re_initialised(job):  # noqa: F811

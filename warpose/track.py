@@ -162,8 +162,8 @@ class TrackConfig:
             a probe that beats the track re-initialises at once.
         probe_budget: evaluations of the short search from scratch that a suspect frame gets
             (its fitness ``loss_factor`` times better than the track's: the track is lost);
-            None: ``PROBE_BUDGETS`` (5) x ``budget``; 0: no probe (only ``loss_frames``
-            suspect frames re-initialise).
+            None: ``PROBE_BUDGETS`` (5) x ``budget``, at most ``full_budget``; 0: no probe (only
+            ``loss_frames`` suspect frames re-initialise).
         reinit_cloud_starts: share of a re-initialisation's (and a probe's) starts from scratch
             whose root is read from the cloud (:func:`warpose.search.starts.cloud_starts`).
         temporal_weight: weight of the temporal term (0: off; see the module docstring).
@@ -201,8 +201,11 @@ class TrackConfig:
             raise OptionError(f"variant {search.variant} does not search, so it cannot track; track with "
                               f"{', '.join(ok[:-1])} or {ok[-1]}")
         for name in ("budget", "full_budget", "probe_budget"):
-            if getattr(self, name) is not None and not (name == "probe_budget" and self.probe_budget == 0):  # None: the device's default (for_device)
-                replace(search, budget=getattr(self, name)).validate()  # the search's own budget rules
+            if getattr(self, name) is not None and not (name == "probe_budget" and self.probe_budget == 0):
+                try:  # None: the device's default (for_device); the search's own budget rules
+                    replace(search, budget=getattr(self, name)).validate()
+                except OptionError as e:
+                    raise OptionError(f"{name.replace('_', ' ')}: {e}") from None
         checks = [
             (number(self.fresh_fraction) and 0.0 <= self.fresh_fraction < 1.0,
              f"fresh fraction must be in [0, 1), got {self.fresh_fraction!r}"),
@@ -232,8 +235,9 @@ class TrackConfig:
         (:data:`DEVICE_BUDGETS`: a CPU gets budgets sized for a CPU)."""
         d = DEVICE_BUDGETS[_device_kind(device)]
         budget = d["budget"] if self.budget is None else self.budget
-        return replace(self, budget=budget, full_budget=d["full_budget"] if self.full_budget is None else self.full_budget,
-                       probe_budget=PROBE_BUDGETS * budget if self.probe_budget is None else self.probe_budget)
+        full = d["full_budget"] if self.full_budget is None else self.full_budget
+        return replace(self, budget=budget, full_budget=full,
+                       probe_budget=min(PROBE_BUDGETS * budget, full) if self.probe_budget is None else self.probe_budget)
 
     def n_fresh(self) -> int:
         """Rows replaced by fresh individuals each tracked frame."""

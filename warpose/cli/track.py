@@ -67,7 +67,7 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     tg.add_argument("--loss-frames", type=positive_int(1), default=TRACK.loss_frames, help="consecutive suspect "
                     "frames that re-initialise without the probe's verdict")
     tg.add_argument("--probe-budget", type=float, default=TRACK.probe_budget, help="evaluations of a suspect frame's "
-                    "short search from scratch (default: 5 x --budget; 0: none): clearly better than the track "
+                    "short search from scratch (default: 5 x --budget, at most --full-budget; 0: none): clearly better than the track "
                     "(loss factor times), it re-initialises at once")
     tg.add_argument("--temporal-weight", type=float, default=TRACK.temporal_weight, help="temporal term: choose among the frame's best "
                     "hypotheses by fitness - W x mean joint move [m] / sigma (0: off, the paper's fitness alone)")
