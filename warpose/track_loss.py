@@ -28,7 +28,7 @@ the probe's best, a share ``reinit_cloud_starts`` of cloud-read starts
 (:func:`warpose.search.starts.cloud_starts`) and random individuals of Section 3.3 for the
 rest; the better of the tracked and the probe's pose starts its elite.
 
-Pure NumPy on the host; :mod:`warpose.track` calls it.
+Host NumPy only (it runs no search); :mod:`warpose.track` calls it and runs the searches.
 """
 
 from __future__ import annotations
