@@ -22,7 +22,7 @@ from .launch import LaunchPolicy
 from .model import SearchModel, make_model, symmetric_images
 from .starts import cloud_starts
 from .schedule import Schedule, make_schedule
-from .state import Capsules, SearchState, make_state
+from .state import Capsules, SearchState, as_int32, make_state
 
 __all__ = ["SearchOutcome", "Search", "run_search"]
 
@@ -114,8 +114,8 @@ class Search:
             self.initial_elite = e
         self._limit = None if self.schedule is None else self.schedule.limit.copy()  # (B,) generations, on the host
         if self.schedule is not None:
-            self.state.clock.limit.assign(self.schedule.limit.astype(np.int32))
-            self.state.polish_rate.assign(self.schedule.polish_rate.astype(np.int32))
+            self.state.clock.limit.assign(as_int32(self.schedule.limit, "generations"))
+            self.state.polish_rate.assign(as_int32(self.schedule.polish_rate, "polish steps per 1000 generations"))
 
     def _cloud_starts(self, clouds, n: int) -> None:
         """Rows 0..n-1 of the initial population take their root from the cloud."""
@@ -151,7 +151,7 @@ class Search:
 
     def stop_at(self, generations: int) -> None:
         """Stop every image after ``generations`` generations (a time limit)."""
-        lim = np.minimum(self.schedule.limit, generations).astype(np.int32)
+        lim = as_int32(np.minimum(self.schedule.limit, generations), "generations")
         self._limit = lim.astype(np.int64)
         self.state.clock.limit.assign(lim)
 

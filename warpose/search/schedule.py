@@ -15,9 +15,10 @@ from .config import SearchConfig
 from .model import SearchModel
 from .step import GenerationPlan
 
-__all__ = ["Schedule", "make_schedule", "checkpoints", "ARBITRATE_FIRST"]
+__all__ = ["Schedule", "make_schedule", "checkpoints", "ARBITRATE_FIRST", "MAX_GENERATIONS"]
 
 ARBITRATE_FIRST = 16  # generations before the first arbitration; then after 32, 64, 128, ...
+MAX_GENERATIONS = int(np.iinfo(np.int32).max)  # the device counts generations in int32 (kernels.batch.Clock)
 
 
 def checkpoints(budget: float, per_decade: int) -> list[float]:
@@ -34,7 +35,8 @@ class Schedule:
     """Generations and costs of one search (B images).
 
     Attributes:
-        limit: (B,) generations image b runs.
+        limit: (B,) generations image b runs, at most :data:`MAX_GENERATIONS` (a budget that
+            would need more spends only what that many generations cost).
         generation_cost: evaluations of one generation's hill-climbing (rows x (steps + 1) x K).
         predictor_rounds: rounds of predictor evolution in a generation that evolves them.
         evolve_every: generations between generations that evolve the predictors (0: never).
@@ -157,9 +159,10 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
                      record_cost=record_cost, init_cost=np.broadcast_to(init_cost, (B,)).astype(np.int64),
                      final_cost=final_cost.astype(np.int64), counts=N, arbitrate_after=arb_after,
                      arbitrate_cost=arb_cost)
-    # the largest generation count that fits, per image (costs grow with g: bisection)
+    # the largest generation count that fits, per image (costs grow with g: bisection), at
+    # most MAX_GENERATIONS (lo < hi throughout)
     lo = np.zeros(B, dtype=np.int64)
-    hi = np.full(B, int(budget // gen_cost) + 2, dtype=np.int64)
+    hi = np.full(B, min(int(budget // gen_cost) + 2, MAX_GENERATIONS + 1), dtype=np.int64)
     while np.any(hi - lo > 1):
         mid = (lo + hi) // 2
         fits = sched.evals_after(mid) + final_cost <= budget

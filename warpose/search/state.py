@@ -8,10 +8,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from ..errors import OptionError
 from ..kernels import batch as kbatch
 from .model import SearchModel
 
-__all__ = ["Capsules", "SearchState", "make_state", "FULL_CHUNK", "NO_FITNESS"]
+__all__ = ["Capsules", "SearchState", "make_state", "as_int32", "FULL_CHUNK", "NO_FITNESS"]
 
 FULL_CHUNK = 16  # points per thread of the full-cloud fitness (short chains: low latency on a GPU)
 NO_FITNESS = -3.0e38  # the elite's fitness before anything was scored on the full cloud
@@ -156,6 +157,21 @@ class SearchState:
     def read(self, name: str) -> np.ndarray:
         """A state array as NumPy (a device read: for results and tests, not inside the search)."""
         return getattr(self, name).numpy()
+
+
+def as_int32(values, what: str) -> np.ndarray:
+    """``values`` as the int32 array a device counter holds (generations, steps per 1000
+    generations), refused rather than wrapped round when one does not fit.
+
+    Raises:
+        OptionError: a value outside [0, 2**31 - 1].
+    """
+    v = np.asarray(values, dtype=np.int64)
+    top = int(np.iinfo(np.int32).max)
+    if v.size and (int(v.min()) < 0 or int(v.max()) > top):
+        raise OptionError(f"{what}: {int(v.max()) if int(v.max()) > top else int(v.min())} does not fit the device's "
+                          f"32-bit counter (0 to {top}); lower the budget or raise the population")
+    return v.astype(np.int32)
 
 
 def _clock(B: int, limit, device) -> kbatch.Clock:

@@ -23,7 +23,7 @@ from ..kernels import select as ksel
 from ..kernels.search import hill_climb_kernel
 from .launch import LaunchPolicy
 from .model import SearchModel
-from .state import FULL_CHUNK, Capsules, SearchState
+from .state import FULL_CHUNK, Capsules, SearchState, as_int32
 
 __all__ = [
     "GenerationPlan",
@@ -325,7 +325,7 @@ def arbitrate(model: SearchModel, state: SearchState, policy: LaunchPolicy, imag
     A = model.A
     c = state.arb_clock
     c.generation.fill_(int(generation))
-    c.limit.assign(np.where(active, generation + 1, generation).astype(np.int32))
+    c.limit.assign(as_int32(np.where(active, np.int64(generation) + 1, generation), "arbitration generation"))
     state.arb_genome.assign(images.astype(np.float32))
     state.arb_steps.fill_(int(steps))
     hill_climb(model, state, policy, rows=A, genome=state.arb_genome, fitness=state.arb_fitness, use_full=False,

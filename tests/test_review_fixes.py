@@ -1,0 +1,50 @@
+"""The fixes of issue 24's review (item 5), one behaviour each, and the host work of item 4
+(sigma once per image, the distinct-point check on a sample, batched host kinematics) that
+must leave results unchanged."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from warpose.errors import OptionError
+from warpose.search import Search, SearchConfig
+from warpose.search.model import make_model
+from warpose.search.schedule import make_schedule
+from warpose.search.state import as_int32
+from warpose.skeleton import load_skeleton
+
+MAX_GENERATIONS = int(np.iinfo(np.int32).max)  # the device's generation counter is int32
+
+
+def _clouds(rng, sizes, centre=(0.0, 2.0, 0.0)):
+    return [np.asarray(centre) + rng.normal(size=(n, 3)) * 0.4 for n in sizes]
+
+
+# ------------------------------------------------------------------------------ d: int32 generation counts
+
+
+def test_a_huge_budget_gives_generation_limits_that_fit_the_device_counter(rng):
+    """At the largest budget and the cheapest generation (population 2, no hill-climbing
+    steps, one-point predictors) the schedule's generations would overflow int32: they are
+    capped, the device clock holds exactly them, and the schedule stays within the budget."""
+    skel = load_skeleton("spider")
+    clouds = _clouds(rng, (40,))
+    cfg = SearchConfig(budget=1e15, population=2, hill_climb_steps=0, predictor_size=1, n_predictors=2,
+                       n_trainers=2, hypotheses=0).validate()
+    model = make_model(skel, clouds, cfg, "cpu")
+    sched = make_schedule(model, cfg)
+    assert 0 < int(sched.limit.max()) <= MAX_GENERATIONS
+    assert np.all(sched.total() <= cfg.budget)
+    search = Search(skel, clouds, cfg, "cpu")
+    np.testing.assert_array_equal(search.state.clock.limit.numpy(), search.schedule.limit)
+
+
+def test_counts_beyond_int32_are_refused_not_wrapped():
+    """A generation count beyond the device's int32 counter raises OptionError (it would wrap
+    round to a negative limit, and the image would silently not run)."""
+    assert as_int32([0, MAX_GENERATIONS], "generations").tolist() == [0, MAX_GENERATIONS]
+    with pytest.raises(OptionError, match="32-bit"):
+        as_int32([MAX_GENERATIONS + 1], "generations")
+    with pytest.raises(OptionError):
+        as_int32([-1], "generations")
