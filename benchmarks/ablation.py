@@ -7,7 +7,8 @@ budget, each row one configuration (deterministic for a seed; no timing claims).
 
 A row is ``default``, ``faithful`` (SearchConfig.faithful()) or comma-separated
 ``field=value`` overrides of the default (``faithful:field=value`` overrides of the faithful
-one). ``--json FILE`` writes every per-image figure.
+one). ``--budget`` replaces every row's budget. ``--json FILE`` writes every per-image figure,
+with each row's configuration as run and the budget and evaluations of each image's run.
 """
 
 from __future__ import annotations
@@ -63,24 +64,26 @@ def main(argv=None):
     print(f"{'configuration':<44} {'Fit':>8} {'Joint [m]':>14} {'Joint* [m]':>14} {'s':>7}")
     report = []
     for r in rows:
-        cfg = config_of(r)
+        cfg = replace(config_of(r), budget=float(args.budget), seed=0).validate()  # the configuration as run
         t0 = time.perf_counter()
-        fits, joint, jsym = [], [], []
+        fits, joint, jsym, budgets, evals = [], [], [], [], []
         for s in range(0, len(scenes), args.batch):
             chunk = scenes[s:s + args.batch]
-            res = warpose.infer_batch([sc.points for sc in chunk], skel, budget=args.budget, device=args.device,
-                                      seed=0, config=cfg, streams=list(range(args.first + s, args.first + s + len(chunk))))
+            res = warpose.infer_batch([sc.points for sc in chunk], skel, device=args.device, config=cfg,
+                                      streams=list(range(args.first + s, args.first + s + len(chunk))))
             for sc, rr in zip(chunk, res):
                 truth = sc.pose.joints()
                 fits.append(rr.fitness)
+                budgets.append(rr.budget)
+                evals.append(rr.evals)
                 joint.append(float(np.mean(np.linalg.norm(rr.joint_positions - truth, axis=1))))
                 jsym.append(float(min(np.mean(np.linalg.norm(rr.joint_positions[p] - truth, axis=1)) for p in sym)))
         dt = time.perf_counter() - t0
         se = lambda x: np.std(x, ddof=1) / np.sqrt(len(x)) if len(x) > 1 else 0.0  # noqa: E731
         print(f"{r:<44} {np.mean(fits):8.4f} {np.mean(joint):7.3f} ±{se(joint):.3f} {np.mean(jsym):7.3f} ±{se(jsym):.3f} "
               f"{dt:7.1f}", flush=True)
-        report.append({"row": r, "config": {f.name: getattr(cfg, f.name) for f in fields(cfg)}, "fit": fits,
-                       "joint": joint, "joint_sym": jsym, "seconds": dt})
+        report.append({"row": r, "config": {f.name: getattr(cfg, f.name) for f in fields(cfg)}, "budget": budgets,
+                       "evals": evals, "fit": fits, "joint": joint, "joint_sym": jsym, "seconds": dt})
     if args.json:
         from pathlib import Path
 

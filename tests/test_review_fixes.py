@@ -48,3 +48,32 @@ def test_counts_beyond_int32_are_refused_not_wrapped():
         as_int32([MAX_GENERATIONS + 1], "generations")
     with pytest.raises(OptionError):
         as_int32([-1], "generations")
+
+
+# ------------------------------------------------------------------------------ e: the ablation's records
+
+
+def test_the_ablation_json_records_the_budget_each_row_ran_with(tmp_path):
+    """``benchmarks/ablation.py --budget B --json``: every row's recorded configuration and
+    every image's recorded budget are B (not the configuration's default), and the
+    evaluations spent stay within it."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "ablation", Path(__file__).resolve().parents[1] / "benchmarks" / "ablation.py")
+    ablation = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ablation)
+    cam = tmp_path / "camera.json"
+    cam.write_text(json.dumps({"width": 96, "height": 72, "fx": 80.0, "fy": 80.0, "cx": 47.5, "cy": 35.5}))
+    out = tmp_path / "ablation.json"
+    budget = 2e6
+    ablation.main(["--skeleton", "spider", "--budget", str(budget), "--images", "1", "--device", "cpu",
+                   "--row", "population=16,hypotheses=0", "--intrinsics", str(cam), "--json", str(out)])
+    report = json.loads(out.read_text())
+    assert report["budget"] == budget
+    (row,) = report["rows"]
+    assert row["config"]["budget"] == budget
+    assert row["budget"] == [budget]
+    assert 0 < row["evals"][0] <= budget
