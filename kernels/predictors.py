@@ -63,20 +63,22 @@ def predictor_offspring(
     images: Images,
     clock: Clock,
     half_bits: int,  # 4**half_bits >= Q
-    round_index: int,  # which round of this generation
     # Data in:
+    rounds: wp.array[wp.int32],  # (B,) rounds of predictor evolution the image has done (its stream)
     subsets: wp.array3d[wp.int32],  # (B, Q, K)
     # Data out:
     children_out: wp.array3d[wp.int32],  # (B, 2 (Q // 2), K)
     parent_out: wp.array2d[wp.int32],  # (B, 2 (Q // 2)) the parent each child may replace
 ):
+    """One round's children. The round's stream is keyed on the image's count of rounds done
+    (advanced by :func:`predictor_replace`), so no two rounds of an image draw the same
+    numbers, wherever they run (the start or any generation)."""
     b, c, k = wp.tid()
     if not active(clock, b):
         return
-    gen = clock.generation[b]
     Q = subsets.shape[1]
     K = subsets.shape[2]
-    k_gen = key_of(key_of(key_of(images.key[b], PURPOSE_PREDICTOR), gen), round_index)
+    k_gen = key_of(key_of(images.key[b], PURPOSE_PREDICTOR), rounds[b])
     pair = c // 2
     pa = permute(2 * pair, Q, half_bits, k_gen)
     pb = permute(2 * pair + 1, Q, half_bits, k_gen)
@@ -128,12 +130,16 @@ def predictor_replace(
     # Data in/out:
     subsets: wp.array3d[wp.int32],  # (B, Q, K)
     score: wp.array2d[float],  # (B, Q)
+    rounds: wp.array[wp.int32],  # (B,) rounds done: one more after this one
 ):
     """A child replaces its parent when it ranks the trainers at least as well (line 26).
-    Every parent has one child, so no two threads write one predictor."""
+    Every parent has one child, so no two threads write one predictor. The image's round
+    count advances (the next round draws from a new stream)."""
     b, c = wp.tid()
     if not active(clock, b):
         return
+    if c == 0:
+        rounds[b] = rounds[b] + 1
     s = rank_agreement(children_on_trainers, b, c, trainer_exact, trainer_exact.shape[1])
     p = parent[b, c]
     if s >= score[b, p]:

@@ -357,16 +357,17 @@ def test_predictor_offspring_equal_the_numpy_reference(device, rng):
                                            sizes=(300, 37))
     sub = np.stack([rng.integers(0, len(c), size=(model.Q, model.K)) for c in clouds]).astype(np.int32)
     state.subsets.assign(sub)
-    gen = 4
-    _set_generation(state, gen)
+    _set_generation(state, 4)
+    rounds = np.array([5, 2], dtype=np.int32)  # rounds each image has done: the stream of this one
+    state.rounds.assign(rounds)
     wp.launch(st.kpred.predictor_offspring, dim=(model.B, model.Q, model.K),
-              inputs=[model.images, state.clock, model.predictor_bits, 2, state.subsets],
+              inputs=[model.images, state.clock, model.predictor_bits, state.rounds, state.subsets],
               outputs=[state.children, state.child_parent], device=model.device)
     kids, parent = state.children.numpy(), state.child_parent.numpy()
     keys = model.images.key.numpy()
     Q, K = model.Q, model.K
     for b, cloud in enumerate(clouds):
-        k_gen = rs.key_of(rs.key_of(rs.key_of(keys[b], PURPOSE["predictor"]), gen), 2)
+        k_gen = rs.key_of(rs.key_of(keys[b], PURPOSE["predictor"]), int(rounds[b]))
         for c in range(Q):
             pair = c // 2
             pa, pb = rs.permute(2 * pair, Q, k_gen), rs.permute(2 * pair + 1, Q, k_gen)
@@ -410,7 +411,8 @@ def test_predictor_scores_replacement_and_choice(device, rng):
     state.children_on_trainers.assign(kid_on)
     wp.launch(st.kpred.predictor_replace, dim=(1, Q),
               inputs=[state.clock, state.children, state.child_parent, state.children_on_trainers, state.trainers.exact],
-              outputs=[state.subsets, state.score], device=model.device)
+              outputs=[state.subsets, state.score, state.rounds], device=model.device)
+    assert state.rounds.numpy().tolist() == [1]  # one round done: the next draws a new stream
     new_sub, new_score = state.subsets.numpy()[0], state.score.numpy()[0]
     for c in range(Q):
         s = _agreement_ref(kid_on[0, :, c].astype(np.float64), exact[0].astype(np.float64))

@@ -77,3 +77,36 @@ def test_the_ablation_json_records_the_budget_each_row_ran_with(tmp_path):
     assert row["config"]["budget"] == budget
     assert row["budget"] == [budget]
     assert 0 < row["evals"][0] <= budget
+
+
+# ------------------------------------------------------------------------------ a: a stream per predictor round
+
+
+def test_no_two_predictor_rounds_of_an_image_draw_the_same_stream(rng, monkeypatch):
+    """The start's predictor rounds and those of generations 0 and 1 each pair the predictors
+    differently (a round's pairing is a pure function of its stream: equal pairings of 16
+    predictors by chance have odds of about 1e-13), for every image of the batch."""
+    from warpose.search import step as st
+
+    skel = load_skeleton("spider")
+    clouds = _clouds(rng, (200, 150))
+    cfg = SearchConfig(budget=1e5, population=16, n_predictors=16, predictor_size=8, initial_predictor_rounds=4,
+                       predictor_every=1500.0, hypotheses=0, seed=3).validate()
+    search = Search(skel, clouds, cfg, "cpu")
+    assert search.schedule.predictor_rounds >= 2 and search.schedule.evolve_every == 1
+    pairings = []
+    score = st.score_predictors
+
+    def spy(model, state, policy, caps, rows, subsets, out, clock=None):
+        if subsets is state.children:  # a predictor round: its children are made
+            pairings.append(state.child_parent.numpy().copy())
+        return score(model, state, policy, caps, rows, subsets, out, clock=clock)
+
+    monkeypatch.setattr(st, "score_predictors", spy)
+    search.start()
+    search.generation(0)
+    search.generation(1)
+    assert len(pairings) == 4 + 2 * search.schedule.predictor_rounds
+    for b in range(len(clouds)):
+        seen = [p[b].tobytes() for p in pairings]
+        assert len(set(seen)) == len(seen), f"image {b}: two rounds drew the same pairing"

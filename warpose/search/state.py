@@ -75,6 +75,7 @@ class SearchState:
         children, child_parent: (B, 2 (Q // 2), K) int32 and (B, 2 (Q // 2)) int32: one round's offspring.
         children_on_trainers: (B, T, 2 (Q // 2)) float32.
         usage: (B, N_max) int32 how often each point sat in the current predictor (Fig. 8).
+        rounds: (B,) int32 rounds of predictor evolution done (the stream of the next round).
     Trainers:
         trainer_genome: (B, T, G) float32; trainers: their capsules and exact fitness (B, T).
         trainer_on_predictors: (B, T, Q) float32.
@@ -145,6 +146,7 @@ class SearchState:
     arb_caps: Capsules | None = None
     arb_steps: wp.array | None = None
     arb_clock: kbatch.Clock | None = None
+    rounds: wp.array | None = None
     history_slots: int = 0
     extra: dict = field(default_factory=dict)
 
@@ -219,6 +221,7 @@ def make_state(model: SearchModel, *, history_slots: int = 1) -> SearchState:
         clock=_clock(B, 0, d), forever=_clock(B, np.iinfo(np.int32).max, d),
         steps=wp.array(np.full(B, model.S, dtype=np.int32), dtype=wp.int32, device=d),
         no_steps=z(B, wp.int32),
+        rounds=z(B, wp.int32),
         history_slots=int(history_slots),
         **arb,
     )

@@ -211,15 +211,17 @@ def evolve_predictors(model: SearchModel, state: SearchState, policy: LaunchPoli
     if n == 0 or rounds <= 0:
         return
     d = model.device
-    for r in range(rounds):
+    # each round draws from the stream of the image's count of rounds done (state.rounds, on
+    # the device): the start's rounds and every generation's get streams of their own
+    for _ in range(rounds):
         wp.launch(kpred.predictor_offspring, dim=(model.B, n, model.K),
-                  inputs=[model.images, state.clock, model.predictor_bits, r, state.subsets],
+                  inputs=[model.images, state.clock, model.predictor_bits, state.rounds, state.subsets],
                   outputs=[state.children, state.child_parent], device=d)
         score_predictors(model, state, policy, state.trainers, model.T, state.children, state.children_on_trainers)
         wp.launch(kpred.predictor_replace, dim=(model.B, n),
                   inputs=[state.clock, state.children, state.child_parent, state.children_on_trainers,
                           state.trainers.exact],
-                  outputs=[state.subsets, state.score], device=d)
+                  outputs=[state.subsets, state.score, state.rounds], device=d)
     choose_predictor(model, state)
 
 
