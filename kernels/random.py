@@ -28,6 +28,7 @@ __all__ = [
     "PURPOSE_RANDOM_PREDICTOR",
     "PURPOSE_REFINE",
     "PURPOSE_ARBITRATE",
+    "PERMUTE_STREAM",
 ]
 
 # What a stream is for (the second link of every key chain).
@@ -43,6 +44,11 @@ PURPOSE_ARBITRATE = wp.constant(9)
 
 # Counters below this are for named draws (a node, a scale); per-slot normals start here.
 SLOT_COUNTER = wp.constant(16)
+
+# Sub-stream of a key reserved for the Feistel rounds of :func:`permute` (2**30): the rounds
+# draw from stream ``key_of(key, PERMUTE_STREAM)``, apart from the sub-streams 0, 1, 2, ... a
+# caller keys its pairs and children on.
+PERMUTE_STREAM = wp.constant(1 << 30)
 
 # lowbias32's multipliers and the golden-ratio increment, typed so the C++ holds them unsigned
 _M1 = wp.constant(wp.uint32(0x7FEB352D))
@@ -92,15 +98,18 @@ def below(key: wp.uint32, j: int, n: int) -> int:
 def permute(i: int, n: int, half_bits: int, key: wp.uint32) -> int:
     """A pseudo-random permutation of [0, n) evaluated at i: a 4-round Feistel network on
     2 * half_bits bits (4**half_bits >= n), cycle-walked back into [0, n). Every thread of a
-    launch can find its own partner without a shuffle or a sort."""
+    launch can find its own partner without a shuffle or a sort. The round function draws
+    from sub-stream :data:`PERMUTE_STREAM` of ``key``, so the pairing shares no draw with the
+    caller's sub-streams of ``key``."""
     mask = (1 << half_bits) - 1
+    kp = key_of(key, PERMUTE_STREAM)
     x = int(i)
     done = bool(False)
     while not done:
         left = x >> half_bits
         right = x & mask
         for r in range(4):
-            f = int(key_of(key, right * 4 + r) & wp.uint32(mask))
+            f = int(key_of(kp, right * 4 + r) & wp.uint32(mask))
             t = left ^ f
             left = right
             right = t

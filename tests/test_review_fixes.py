@@ -110,3 +110,53 @@ def test_no_two_predictor_rounds_of_an_image_draw_the_same_stream(rng, monkeypat
     for b in range(len(clouds)):
         seen = [p[b].tobytes() for p in pairings]
         assert len(set(seen)) == len(seen), f"image {b}: two rounds drew the same pairing"
+
+
+# ------------------------------------------------------------------------------ b: the Feistel rounds' own stream
+
+
+def _feistel_on_the_callers_substreams(i: int, n: int, key: int) -> int:
+    """The pairing as it was: Feistel rounds drawn from sub-streams 4 x + r of ``key`` itself,
+    the sub-streams the pair and child keys are also drawn from."""
+    from warpose.search import streams as rs
+
+    h = rs.half_bits(n)
+    mask = (1 << h) - 1
+    x = int(i)
+    while True:
+        left, right = x >> h, x & mask
+        for r in range(4):
+            left, right = right, left ^ (int(rs.key_of(key, right * 4 + r)) & mask)
+        x = (left << h) | right
+        if x < n:
+            return x
+
+
+def test_the_feistel_permutation_draws_apart_from_the_pair_and_child_keys(device):
+    """The device's permutation is not the one its caller's own sub-streams would give (it
+    was: its round values were the pair keys), and the values its rounds draw share nothing
+    with the pair and child keys of a predictor round (Q = 8) or an offspring launch (P = 64)."""
+    import warp as wp
+
+    from warpose.kernels import random as krand
+    from warpose.search import streams as rs
+
+    @wp.kernel
+    def perm(n: int, bits: int, key: wp.uint32, out: wp.array[wp.int32]):
+        i = wp.tid()
+        out[i] = krand.permute(i, n, bits, key)
+
+    n = 64
+    for key in (3, 99991, 123456789):
+        out = wp.zeros(n, dtype=wp.int32, device=device)
+        wp.launch(perm, dim=n, inputs=[n, rs.half_bits(n), wp.uint32(key)], outputs=[out], device=device)
+        got = out.numpy().tolist()
+        assert sorted(got) == list(range(n))
+        assert got != [_feistel_on_the_callers_substreams(i, n, key) for i in range(n)]
+    for n in (8, 64):
+        h = rs.half_bits(n)
+        for key in (3, 99991):
+            rounds = {int(v) for v in rs.key_of(rs.permute_key(key), np.arange(4 << h))}
+            pairs = {int(v) for v in rs.key_of(key, np.arange(n // 2))}
+            children = {int(v) for v in rs.key_of(key, 1 + n + np.arange(n))}
+            assert not rounds & (pairs | children)

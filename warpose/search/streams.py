@@ -7,7 +7,8 @@ import zlib
 
 import numpy as np
 
-__all__ = ["mix", "key_of", "uniform", "normal", "below", "permute", "half_bits", "image_keys", "cloud_stream"]
+__all__ = ["mix", "key_of", "uniform", "normal", "below", "permute", "permute_key", "PERMUTE_STREAM", "half_bits",
+           "image_keys", "cloud_stream"]
 
 _U32 = np.uint32
 
@@ -54,15 +55,25 @@ def half_bits(n: int) -> int:
     return h
 
 
+PERMUTE_STREAM = 1 << 30  # the sub-stream of a key the Feistel rounds draw from (kernels.random)
+
+
+def permute_key(key) -> np.ndarray:
+    """The key of the Feistel rounds of :func:`permute` under ``key``: its sub-stream
+    :data:`PERMUTE_STREAM`."""
+    return key_of(key, PERMUTE_STREAM)
+
+
 def permute(i: int, n: int, key: int) -> int:
     """The Feistel permutation of [0, n) of :func:`kernels.random.permute` at i."""
     h = half_bits(n)
     mask = (1 << h) - 1
+    kp = permute_key(key)
     x = int(i)
     while True:
         left, right = x >> h, x & mask
         for r in range(4):
-            f = int(key_of(key, right * 4 + r)) & mask
+            f = int(key_of(kp, right * 4 + r)) & mask
             left, right = right, left ^ f
         x = (left << h) | right
         if x < n:
