@@ -160,3 +160,43 @@ def test_the_feistel_permutation_draws_apart_from_the_pair_and_child_keys(device
             pairs = {int(v) for v in rs.key_of(key, np.arange(n // 2))}
             children = {int(v) for v in rs.key_of(key, 1 + n + np.arange(n))}
             assert not rounds & (pairs | children)
+
+
+# ------------------------------------------------------------------------------ c: one numeric path for the elite
+
+
+def _eq1_64(skel, genome, points) -> float:
+    """Float64 Eq. 1 of one genome on a cloud (warpose.geometry64, the kernels' reference)."""
+    from warpose import geometry64 as g64
+
+    pose = skel.pose(genome)
+    a, b = pose.segments()
+    d = g64.surface_distances(points, a, b, pose.radius, mask=skel.table.geometric)
+    c = g64.collision_count(a, b, pose.radius, skel.table.pairs)
+    return g64.fitness_from_distances(d, g64.cloud_sigma(points), skel.epsilon, c)
+
+
+def test_the_elite_fitness_is_its_full_cloud_score_after_every_generation(rng):
+    """After every generation (the population's best offered to the elite, the elite
+    polished, trainers refreshed) the elite's fitness is exactly the full-cloud score
+    (forward kinematics and full_fitness_*) of the elite's genome, the one path every
+    candidate of the elite is scored by, and equals the float64 reference to 1e-5."""
+    from warpose.search.score import Scorer
+
+    skel = load_skeleton("spider")
+    clouds = _clouds(rng, (300, 220), centre=(0.0, 0.6, 0.0))
+    clouds = [0.3 * (c - c.mean(axis=0)) + [0.0, 0.6, 0.0] for c in clouds]
+    cfg = SearchConfig(budget=3e5, population=16, polish_fraction=0.2, hypotheses=0, seed=4).validate()
+    search = Search(skel, clouds, cfg, "cpu")
+    assert search.schedule.polish_rate.min() > 0
+    scorer = Scorer(skel, clouds, "cpu", 1)
+    search.start()
+    for g in range(search.schedule.generations):
+        search.generation(g)
+        elite = search.state.elite_genome.numpy()
+        fit = search.state.elite_fitness.numpy()[:, 0].astype(np.float64)
+        scorer.upload(elite)
+        exact = scorer.score_full(np.zeros((len(clouds), 1), dtype=np.int32))[:, 0]
+        np.testing.assert_array_equal(fit, exact, err_msg=f"generation {g}")
+        want = [_eq1_64(skel, elite[b, 0].astype(np.float64), clouds[b]) for b in range(len(clouds))]
+        np.testing.assert_allclose(fit, want, rtol=1e-5, err_msg=f"generation {g}")

@@ -44,7 +44,8 @@ class Schedule:
         record_after: sorted generations after which a checkpoint is recorded.
         round_cost: evaluations of one predictor round (children x trainers x K).
         elite_cost: (B,) evaluations per generation of scoring the population's best on the
-            full cloud for the elite (N_b, or 0 without an elite).
+            full cloud for the elite, and the polished elite again when there is a polish
+            (N_b or 2 N_b, or 0 without an elite).
         polish_rate: (B,) full-cloud hill-climbing steps of the elite per 1000 generations.
         refresh_cost, record_cost, init_cost, final_cost: (B,) evaluations of a trainer
             refresh, a checkpoint, the start (first trainers and predictor rounds) and the end
@@ -140,7 +141,8 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
         refresh_cost = np.zeros(B, dtype=np.int64)
         init_cost = np.zeros(B, dtype=np.int64)
     elite = bool(cfg.elite)
-    elite_cost = N if elite else np.zeros(B, dtype=np.int64)
+    polish = elite and float(cfg.polish_fraction) > 0
+    elite_cost = (2 * N if polish else N) if elite else np.zeros(B, dtype=np.int64)
     polish_rate = np.round(1000.0 * float(cfg.polish_fraction) * gen_cost / N).astype(np.int64) if elite \
         else np.zeros(B, dtype=np.int64)
     record_cost = np.zeros(B, dtype=np.int64) if elite else N.copy()

@@ -270,27 +270,37 @@ def _column(
 
 def score_best(model: SearchModel, state: SearchState, policy: LaunchPolicy, clock=None) -> None:
     """The population's best on the current predictor into ``state.one``, scored on the full
-    cloud (``state.one_caps.exact``)."""
+    cloud (``state.one_caps.exact``) by :func:`pose` and :func:`score_full`: the one numeric
+    path of every fitness the elite compares (trainers, arbitrations, the polished elite)."""
     d = model.device
     B, P = model.B, model.P
     wp.launch(ksel.top_rows, dim=(B, P), inputs=[state.fitness, P, 1], outputs=[state.best_row], device=d)
     wp.launch(ksel.gather_rows, dim=(B, 1, model.G), inputs=[state.genome, state.best_row], outputs=[state.one], device=d)
-    # the hill-climbing kernel with no steps on the whole cloud: one block per image scores it
-    hill_climb(model, state, policy, rows=1, genome=state.one, fitness=state.one_caps.exact, use_full=True,
-               steps=state.no_steps, clock=clock, purpose=krand.PURPOSE_REFINE)
+    pose(model, state.one, state.one_caps, 1)
+    score_full(model, state, state.one_caps, clock=clock)
 
 
 def track_elite(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, polish: bool) -> None:
     """The elite after a generation: offered the population's best (scored on the full cloud),
-    then polished by this generation's share of hill-climbing steps on the full cloud."""
+    then a copy of it polished by this generation's share of hill-climbing steps on the full
+    cloud (the hill-climb's fast-math scores), scored again by :func:`pose` and
+    :func:`score_full` and offered to the elite: every fitness the elite holds comes from
+    that one path (N evaluations more a generation)."""
+    d = model.device
     score_best(model, state, policy)
     wp.launch(kpred.elite_update, dim=model.B, inputs=[state.clock, state.one, state.one_caps.exact],
-              outputs=[state.elite_genome, state.elite_fitness], device=model.device)
+              outputs=[state.elite_genome, state.elite_fitness], device=d)
     if polish:
         wp.launch(kbatch.spread_steps, dim=model.B, inputs=[state.clock, state.polish_rate],
-                  outputs=[state.polish_steps], device=model.device)
-        hill_climb(model, state, policy, rows=1, genome=state.elite_genome, fitness=state.elite_fitness,
+                  outputs=[state.polish_steps], device=d)
+        wp.copy(state.one, state.elite_genome)
+        wp.copy(state.one_caps.exact, state.elite_fitness)
+        hill_climb(model, state, policy, rows=1, genome=state.one, fitness=state.one_caps.exact,
                    use_full=True, score_first=False, steps=state.polish_steps, purpose=krand.PURPOSE_REFINE)
+        pose(model, state.one, state.one_caps, 1)
+        score_full(model, state, state.one_caps)
+        wp.launch(kpred.elite_update, dim=model.B, inputs=[state.clock, state.one, state.one_caps.exact],
+                  outputs=[state.elite_genome, state.elite_fitness], device=d)
 
 
 def record(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, elite: bool) -> None:
