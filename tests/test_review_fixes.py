@@ -200,3 +200,127 @@ def test_the_elite_fitness_is_its_full_cloud_score_after_every_generation(rng):
         np.testing.assert_array_equal(fit, exact, err_msg=f"generation {g}")
         want = [_eq1_64(skel, elite[b, 0].astype(np.float64), clouds[b]) for b in range(len(clouds))]
         np.testing.assert_allclose(fit, want, rtol=1e-5, err_msg=f"generation {g}")
+
+
+# ------------------------------------------------------------------------------ item 4: host work, results unchanged
+
+
+def _spider_clouds(rng, n_clouds=3, n=400):
+    """Clouds of points along the core segments of random spider poses (NumPy only)."""
+    skel = load_skeleton("spider")
+    out = []
+    for k in range(n_clouds):
+        g = skel.random_genomes(rng, 1, np.zeros((1, 3)))[0]
+        g[0:3] = (0.0, 0.8, 0.0)
+        pose = skel.pose(g)
+        a, b = pose.segments()
+        t = rng.random((n, 1))
+        link = rng.integers(0, skel.n_links, size=n)
+        out.append(a[link] + t * (b[link] - a[link]) + rng.normal(scale=0.01, size=(n, 3)))
+    return skel, out
+
+
+def test_infer_batch_computes_each_clouds_sigma_once_and_reports_it(rng, monkeypatch):
+    """sigma of Eq. 1 is computed once per cloud (at validation) and carried into the search
+    and the results; the reported sigma is the cloud's."""
+    import warpose
+    from warpose import api, geometry64
+    from warpose.io import clouds as io_clouds
+    from warpose.search import model as search_model
+
+    skel, clouds = _spider_clouds(rng)
+    calls = []
+
+    def counting(points):
+        calls.append(len(points))
+        return geometry64.cloud_sigma(points)
+
+    for mod in (api, io_clouds, search_model):
+        monkeypatch.setattr(mod, "cloud_sigma", counting)
+    res = warpose.infer_batch(clouds, skel, budget=3e5, population=16, device="cpu", seed=2)
+    assert len(calls) == len(clouds)
+    for r, c in zip(res, clouds):
+        assert r.sigma == geometry64.cloud_sigma(c)
+
+
+def test_results_and_hypotheses_are_posed_in_batches_equal_to_posing_each_alone(rng, monkeypatch):
+    """infer_batch poses its results and their hypotheses by batched float64 forward
+    kinematics (no genome posed alone), and every recorded link and joint equals posing that
+    genome alone to 1e-12 (NumPy's vectorised sine and cosine may differ from the scalar
+    ones in the last bit)."""
+    import warpose
+    from warpose.skel.model import Skeleton
+
+    skel, clouds = _spider_clouds(rng)
+    alone = []
+    pose = Skeleton.pose
+
+    def counting(self, genome):
+        if np.ndim(genome) == 1:
+            alone.append(1)
+        return pose(self, genome)
+
+    monkeypatch.setattr(Skeleton, "pose", counting)
+    res = warpose.infer_batch(clouds, skel, budget=3e5, population=16, device="cpu", seed=2)
+    assert not alone
+    monkeypatch.setattr(Skeleton, "pose", pose)
+    assert any(r.hypotheses for r in res)
+    for r in res:
+        one = skel.pose(r.genome)
+        for got, want in ((r.link_origin, one.origin), (r.link_rotation, one.rotation), (r.link_length, one.length),
+                          (r.link_radius, one.radius), (r.joint_positions, one.joints())):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+        for h in r.hypotheses:
+            np.testing.assert_allclose(np.asarray(h["joint_positions"]), skel.pose(np.asarray(h["genome"])).joints(),
+                                       rtol=1e-12, atol=1e-14)
+
+
+def test_a_batched_pose_row_is_the_pose_of_that_genome_alone(rng):
+    """Pose.at((b, i)) of a (B, n, G) forward kinematics is the pose of genome (b, i) alone
+    (to 1e-12: vectorised and scalar sines may differ in the last bit)."""
+    skel = load_skeleton("humanoid")
+    g = skel.random_genomes(rng, 12, rng.normal(size=(50, 3)))
+    batch = skel.pose(g.reshape(3, 4, -1))
+    for b in range(3):
+        for i in range(4):
+            one, row = skel.pose(g[4 * b + i]), batch.at((b, i))
+            for f in ("origin", "rotation", "length", "radius", "root_pos", "root_quat"):
+                assert getattr(row, f).shape == getattr(one, f).shape
+                np.testing.assert_allclose(getattr(row, f), getattr(one, f), rtol=1e-12, atol=1e-14)
+
+
+def test_the_sampled_distinct_point_check_decides_as_the_exact_count(rng, monkeypatch):
+    """check_spread refuses a cloud exactly when it has fewer distinct float32 points than
+    asked (also when a duplicate-heavy sample hides enough of them), naming the exact count;
+    a cloud of distinct points passes on a sample, without hashing the whole cloud."""
+    from warpose.errors import InputError
+    from warpose.io import clouds as io_clouds
+
+    base = rng.normal(size=(300, 3))
+    cases = [
+        base,
+        np.repeat(base[:40], 500, axis=0),  # 40 distinct in 20,000 rows
+        np.concatenate([np.repeat(base[:1], 30000, axis=0), base[:70]]),  # enough, but not in any sample
+        np.concatenate([np.repeat(base[:1], 30000, axis=0), base[:50]]),  # 51 distinct
+    ]
+    for cloud in cases:
+        exact = len(np.unique(cloud.astype(np.float32), axis=0))
+        for need in (2, 64, 100):
+            if exact < need:
+                with pytest.raises(InputError, match=f"only {exact} distinct"):
+                    io_clouds.check_spread(cloud, min_distinct=need)
+            else:
+                io_clouds.check_spread(cloud, min_distinct=need)
+    sizes = []
+    bound = io_clouds._distinct_lower_bound
+
+    def spy(a32):
+        sizes.append(len(a32))
+        return bound(a32)
+
+    monkeypatch.setattr(io_clouds, "_distinct_lower_bound", spy)
+    big = rng.normal(size=(200_000, 3))
+    sigma = io_clouds.check_spread(big, min_distinct=64)
+    assert sizes and max(sizes) < len(big) // 10
+    assert sigma == pytest.approx(float(np.sqrt(np.mean(np.sum((big - big.mean(axis=0)) ** 2, axis=1)))), rel=1e-12)
+

@@ -13,7 +13,7 @@ import numpy as np
 from .device import resolve_device
 from .errors import InputError, OptionError
 from .geometry64 import cloud_sigma
-from .io import validate_cloud, write_atomic
+from .io import validate_cloud, validate_cloud_sigma, write_atomic
 from .memory import available_bytes, plan_chunks, search_bytes
 from .record import PoseRecord
 from .result import InferResult
@@ -68,31 +68,41 @@ def infer_batch(clouds, skeleton="humanoid", *, variant: str | None = None, budg
     if streams is not None and np.shape(streams) != (len(clouds),):
         raise OptionError(f"streams: shape {np.shape(streams)} for {len(clouds)} cloud(s); give one stream number per cloud")
     names = sources or [f"cloud {i}" for i in range(len(clouds))]
-    pts = [validate_cloud(c, min_points=cfg.predictor_size, source=names[i]) for i, c in enumerate(clouds)]
+    checked = [validate_cloud_sigma(c, min_points=cfg.predictor_size, source=names[i]) for i, c in enumerate(clouds)]
+    pts = [p for p, _ in checked]
+    sigma = np.array([s for _, s in checked], dtype=np.float64)  # once per cloud: the search and the results use it
     dev = resolve_device(device)
-    chunks = plan_chunks(skel, cfg, [len(p) for p in pts], dev)
-    if len(chunks) > 1:
-        out = []
-        for a, b in chunks:
-            init = None if initial is None else np.asarray(initial)[a:b]
-            out.extend(infer_batch(pts[a:b], skel, config=cfg, device=str(dev), initial=init, progress=progress,
-                                   sources=names[a:b] if sources else None,
-                                   streams=None if streams is None else list(streams)[a:b]))
-        return out
-    out = run_search(skel, pts, cfg, dev, initial=initial, progress=progress, streams=streams)
+    out = []
+    for a, b in plan_chunks(skel, cfg, [len(p) for p in pts], dev):
+        init = None if initial is None else np.asarray(initial)[a:b]
+        out.extend(_search_chunk(skel, pts[a:b], sigma[a:b], cfg, dev, initial=init, progress=progress,
+                                 sources=names[a:b] if sources else None,
+                                 streams=None if streams is None else list(streams)[a:b]))
+    return out
+
+
+def _search_chunk(skel: Skeleton, pts: list, sigma: np.ndarray, cfg: SearchConfig, dev, *, initial, progress, sources,
+                  streams) -> list[InferResult]:
+    """One search of validated clouds (one chunk of the memory plan) and its results; the
+    poses of the results and of their hypotheses come from the search's batched kinematics."""
+    out = run_search(skel, pts, cfg, dev, initial=initial, progress=progress, streams=streams, sigma=sigma)
+    searched = out.skeleton or skel
+    poses = out.pose if out.pose is not None else searched.pose(out.genome)
     results = []
     for b, p in enumerate(pts):
+        hyps = out.hypotheses[b] if out.hypotheses else ()
         results.append(search_result(
-            skel, out.skeleton or skel, out.genome[b], p, cfg, dev, fitness=out.fitness[b], evals=out.evals[b],
+            skel, searched, out.genome[b], p, cfg, dev, fitness=out.fitness[b], evals=out.evals[b],
             history=out.history[b], generations=out.generations, seconds=out.seconds, budget=cfg.budget,
-            source=names[b] if sources else None, hypotheses=out.hypotheses[b] if out.hypotheses else (),
-            predictor_usage=out.predictor_usage[b] if out.predictor_usage else None))
+            source=sources[b] if sources else None, hypotheses=hyps,
+            predictor_usage=out.predictor_usage[b] if out.predictor_usage else None, pose=poses.at(b),
+            hypothesis_poses=out.hypothesis_poses[b] if out.hypothesis_poses else None, sigma=float(sigma[b])))
     return results
 
 
 def search_result(skel: Skeleton, searched: Skeleton, genome, points, cfg: SearchConfig, device, *, fitness, evals,
                   history, generations, seconds, budget, source=None, hypotheses=(), predictor_usage=None,
-                  pose=None, hypothesis_poses=None) -> InferResult:
+                  pose=None, hypothesis_poses=None, sigma: float | None = None) -> InferResult:
     """The one construction of an :class:`InferResult` from a search of one cloud: every caller
     of the search that returns results (:func:`infer_batch`, the tracker) builds them here, so
     a field added to the results is added here once.
@@ -108,6 +118,8 @@ def search_result(skel: Skeleton, searched: Skeleton, genome, points, cfg: Searc
         predictor_usage: (N,) each point's use in a predictor, or None.
         pose, hypothesis_poses: ``searched.pose`` of the genome and of each hypothesis when
             computed already (a batched forward kinematics).
+        sigma: the cloud's sigma of Eq. 1 [m] when computed already (the search's); default
+            :func:`~warpose.geometry64.cloud_sigma` of ``points``.
     """
     hypotheses = list(hypotheses)
     if hypothesis_poses is None:
@@ -123,7 +135,7 @@ def search_result(skel: Skeleton, searched: Skeleton, genome, points, cfg: Searc
         generations=int(generations),
         seconds=float(seconds),
         n_points=int(len(points)),
-        sigma=cloud_sigma(points),
+        sigma=cloud_sigma(points) if sigma is None else float(sigma),
         budget=float(budget),
         source=source,
         hypotheses=[{"genome": np.asarray(g).tolist(), "fitness": float(f), "joint_positions": q.joints().tolist()}

@@ -33,6 +33,7 @@ from .clouds import (
     check_spread,
     read_point_cloud,
     validate_cloud,
+    validate_cloud_sigma,
     validate_points,
     write_point_cloud,
 )
@@ -50,6 +51,7 @@ __all__ = [
     "load_cloud",
     "validate_points",
     "validate_cloud",
+    "validate_cloud_sigma",
     "check_spread",
     "check_output_folder",
     "check_output_file",

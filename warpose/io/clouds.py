@@ -15,8 +15,8 @@ from ..errors import InputError
 from ..geometry64 import cloud_sigma
 from .files import atomic_write, existing_file
 
-__all__ = ["POINT_CLOUD_EXTENSIONS", "MIN_SPREAD", "validate_points", "validate_cloud", "check_spread",
-           "read_point_cloud", "write_point_cloud"]
+__all__ = ["POINT_CLOUD_EXTENSIONS", "MIN_SPREAD", "validate_points", "validate_cloud", "validate_cloud_sigma",
+           "check_spread", "read_point_cloud", "write_point_cloud"]
 
 #: File extensions :func:`read_point_cloud` understands (lower case, with the dot).
 POINT_CLOUD_EXTENSIONS = (".ply", ".pcd", ".xyz", ".npy")
@@ -65,10 +65,30 @@ def _distinct_lower_bound(a32: np.ndarray) -> int:
     return len(np.unique(h))
 
 
-def check_spread(points: np.ndarray, *, min_distinct: int = 1, source: str = "points") -> None:
+def _surely_distinct(a32: np.ndarray, need: int) -> bool:
+    """Whether the rows of ``a32`` (N, 3) float32 surely hold ``need`` distinct points, from
+    the hashes of evenly spaced samples of growing size (4 need or 1024 rows, then 8 times
+    more, up to the whole cloud), stopping at the first that has enough: a sample's distinct
+    hashes bound the whole cloud's distinct rows from below. False: not shown (it may still
+    hold them)."""
+    n = len(a32)
+    m = min(n, max(4 * need, 1024))
+    while True:
+        sample = a32 if m >= n else a32[:: n // m][:m]
+        if _distinct_lower_bound(sample) >= need:
+            return True
+        if m >= n:
+            return False
+        m = min(n, 8 * m)
+
+
+def check_spread(points: np.ndarray, *, min_distinct: int = 1, source: str = "points") -> float:
     """Refuse a degenerate cloud: coordinates beyond float32 (the kernels' precision), fewer
     than ``min_distinct`` distinct points in float32, or a spread (sigma of Eq. 1, the RMS
-    distance to the centroid) below :data:`MIN_SPREAD`.
+    distance to the centroid) below :data:`MIN_SPREAD`. Returns that sigma [m].
+
+    The distinct points are counted on samples with an early exit (:func:`_surely_distinct`),
+    the exact row sort of the whole cloud only where the samples do not show enough.
 
     Raises:
         InputError: naming the input and the reason.
@@ -78,7 +98,7 @@ def check_spread(points: np.ndarray, *, min_distinct: int = 1, source: str = "po
         a32 = a.astype(np.float32)
     if not np.isfinite(a32).all():
         raise InputError(f"{source}: coordinates beyond {float(np.finfo(np.float32).max):.3g} m, outside float32")
-    if min_distinct > 1 and _distinct_lower_bound(a32) < min_distinct:
+    if min_distinct > 1 and not _surely_distinct(a32, min_distinct):
         distinct = len(np.unique(a32, axis=0))  # exact (a row sort): only for a cloud that may fail
     else:
         distinct = min_distinct
@@ -89,6 +109,7 @@ def check_spread(points: np.ndarray, *, min_distinct: int = 1, source: str = "po
     if not sigma >= MIN_SPREAD:
         raise InputError(f"{source}: the points spread {sigma:.3g} m around their centroid, less than {MIN_SPREAD:g} m "
                          "(a degenerate cloud: Eq. 1 divides by this spread)")
+    return sigma
 
 
 def validate_cloud(points, *, min_points: int = 1, source: str = "points") -> np.ndarray:
@@ -99,12 +120,28 @@ def validate_cloud(points, *, min_points: int = 1, source: str = "points") -> np
     Raises:
         InputError: naming ``source`` and the reason.
     """
+    return _validate(points, min_points, source)[0]
+
+
+def validate_cloud_sigma(points, *, min_points: int = 1, source: str = "points") -> tuple[np.ndarray, float]:
+    """:func:`validate_cloud` and the cloud's sigma of Eq. 1 [m] (:func:`~warpose.geometry64.cloud_sigma`),
+    computed once: the search and the results take it from here.
+
+    Raises:
+        InputError: naming ``source`` and the reason.
+    """
+    p, sigma = _validate(points, min_points, source)
+    return p, (cloud_sigma(p) if sigma is None else sigma)
+
+
+def _validate(points, min_points: int, source: str) -> tuple[np.ndarray, float | None]:
     p = validate_points(points, source=source)
     if len(p) < min_points:
         raise InputError(f"{source}: {len(p)} points, fewer than the {min_points} a predictor needs")
+    sigma = None
     if min_points > 1:  # a cloud to search: refuse degenerate ones (too few distinct points, no spread)
-        check_spread(p, min_distinct=min_points, source=source)
-    return p
+        sigma = check_spread(p, min_distinct=min_points, source=source)
+    return p, sigma
 
 
 def _count_data_lines(p: Path, offset: int) -> int:

@@ -166,10 +166,12 @@ def skeleton_model(skel: Skeleton, device) -> kkin.SkeletonModel:
     return m
 
 
-def make_images(clouds: list, device, *, seed: int = 0, streams=None) -> tuple[kbatch.Images, np.ndarray, np.ndarray]:
+def make_images(clouds: list, device, *, seed: int = 0, streams=None,
+                sigma=None) -> tuple[kbatch.Images, np.ndarray, np.ndarray]:
     """The batch of clouds as :class:`kernels.batch.Images` (padded to the largest with each
     cloud's first point), with the counts (B,) and sigmas (B,) on the host. ``streams``:
-    each image's random stream number (default :func:`~.streams.cloud_stream` of its cloud)."""
+    each image's random stream number (default :func:`~.streams.cloud_stream` of its cloud);
+    ``sigma``: each cloud's :func:`cloud_sigma` when computed already (at validation)."""
     B = len(clouds)
     n = np.array([len(c) for c in clouds], dtype=np.int32)
     nmax = int(n.max())
@@ -177,7 +179,7 @@ def make_images(clouds: list, device, *, seed: int = 0, streams=None) -> tuple[k
     for b, c in enumerate(clouds):
         pad[b, : len(c)] = c
         pad[b, len(c):] = c[0]
-    sigma = np.array([cloud_sigma(c) for c in clouds])
+    sigma = np.array([cloud_sigma(c) for c in clouds] if sigma is None else sigma, dtype=np.float64).reshape(B)
     im = kbatch.Images()
     im.points = wp.array(pad, dtype=wp.vec3, device=device)
     im.n_points = wp.array(n, dtype=wp.int32, device=device)
@@ -251,14 +253,15 @@ class SearchModel:
         return self.M - 1 if self.variant.genetic else -1
 
 
-def make_model(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, streams=None) -> SearchModel:
-    """The :class:`SearchModel` of a search of ``clouds`` (B arrays (N_b, 3) [m]) with ``cfg``."""
+def make_model(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, streams=None, sigma=None) -> SearchModel:
+    """The :class:`SearchModel` of a search of ``clouds`` (B arrays (N_b, 3) [m]) with ``cfg``
+    (``sigma``: the clouds' sigmas (B,) when computed already)."""
     cfg = cfg.validate()
     variant = cfg.variant_spec
     if variant.linear:
         skel = skel.linear()
     device = wp.get_device(device)
-    images, counts, sigma = make_images(clouds, device, seed=int(cfg.seed), streams=streams)
+    images, counts, sigma = make_images(clouds, device, seed=int(cfg.seed), streams=streams, sigma=sigma)
     P = int(cfg.population)
     n_children = 2 * (P // 2)
     M = P + n_children + 1 if variant.genetic else P

@@ -49,6 +49,10 @@ class SearchOutcome:
         population, population_age, population_fitness: (B, P, G) float64, (B, P) int64 and
             (B, P) float64, the final population (best by predictor first), when the search
             was asked to keep it (a tracker starts the next frame from it); else None.
+        sigma: (B,) float64 each cloud's sigma of Eq. 1 [m], as the search used it.
+        pose: the float64 :class:`~warpose.skel.model.Pose` of ``genome`` (leading axis B),
+            one batched forward kinematics; ``hypothesis_poses``: B lists of the poses of
+            ``hypotheses`` (rows of the batched kinematics that chose them).
     """
 
     genome: np.ndarray
@@ -65,6 +69,9 @@ class SearchOutcome:
     population: np.ndarray | None = None
     population_age: np.ndarray | None = None
     population_fitness: np.ndarray | None = None
+    sigma: np.ndarray | None = None
+    pose: object = None
+    hypothesis_poses: list = field(default_factory=list)
 
 
 class Search:
@@ -72,9 +79,10 @@ class Search:
     :meth:`run` (or :func:`run_search`); tests and tools may step it themselves."""
 
     def __init__(self, skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initial=None, initial_age=None,
-                 streams=None, policy: LaunchPolicy | None = None, keep_population: bool = False, initial_elite=None):
+                 streams=None, policy: LaunchPolicy | None = None, keep_population: bool = False, initial_elite=None,
+                 sigma=None):
         self.cfg = cfg.validate()
-        self.model: SearchModel = make_model(skel, clouds, self.cfg, device, streams=streams)
+        self.model: SearchModel = make_model(skel, clouds, self.cfg, device, streams=streams, sigma=sigma)
         m = self.model
         self.policy = policy or LaunchPolicy(m.device)
         self.schedule: Schedule | None = make_schedule(m, self.cfg) if m.variant.searches else None
@@ -250,6 +258,8 @@ class Search:
             h.append((int(evals[b]), float(fitness[b])))
             history.append(h)
         usage = s.usage.numpy()
+        best_pose = m.skeleton.pose(genome)  # (B, ...): the results' and the hypotheses' kinematics at once
+        hypotheses, hypothesis_poses = self._hypotheses(genome, best_pose)
         pop = age = pfit = None
         if self.keep_population:
             pop = s.genome.numpy()[:, : m.P].astype(np.float64)
@@ -259,36 +269,41 @@ class Search:
                              history=history, generations=int(gens.max()), image_generations=gens,
                              seconds=time.perf_counter() - t0,
                              predictor_usage=[usage[b, : int(m.counts[b])].astype(np.int64) for b in range(m.B)],
-                             skeleton=m.skeleton, hypotheses=self._hypotheses(genome),
-                             population=pop, population_age=age, population_fitness=pfit)
+                             skeleton=m.skeleton, hypotheses=hypotheses,
+                             population=pop, population_age=age, population_fitness=pfit, sigma=m.sigma.copy(),
+                             pose=best_pose, hypothesis_poses=hypothesis_poses)
 
-    def _hypotheses(self, best: np.ndarray) -> list:
+    def _hypotheses(self, best: np.ndarray, best_pose=None) -> tuple[list, list]:
         """The runner-up poses of every image: the candidates in order of full-cloud fitness,
         each kept when its mean joint distance to the result and to every pose kept already
-        exceeds the threshold."""
+        exceeds the threshold. Returns them (B lists of (genome, fitness)) and their poses."""
         m, s, cfg = self.model, self.state, self.cfg
         if m.H == 0:
-            return [[] for _ in range(m.B)]
+            return [[] for _ in range(m.B)], [[] for _ in range(m.B)]
         cand = s.candidates.numpy().astype(np.float64)
         exact = s.candidate_caps.exact.numpy().astype(np.float64)
         skel = m.skeleton
-        best_joints = skel.pose(best).joints()  # (B, J, 3)
+        best_joints = (skel.pose(best) if best_pose is None else best_pose).joints()  # (B, J, 3)
         order = np.argsort(-np.where(np.isnan(exact), -np.inf, exact), axis=1, kind="stable")
-        first = min(m.H, 4 * int(cfg.hypotheses))  # the best few candidates' joints in one batched call
-        head = skel.pose(cand[np.arange(m.B)[:, None], order[:, :first]]).joints()  # (B, first, J, 3)
-        out = []
+        first = min(m.H, 4 * int(cfg.hypotheses))  # the best few candidates' poses in one batched call
+        head = skel.pose(cand[np.arange(m.B)[:, None], order[:, :first]])  # (B, first, ...)
+        head_joints = head.joints()  # (B, first, J, 3)
+        out, poses = [], []
         for b in range(m.B):
             kept_joints = [best_joints[b]]
-            chosen = []
+            chosen, chosen_poses = [], []
             for r, i in enumerate(order[b]):
                 if len(chosen) >= int(cfg.hypotheses):
                     break
-                j = head[b, r] if r < first else skel.pose(cand[b, i]).joints()
+                q = head.at((b, r)) if r < first else skel.pose(cand[b, i])
+                j = head_joints[b, r] if r < first else q.joints()
                 if all(np.mean(np.linalg.norm(j - k, axis=1)) > cfg.hypothesis_distance for k in kept_joints):
                     chosen.append((cand[b, i], float(exact[b, i])))
+                    chosen_poses.append(q)
                     kept_joints.append(j)
             out.append(chosen)
-        return out
+            poses.append(chosen_poses)
+        return out, poses
 
     def _static(self, t0: float) -> SearchOutcome:
         """Static: the best of the initial population on the full cloud."""
@@ -309,7 +324,7 @@ class Search:
 
 def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initial: np.ndarray | None = None,
                initial_age=None, progress=None, streams=None, keep_population: bool = False,
-               initial_elite=None) -> SearchOutcome:
+               initial_elite=None, sigma=None) -> SearchOutcome:
     """Run one search per cloud, all images at once along the batch axis.
 
     Args:
@@ -328,6 +343,8 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
         initial_elite: optional (B, G) poses the elite starts from (needs ``cfg.elite``): each is
             scored on its full cloud after the start (N_b more evaluations), so the search
             returns nothing worse than it (a tracker passes the previous frame's pose).
+        sigma: optional (B,) sigma of Eq. 1 of each cloud [m] when computed already
+            (:func:`warpose.io.validate_cloud_sigma`); default computed here.
     """
     return Search(skel, clouds, cfg, device, initial=initial, initial_age=initial_age, streams=streams,
-                  keep_population=keep_population, initial_elite=initial_elite).run(progress)
+                  keep_population=keep_population, initial_elite=initial_elite, sigma=sigma).run(progress)

@@ -106,6 +106,12 @@ class Pose:
         """(..., L + 1, 3) joint positions [m]: the root, then the far end of every link."""
         return np.concatenate([self.root_pos[..., None, :], self.end], axis=-2)
 
+    def at(self, index) -> "Pose":
+        """The pose at ``index`` (an int or a tuple) of the leading axes: one row of a batched
+        forward kinematics, equal to posing that genome alone."""
+        return Pose(self.origin[index], self.rotation[index], self.length[index], self.radius[index],
+                    self.root_pos[index], self.root_quat[index])
+
 
 @dataclass(frozen=True)
 class Skeleton:
