@@ -324,3 +324,28 @@ def test_the_sampled_distinct_point_check_decides_as_the_exact_count(rng, monkey
     assert sizes and max(sizes) < len(big) // 10
     assert sigma == pytest.approx(float(np.sqrt(np.mean(np.sum((big - big.mean(axis=0)) ** 2, axis=1)))), rel=1e-12)
 
+
+def test_the_hill_climb_kernels_are_made_on_the_calling_thread(rng, monkeypatch):
+    """A hill-climb cut into several CPU launches makes its kernels before the threads start
+    (Warp's code generation, Python's ast, is not safe in several threads at once)."""
+    import threading
+
+    from warpose.search import step as st
+    from warpose.search.score import Scorer
+
+    skel = load_skeleton("spider")
+    clouds = _clouds(rng, (120,))
+    sc = Scorer(skel, clouds, "cpu", 32)
+    sc.policy.threads = 2
+    assert len(sc.policy.split_rows(32)) == 2
+    made = []
+    make = st.hill_climb_kernel
+
+    def spy(*args, **kwargs):
+        made.append(threading.current_thread() is threading.main_thread())
+        return make(*args, **kwargs)
+
+    monkeypatch.setattr(st, "hill_climb_kernel", spy)
+    sc.upload(np.stack([skel.random_genomes(rng, 32, clouds[0])]))
+    sc.hill_climb(32, rng.integers(0, 120, size=(1, 16)), 2)
+    assert made and all(made)

@@ -109,9 +109,12 @@ def hill_climb(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, 
     # CPU launches in parallel threads count into separate counters (Warp's CPU atomics are
     # not atomic across threads), added up afterwards
     counters = [state.evals] + [_thread_counter(model, state, c) for c in range(1, len(parts))]
+    # the kernels are made here, on the calling thread: Warp's code generation (Python's ast)
+    # is not safe to run in several threads at once
+    kernels = [hill_climb_kernel(model.max_links, model.max_genome, c, policy.max_registers) for c in range(len(parts))]
 
     def launch(copy: int, r0: int, r1: int):
-        kernel = hill_climb_kernel(model.max_links, model.max_genome, copy, policy.max_registers)
+        kernel = kernels[copy]
         wp.launch_tiled(
             kernel,
             dim=(model.B, r1 - r0),
