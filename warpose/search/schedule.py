@@ -15,9 +15,10 @@ from .config import SearchConfig
 from .model import SearchModel
 from .step import GenerationPlan
 
-__all__ = ["Schedule", "make_schedule", "checkpoints", "ARBITRATE_FIRST"]
+__all__ = ["Schedule", "make_schedule", "checkpoints", "ARBITRATE_FIRST", "MAX_GENERATIONS"]
 
 ARBITRATE_FIRST = 16  # generations before the first arbitration; then after 32, 64, 128, ...
+MAX_GENERATIONS = int(np.iinfo(np.int32).max)  # the device counts generations in int32 (kernels.batch.Clock)
 
 
 def checkpoints(budget: float, per_decade: int) -> list[float]:
@@ -34,7 +35,8 @@ class Schedule:
     """Generations and costs of one search (B images).
 
     Attributes:
-        limit: (B,) generations image b runs.
+        limit: (B,) generations image b runs, at most :data:`MAX_GENERATIONS` (a budget that
+            would need more spends only what that many generations cost).
         generation_cost: evaluations of one generation's local search and hill-climbing
             (rows x (2 local steps (K + local points) + (steps + 1) K)).
         predictor_rounds: rounds of predictor evolution in a generation that evolves them.
@@ -43,7 +45,8 @@ class Schedule:
         record_after: sorted generations after which a checkpoint is recorded.
         round_cost: evaluations of one predictor round (children x trainers x K).
         elite_cost: (B,) evaluations per generation of scoring the population's best on the
-            full cloud for the elite (N_b, or 0 without an elite).
+            full cloud for the elite, and the polished elite again when there is a polish
+            (N_b or 2 N_b, or 0 without an elite).
         polish_rate: (B,) full-cloud hill-climbing steps of the elite per 1000 generations.
         refresh_cost, record_cost, init_cost, final_cost: (B,) evaluations of a trainer
             refresh, a checkpoint, the start (first trainers and predictor rounds) and the end
@@ -140,7 +143,8 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
         refresh_cost = np.zeros(B, dtype=np.int64)
         init_cost = np.zeros(B, dtype=np.int64)
     elite = bool(cfg.elite)
-    elite_cost = N if elite else np.zeros(B, dtype=np.int64)
+    polish = elite and float(cfg.polish_fraction) > 0
+    elite_cost = (2 * N if polish else N) if elite else np.zeros(B, dtype=np.int64)
     polish_rate = np.round(1000.0 * float(cfg.polish_fraction) * gen_cost / N).astype(np.int64) if elite \
         else np.zeros(B, dtype=np.int64)
     record_cost = np.zeros(B, dtype=np.int64) if elite else N.copy()
@@ -161,9 +165,10 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
                      record_cost=record_cost, init_cost=np.broadcast_to(init_cost, (B,)).astype(np.int64),
                      final_cost=final_cost.astype(np.int64), counts=N, arbitrate_after=arb_after,
                      arbitrate_cost=arb_cost)
-    # the largest generation count that fits, per image (costs grow with g: bisection)
+    # the largest generation count that fits, per image (costs grow with g: bisection), at
+    # most MAX_GENERATIONS (lo < hi throughout)
     lo = np.zeros(B, dtype=np.int64)
-    hi = np.full(B, int(budget // gen_cost) + 2, dtype=np.int64)
+    hi = np.full(B, min(int(budget // gen_cost) + 2, MAX_GENERATIONS + 1), dtype=np.int64)
     while np.any(hi - lo > 1):
         mid = (lo + hi) // 2
         fits = sched.evals_after(mid) + final_cost <= budget

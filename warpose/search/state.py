@@ -8,11 +8,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from ..errors import OptionError
 from ..kernels import batch as kbatch
 from ..kernels import gauss_newton as kgn
 from .model import SearchModel
 
-__all__ = ["Capsules", "SearchState", "make_state", "local_scratch", "FULL_CHUNK", "NO_FITNESS"]
+__all__ = ["Capsules", "SearchState", "make_state", "local_scratch", "as_int32", "FULL_CHUNK", "NO_FITNESS"]
 
 FULL_CHUNK = 16  # points per thread of the full-cloud fitness (short chains: low latency on a GPU)
 NO_FITNESS = -3.0e38  # the elite's fitness before anything was scored on the full cloud
@@ -75,6 +76,7 @@ class SearchState:
         children, child_parent: (B, 2 (Q // 2), K) int32 and (B, 2 (Q // 2)) int32: one round's offspring.
         children_on_trainers: (B, T, 2 (Q // 2)) float32.
         usage: (B, N_max) int32 how often each point sat in the current predictor (Fig. 8).
+        rounds: (B,) int32 rounds of predictor evolution done (the stream of the next round).
     Trainers:
         trainer_genome: (B, T, G) float32; trainers: their capsules and exact fitness (B, T).
         trainer_on_predictors: (B, T, Q) float32.
@@ -148,6 +150,7 @@ class SearchState:
     arb_steps: wp.array | None = None
     arb_clock: kbatch.Clock | None = None
     local: kgn.GaussNewtonScratch | None = None
+    rounds: wp.array | None = None
     history_slots: int = 0
     extra: dict = field(default_factory=dict)
 
@@ -188,6 +191,19 @@ def local_scratch_bytes(R: int, L: int, E: int, G: int) -> int:
     """Bytes per image of :func:`local_scratch`."""
     D = G - 1
     return int(R * (2 * L * (12 + 16 + 4 + 4 + 12 + 12) + 12 * max(1, E) + 4 * G + 4 * D * (D + 1) // 2 + 12 * D))
+def as_int32(values, what: str) -> np.ndarray:
+    """``values`` as the int32 array a device counter holds (generations, steps per 1000
+    generations), refused rather than wrapped round when one does not fit.
+
+    Raises:
+        OptionError: a value outside [0, 2**31 - 1].
+    """
+    v = np.asarray(values, dtype=np.int64)
+    top = int(np.iinfo(np.int32).max)
+    if v.size and (int(v.min()) < 0 or int(v.max()) > top):
+        raise OptionError(f"{what}: {int(v.max()) if int(v.max()) > top else int(v.min())} does not fit the device's "
+                          f"32-bit counter (0 to {top}); lower the budget or raise the population")
+    return v.astype(np.int32)
 
 
 def _clock(B: int, limit, device) -> kbatch.Clock:
@@ -235,6 +251,7 @@ def make_state(model: SearchModel, *, history_slots: int = 1) -> SearchState:
         clock=_clock(B, 0, d), forever=_clock(B, np.iinfo(np.int32).max, d),
         steps=wp.array(np.full(B, model.S, dtype=np.int32), dtype=wp.int32, device=d),
         no_steps=z(B, wp.int32),
+        rounds=z(B, wp.int32),
         history_slots=int(history_slots),
         local=local_scratch(B, max(M, A), L, model.E, G, d) if model.S_local > 0 or model.S_arb_local > 0 else None,
         **arb,

@@ -24,7 +24,7 @@ from ..kernels import select as ksel
 from ..kernels.search import hill_climb_kernel
 from .launch import LaunchPolicy
 from .model import SearchModel
-from .state import FULL_CHUNK, Capsules, SearchState
+from .state import FULL_CHUNK, Capsules, SearchState, as_int32
 
 __all__ = [
     "GenerationPlan",
@@ -111,9 +111,12 @@ def hill_climb(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, 
     # CPU launches in parallel threads count into separate counters (Warp's CPU atomics are
     # not atomic across threads), added up afterwards
     counters = [state.evals] + [_thread_counter(model, state, c) for c in range(1, len(parts))]
+    # the kernels are made here, on the calling thread: Warp's code generation (Python's ast)
+    # is not safe to run in several threads at once
+    kernels = [hill_climb_kernel(model.max_links, model.max_genome, c, policy.max_registers) for c in range(len(parts))]
 
     def launch(copy: int, r0: int, r1: int):
-        kernel = hill_climb_kernel(model.max_links, model.max_genome, copy, policy.max_registers)
+        kernel = kernels[copy]
         wp.launch_tiled(
             kernel,
             dim=(model.B, r1 - r0),
@@ -238,15 +241,17 @@ def evolve_predictors(model: SearchModel, state: SearchState, policy: LaunchPoli
     if n == 0 or rounds <= 0:
         return
     d = model.device
-    for r in range(rounds):
+    # each round draws from the stream of the image's count of rounds done (state.rounds, on
+    # the device): the start's rounds and every generation's get streams of their own
+    for _ in range(rounds):
         wp.launch(kpred.predictor_offspring, dim=(model.B, n, model.K),
-                  inputs=[model.images, state.clock, model.predictor_bits, r, state.subsets],
+                  inputs=[model.images, state.clock, model.predictor_bits, state.rounds, state.subsets],
                   outputs=[state.children, state.child_parent], device=d)
         score_predictors(model, state, policy, state.trainers, model.T, state.children, state.children_on_trainers)
         wp.launch(kpred.predictor_replace, dim=(model.B, n),
                   inputs=[state.clock, state.children, state.child_parent, state.children_on_trainers,
                           state.trainers.exact],
-                  outputs=[state.subsets, state.score], device=d)
+                  outputs=[state.subsets, state.score, state.rounds], device=d)
     choose_predictor(model, state)
 
 
@@ -295,27 +300,37 @@ def _column(
 
 def score_best(model: SearchModel, state: SearchState, policy: LaunchPolicy, clock=None) -> None:
     """The population's best on the current predictor into ``state.one``, scored on the full
-    cloud (``state.one_caps.exact``)."""
+    cloud (``state.one_caps.exact``) by :func:`pose` and :func:`score_full`: the one numeric
+    path of every fitness the elite compares (trainers, arbitrations, the polished elite)."""
     d = model.device
     B, P = model.B, model.P
     wp.launch(ksel.top_rows, dim=(B, P), inputs=[state.fitness, P, 1], outputs=[state.best_row], device=d)
     wp.launch(ksel.gather_rows, dim=(B, 1, model.G), inputs=[state.genome, state.best_row], outputs=[state.one], device=d)
-    # the hill-climbing kernel with no steps on the whole cloud: one block per image scores it
-    hill_climb(model, state, policy, rows=1, genome=state.one, fitness=state.one_caps.exact, use_full=True,
-               steps=state.no_steps, clock=clock, purpose=krand.PURPOSE_REFINE)
+    pose(model, state.one, state.one_caps, 1)
+    score_full(model, state, state.one_caps, clock=clock)
 
 
 def track_elite(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, polish: bool) -> None:
     """The elite after a generation: offered the population's best (scored on the full cloud),
-    then polished by this generation's share of hill-climbing steps on the full cloud."""
+    then a copy of it polished by this generation's share of hill-climbing steps on the full
+    cloud (the hill-climb's fast-math scores), scored again by :func:`pose` and
+    :func:`score_full` and offered to the elite: every fitness the elite holds comes from
+    that one path (N evaluations more a generation)."""
+    d = model.device
     score_best(model, state, policy)
     wp.launch(kpred.elite_update, dim=model.B, inputs=[state.clock, state.one, state.one_caps.exact],
-              outputs=[state.elite_genome, state.elite_fitness], device=model.device)
+              outputs=[state.elite_genome, state.elite_fitness], device=d)
     if polish:
         wp.launch(kbatch.spread_steps, dim=model.B, inputs=[state.clock, state.polish_rate],
-                  outputs=[state.polish_steps], device=model.device)
-        hill_climb(model, state, policy, rows=1, genome=state.elite_genome, fitness=state.elite_fitness,
+                  outputs=[state.polish_steps], device=d)
+        wp.copy(state.one, state.elite_genome)
+        wp.copy(state.one_caps.exact, state.elite_fitness)
+        hill_climb(model, state, policy, rows=1, genome=state.one, fitness=state.one_caps.exact,
                    use_full=True, score_first=False, steps=state.polish_steps, purpose=krand.PURPOSE_REFINE)
+        pose(model, state.one, state.one_caps, 1)
+        score_full(model, state, state.one_caps)
+        wp.launch(kpred.elite_update, dim=model.B, inputs=[state.clock, state.one, state.one_caps.exact],
+                  outputs=[state.elite_genome, state.elite_fitness], device=d)
 
 
 def record(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, elite: bool) -> None:
@@ -353,8 +368,8 @@ def arbitrate(model: SearchModel, state: SearchState, policy: LaunchPolicy, cfg,
     A = model.A
     c = state.arb_clock
     gen = np.broadcast_to(np.asarray(generation, dtype=np.int64), (model.B,))
-    c.generation.assign(np.minimum(gen, np.iinfo(np.int32).max - 1).astype(np.int32))
-    c.limit.assign(np.minimum(np.where(active, gen + 1, gen), np.iinfo(np.int32).max).astype(np.int32))
+    c.generation.assign(as_int32(gen, "arbitration generation"))
+    c.limit.assign(as_int32(np.where(active, gen + 1, gen), "arbitration generation"))
     state.arb_genome.assign(images.astype(np.float32))
     state.arb_steps.fill_(int(steps))
     if model.S_arb_local > 0:
