@@ -68,7 +68,7 @@ def test_arbitration_returns_the_truth_from_a_mirrored_start(device):
     out = {}
     for arb in (0, 4):
         cfg = SearchConfig(budget=3e6, population=P, seed=3, arbitrate=arb, mutation=0.0, recombination=0.0,
-                           exchange=0.0, half_turn=0.0, hill_climb_steps=0, polish_fraction=0.0)
+                           exchange=0.0, half_turn=0.0, hill_climb_steps=0, polish_fraction=0.0, local_steps=0)
         res = run_search(skel, [cloud], cfg, device, initial=start)
         assert res.generations > ARBITRATE_FIRST
         out[arb] = res.fitness[0]
@@ -134,11 +134,11 @@ def test_default_streams_follow_the_image_not_its_place(device, rng):
     assert make_images([a, a], device, seed=1, streams=[0, 1])[0].key.numpy().tolist() != k_ab.tolist()
 
 
-def test_the_final_arbitration_turns_an_upside_down_start_upright(device):
+def test_an_upside_down_start_comes_back_upright(device):
     """A search started upside down (every start the truth turned half a turn about its local
-    X), every move off and too short a budget for an arbitration mark: the arbitration that
-    ends the search returns the upright pose (the truth's fitness less a float32 margin, the
-    root's vertical the truth's); without arbitration the result stays far from the truth."""
+    X), with every move of the search off (CHV, no steps: no immigrant either): the first arbitration (after 16 generations)
+    returns the upright pose (the truth's fitness less a float32 margin, the root's vertical
+    the truth's); without arbitration the result stays upside down."""
     skel, truth, cloud = humanoid_cloud(seed=29, n=1500)
     maps, turns = arbitration_images(skel)
     flip = [t for t in range(len(turns)) if np.allclose(turns[t], [1, 0, 0, 0])][0]
@@ -150,13 +150,13 @@ def test_the_final_arbitration_turns_an_upside_down_start_upright(device):
     z = np.array([0.0, 0.0, 1.0])
     up_truth = quat_rotate(truth[3:7] / np.linalg.norm(truth[3:7]), z)
     out = {}
-    for arb in (0, 2):
-        cfg = SearchConfig(budget=2.2e5, population=P, seed=3, arbitrate=arb, mutation=0.0, recombination=0.0,
-                           exchange=0.0, half_turn=0.0, hill_climb_steps=0, polish_fraction=0.0)
+    for arb in (0, 4):
+        cfg = SearchConfig(variant="CHV", budget=6e5, population=P, seed=3, arbitrate=arb, hill_climb_steps=0,
+                           polish_fraction=0.0, local_steps=0)
         res = run_search(skel, [cloud], cfg, device, initial=start)
-        assert arb == 0 or res.generations < ARBITRATE_FIRST  # no arbitration mark: only the final one
-        assert res.evals[0] == res.planned_evals[0] <= 2.2e5
+        assert res.generations > ARBITRATE_FIRST
+        assert res.evals[0] == res.planned_evals[0] <= 6e5
         q = res.genome[0, 3:7]
         out[arb] = (res.fitness[0], float(quat_rotate(q / np.linalg.norm(q), z) @ up_truth))
-    assert out[2][0] >= f_truth - 2e-3 and out[2][1] > 0.95, out
-    assert out[0][0] < f_truth - 0.01, out  # without it (an immigrant may help a little) the truth is not reached
+    assert out[4][0] >= f_truth - 2e-3 and out[4][1] > 0.95, out
+    assert out[0][0] <= f_flip + 2e-3 and out[0][1] < 0, out

@@ -163,20 +163,15 @@ class Search:
         self._limit = lim.astype(np.int64)
         self.state.clock.limit.assign(lim)
 
-    def arbitrate(self, g, *, final: bool = False) -> None:
+    def arbitrate(self, g: int) -> None:
         """Before generation g, where the schedule has an arbitration: the symmetric images of
         the elite and of the population's best by predictor are polished and scored on the full
         cloud (:func:`step.arbitrate`); the fittest enters the elite when fitter, and the
         ``arbitrate_inject`` fittest images (the poses themselves left out) replace the
         population's worst by predictor, at age 0. Images whose search ends before g take no
-        part (nothing of theirs changes and nothing is counted). ``final``: the arbitration after
-        the last generation, every image at its own generation count (nothing injected)."""
+        part (nothing of theirs changes and nothing is counted)."""
         m, s, cfg = self.model, self.state, self.cfg
-        if final:
-            g = self._limit.copy()
-            active = self._limit > 0
-        else:
-            active = self._limit > g
+        active = self._limit > g
         if not np.any(active):
             return
         B, P, T, nb = m.B, m.P, len(m.arb_maps), m.arb_bases
@@ -189,7 +184,7 @@ class Search:
         images = symmetric_images(m.skeleton, bases, m.arb_maps, m.arb_turns).reshape(B, nb * T, m.G)
         st.arbitrate(m, s, self.policy, cfg, images, active, g, int(cfg.arbitrate_steps))
         k = min(int(cfg.arbitrate_inject), P, nb * (T - 1))
-        if k == 0 or final:
+        if k == 0:
             return
         exact = s.arb_caps.exact.numpy().astype(np.float64)
         exact = np.where(np.isfinite(exact), exact, -np.inf)
@@ -243,8 +238,6 @@ class Search:
                     done = g + 1
                     self.stop_at(done)
                     break
-        if m.A > 0:
-            self.arbitrate(None, final=True)
         self.finish()
         return self._outcome(t0, done)
 

@@ -18,6 +18,7 @@ from .step import GenerationPlan
 __all__ = ["Schedule", "make_schedule", "checkpoints", "ARBITRATE_FIRST", "MAX_GENERATIONS"]
 
 ARBITRATE_FIRST = 16  # generations before the first arbitration; then after 32, 64, 128, ...
+ARBITRATE_EVERY = 128  # ... and after every 128 generations from there (256, 384, ...) up to 8192, then doubling
 MAX_GENERATIONS = int(np.iinfo(np.int32).max)  # the device counts generations in int32 (kernels.batch.Clock)
 
 
@@ -54,10 +55,11 @@ class Schedule:
             the runner-up hypotheses).
         counts: (B,) points per cloud.
         arbitrate_after: sorted generation counts m after which an arbitration runs (before
-            generation m, for the images that run it): 16, 32, 64, ... (empty without one).
+            generation m, for the images that run it): 16, 32, 64, 128, then every 128 up to
+            8192, then doubling (empty without one). At fixed generations, so a larger budget runs a smaller one's
+            arbitrations too and never returns a worse pose.
         arbitrate_cost: (B,) evaluations of one arbitration (A rows given local steps and
-            hill-climbed on the predictor, then scored on the full cloud); one more ends the
-            search (in ``final_cost``).
+            hill-climbed on the predictor, then scored on the full cloud).
     """
 
     limit: np.ndarray
@@ -151,10 +153,13 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
     A = model.A
     arb_cost = (A * (int(cfg.arbitrate_steps) + 1) * K + A * model.S_arb_local * 2 * (K + model.X_local)
                 + A * N).astype(np.int64)
-    # the end: the final arbitration, then the runner-up candidates
-    final_cost = (np.zeros(B, dtype=np.int64) if elite else N.copy()) + model.H * N + (arb_cost if A > 0 else 0)
-    arb_after = ARBITRATE_FIRST * 2 ** np.arange(40, dtype=np.int64) if A > 0 else np.zeros(0, dtype=np.int64)
-    arb_after = arb_after[arb_after <= int(budget // gen_cost) + 2]
+    final_cost = (np.zeros(B, dtype=np.int64) if elite else N.copy()) + model.H * N
+    top = min(int(budget // gen_cost) + 2, MAX_GENERATIONS)
+    geometric = ARBITRATE_FIRST * 2 ** np.arange(40, dtype=np.int64)
+    arb_after = np.union1d(geometric, np.arange(ARBITRATE_EVERY, min(top, 64 * ARBITRATE_EVERY) + 1, ARBITRATE_EVERY,
+                                                dtype=np.int64)) if A > 0 \
+        else np.zeros(0, dtype=np.int64)
+    arb_after = arb_after[arb_after <= top]
     marks = checkpoints(budget, int(cfg.history_per_decade))
     record_after = np.unique(np.maximum(0, np.ceil(np.array(marks) / gen_cost).astype(np.int64) - 1)) if marks \
         else np.zeros(0, dtype=np.int64)
