@@ -302,7 +302,7 @@ def test_help_of_warpose_and_every_subcommand_exits_0_and_shows_defaults():
         assert "(default: None)" not in text and text.count("(default: Warp's preferred device)") <= 1, cmd
         assert not re.search(r"\(default:[^)]*\) \(default:", text), cmd  # each default once
     infer = " ".join(warpose("infer", "--help").stdout.split())
-    assert "(default: 1000)" in infer and "(default: humanoid)" in infer and "(default: 1e8)" in infer
+    assert "(default: 1000)" in infer and "(default: humanoid)" in infer and "default: 1e8 on a GPU" in infer
     assert "intrinsics.json beside the images" in infer
     assert "(default: 1e9)" in " ".join(warpose("paper", "--help").stdout.split())
 

@@ -30,10 +30,14 @@ from .kernels.search import hill_climb_kernel, size_class
 from .search.launch import cpu_threads
 from .skeleton import load_skeleton
 
-__all__ = ["modules_to_compile", "compile_kernels", "COMPILE_NOTE"]
+__all__ = ["modules_to_compile", "compile_kernels", "COMPILE_NOTE", "RAY_TRACER"]
 
 #: What a run says before it compiles the kernels; ``{about}`` is the expected time.
 COMPILE_NOTE = "compiling kernels (first run only{about})"
+#: The kernel module of the capsule ray tracer (:mod:`warpose.render`), which a command that
+#: ray-traces its own input (``warpose demo``) compiles alone first: it then knows the cloud, and
+#: can refuse a budget too small for it, before it waits for the search's kernels.
+RAY_TRACER = ("warpose.kernels.raycast",)
 # Measured with `warpose demo` on a cold cache (README, "First run"): all of warpose's kernel
 # modules compiled at once took 7.8 s on the idle 2-core CPU of the development machine and
 # 16-21 s while other jobs loaded it (about 40 s was reported with Warp 1.19). Not measured
@@ -111,7 +115,7 @@ def _loaded(module, device) -> bool:
         return False
 
 
-def compile_kernels(device, log=None, skeleton=None) -> float | None:
+def compile_kernels(device, log=None, skeleton=None, only=None) -> float | None:
     """Compile warpose's kernel modules for ``device`` where the kernel cache lacks them.
 
     All modules are compiled at once (in parallel, up to the CPU's cores), so the first run
@@ -121,16 +125,25 @@ def compile_kernels(device, log=None, skeleton=None) -> float | None:
         device: a Warp device or its name.
         log: callable(str) for the two messages, before (:data:`COMPILE_NOTE`) and after
             ("compiled N kernel modules in S s"); ``None`` prints them on stderr.
+        skeleton: the skeleton whose hill-climbing kernel to compile (default the humanoid's).
+        only: names of the modules to compile (:data:`RAY_TRACER`), or None for every one.
 
     Returns:
         The seconds compiling took, or ``None`` when everything was cached already.
     """
     dev = resolve_device(device) if device is None or isinstance(device, str) else device
-    todo = [m for m in _kernel_modules(dev, skeleton) if not _is_cached(m, dev) and not _loaded(m, dev)]
+    mods = _kernel_modules(dev, skeleton)
+    if only is not None:
+        mods = [m for m in mods if m.name in set(only)]
+    todo = [m for m in mods if not _is_cached(m, dev) and not _loaded(m, dev)]
     if not todo:
         return None
     say = log if log is not None else (lambda msg: print(f"warpose: {msg}", file=sys.stderr, flush=True))
-    say(COMPILE_NOTE.format(about=_ABOUT["cpu" if dev.is_cpu else "cuda"]))
+    if only is None:
+        say(COMPILE_NOTE.format(about=_ABOUT["cpu" if dev.is_cpu else "cuda"]))
+    else:  # a part, before the rest: no figure for the whole
+        what = "the ray tracer's kernels" if tuple(only) == RAY_TRACER else ", ".join(only)
+        say(COMPILE_NOTE.replace("kernels", what, 1).format(about=""))
     t0 = time.perf_counter()
     workers = max(1, min(len(todo), os.cpu_count() or 1, 4))
     # every module to compile at once in a thread pool (cached ones just load)

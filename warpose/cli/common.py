@@ -19,14 +19,14 @@ from ..device import resolve_device
 from ..distributed.cluster import looks_like_address, parse_address
 from ..errors import OptionError, SkeletonError
 from ..io import to_json
-from ..jobs import INPUT_EXTENSIONS, with_config
+from ..jobs import DEVICE_BUDGETS, INPUT_EXTENSIONS, budget_note, default_budget, with_config
 from ..kernel_cache import compile_kernels
 from ..search import VARIANTS, SearchConfig
 from ..search.config import MAX_BUDGET, MAX_SEED
 from ..skeleton import load_skeleton
 
 __all__ = ["Reporter", "Parser", "HelpFormatter", "add_common", "search_config", "clean_config", "load_skeleton_arg",
-           "resolve_device_arg", "ray_inputs", "json_text", "one_line", "fmt_evals", "budget_arg", "seed_arg", "device_arg",
+           "resolve_device_arg", "compile_kernels_arg", "default_budget_arg", "BUDGET_HELP", "ray_inputs", "json_text", "one_line", "fmt_evals", "budget_arg", "seed_arg", "device_arg",
            "positive_int", "nonneg_int", "positive_float", "DEFAULTS", "EXIT_OK", "EXIT_FAILED_INPUTS", "EXIT_ERROR",
            "EXIT_INTERRUPTED"]
 
@@ -196,6 +196,28 @@ class Parser(argparse.ArgumentParser):
         return ns
 
 
+#: ``--budget`` of infer and demo: its default depends on the device (:data:`warpose.jobs.DEVICE_BUDGETS`).
+BUDGET_HELP = ("fitness evaluations per image (one pose against one point counts one; default: "
+               + (f"{human(DEVICE_BUDGETS['cuda'])} on a GPU and on the CPU" if DEVICE_BUDGETS["cuda"] == DEVICE_BUDGETS["cpu"]
+                  else f"{human(DEVICE_BUDGETS['cuda'])} on a GPU, {human(DEVICE_BUDGETS['cpu'])} on the CPU")
+               + ", where it is sized for a CPU: about 20-30 s a humanoid depth image on two cores; the paper's is 1e9)")
+
+
+def default_budget_arg(args, device, rep: "Reporter | None" = None) -> str | None:
+    """``args.budget`` left out: the device's default (:func:`warpose.jobs.default_budget`).
+    Returns the line that says so where it is the CPU's (:func:`warpose.jobs.budget_note`),
+    printed on stderr when ``rep`` is given; None where a budget was given or on a GPU."""
+    if getattr(args, "budget", None) is not None:
+        return None
+    args.budget = default_budget(device)
+    note = budget_note(device)
+    if note is not None:
+        note = f"warpose: note: {note}"
+        if rep is not None:
+            rep.info(note)
+    return note
+
+
 def add_common(p: argparse.ArgumentParser, *, search: bool = True) -> None:
     g = p.add_argument_group("device and output")
     g.add_argument("--device", type=device_arg, default=None, help="Warp device: cpu, cuda or cuda:N (default: Warp's preferred device)")
@@ -205,7 +227,7 @@ def add_common(p: argparse.ArgumentParser, *, search: bool = True) -> None:
         s = p.add_argument_group("search")
         s.add_argument("--skeleton", default="humanoid", help="skeleton preset (humanoid, spider), a JSON/TOML skeleton file or a model (.urdf, MJCF .xml, .usd*)")
         s.add_argument("--variant", default=DEFAULTS.variant, help=f"{', '.join(VARIANTS[:-1])} or {VARIANTS[-1]} (Table 1 of the paper)")
-        s.add_argument("--budget", type=budget_arg, default=DEFAULTS.budget, help="fitness evaluations per image (one pose against one point counts one)")
+        s.add_argument("--budget", type=budget_arg, default=None, help=BUDGET_HELP)
         s.add_argument("--time-limit", type=positive_float, default=None, help="optional wall-clock limit per batch [s]")
         s.add_argument("--population", type=positive_int(2), default=DEFAULTS.population, help="population size after selection")
         s.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and generation (default: the engine's)")
@@ -269,13 +291,23 @@ def load_skeleton_arg(spec: str):
         raise
 
 
-def resolve_device_arg(name, rep: "Reporter | None" = None):
+def resolve_device_arg(name, rep: "Reporter | None" = None, *, compile: bool = True, skeleton=None, only=None):
     """The Warp device of ``--device`` (:func:`warpose.device.resolve_device`: Warp started quiet,
     without its "no CUDA driver" note), with warpose's kernels compiled for it where the kernel
-    cache lacks them: the first run says so on stderr before the wait and how long it took after."""
+    cache lacks them: the first run says so on stderr before the wait and how long it took after.
+    ``compile=False`` only resolves it (a command that checks more before the wait compiles
+    later, with :func:`compile_kernels_arg`); ``skeleton`` and ``only`` as
+    :func:`warpose.kernel_cache.compile_kernels` takes them."""
     dev = resolve_device(name)
-    compile_kernels(dev, log=(lambda msg: rep.info(f"warpose: {msg}")) if rep is not None else None)
+    if compile:
+        compile_kernels_arg(dev, rep, skeleton=skeleton, only=only)
     return dev
+
+
+def compile_kernels_arg(dev, rep: "Reporter | None" = None, *, skeleton=None, only=None):
+    """:func:`warpose.kernel_cache.compile_kernels` with its messages on the reporter."""
+    return compile_kernels(dev, log=(lambda msg: rep.info(f"warpose: {msg}")) if rep is not None else None,
+                           skeleton=skeleton, only=only)
 
 
 def add_clean_options(group) -> None:

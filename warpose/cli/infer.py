@@ -14,6 +14,7 @@ from ..io import loads_json
 from ..jobs import (
     RUN_MANIFEST,
     Input,
+    check_budget,
     LoadOptions,
     Outputs,
     expand_inputs,
@@ -31,6 +32,8 @@ from .common import (
     add_common,
     add_ray_options,
     clean_config,
+    compile_kernels_arg,
+    default_budget_arg,
     json_text,
     load_skeleton_arg,
     positive_float,
@@ -85,15 +88,26 @@ def _ray_option(args) -> None:
 def run(args, rep: Reporter) -> int:
     _ray_option(args)
     skel = load_skeleton_arg(args.skeleton)
+    dev = None
+    if args.ray is None:
+        dev = resolve_device_arg(args.device, rep, compile=False)
+        note = default_budget_arg(args, dev)  # the device's default where --budget is left out
+    else:  # the workers' devices: a GPU's default unless --device cpu
+        note = default_budget_arg(args, args.device or "cuda")
     cfg = search_config(args)  # options of the whole run are checked once, before any input
     load = LoadOptions(intrinsics=args.intrinsics, depth_scale=args.depth_scale, clean=args.clean,
                        clean_config=clean_config(args))
     outputs = Outputs(picture=not args.no_picture, histogram=args.histogram, usd=not args.no_usd,
                       stage="poses.usda" if args.usd else None)
     if args.ray is not None:
+        if note is not None:
+            rep.info(note)
         return _run_ray(args, rep, skel, cfg, load, outputs)
     args.out = local_path(args.out)
-    dev = resolve_device_arg(args.device, rep)
+    check_budget(skel, cfg)  # a budget no cloud could be searched with: before the compile
+    if note is not None:
+        rep.info(note)
+    compile_kernels_arg(dev, rep, skeleton=skel)
     files, missing = expand_inputs(args.inputs)
     for warning in truth_skeleton_warnings(files, skel.name):
         rep.info(warning)

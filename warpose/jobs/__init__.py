@@ -11,9 +11,12 @@ that track a sequence or spread a job over machines.
 * :mod:`.outputs`: :class:`Outputs`, the files of a result and :func:`write_outputs`;
 * :mod:`.manifest`: the run record of an output folder (``warpose-run.json``);
 * :mod:`.lock`: :func:`output_lock`, one run at a time in an output folder (``.warpose.lock``);
-* :mod:`.run`: :func:`run_inputs`, :class:`JobResult`, the batching and failure policy.
+* :mod:`.run`: :func:`run_inputs`, :class:`JobResult`, the batching and failure policy;
+* :mod:`.budget`: the default budget of each kind of device (:func:`default_budget`) and the
+  least a search takes (:func:`check_budget`), checked before any work.
 """
 
+from .budget import DEVICE_BUDGETS, PAPER_BUDGET, budget_note, check_budget, default_budget, minimum_budget
 from .inputs import (
     INPUT_EXTENSIONS,
     Input,
@@ -60,4 +63,10 @@ __all__ = [
     "RUN_MANIFEST",
     "INPUT_EXTENSIONS",
     "DEFAULT_CUDA_BATCH",
+    "DEVICE_BUDGETS",
+    "PAPER_BUDGET",
+    "default_budget",
+    "budget_note",
+    "minimum_budget",
+    "check_budget",
 ]

@@ -2,7 +2,8 @@
 
 The pipeline, in order:
 
-1. **Before any work**: the search settings are validated, the output folder is checked (a
+1. **Before any work**: the search settings are validated (a budget too small for any cloud is
+   refused: :func:`~warpose.jobs.budget.check_budget`), the output folder is checked (a
    search whose results cannot be written is lost), and the folder's run record
    (:mod:`.manifest`) is compared with this job's settings when the job records them.
    Before all of it the folder is locked (:mod:`.lock`): a second run writing into a folder
@@ -51,6 +52,7 @@ from ..result import InferResult
 from ..search.config import SearchConfig
 from ..skeleton import Skeleton, load_skeleton
 from ..usd import export_results
+from .budget import check_budget
 from .inputs import Input, IntrinsicsFinder, Loaded, LoadOptions, clean_summary, cloud_scale_warning, load_input
 from .lock import output_lock
 from .manifest import check_manifest, write_manifest
@@ -139,7 +141,8 @@ def run_inputs(inputs, skeleton, config: SearchConfig, out, *, force: bool = Fal
                device=None, load: LoadOptions | None = None, outputs: Outputs | None = None,
                settings: dict | None = None, resume: Callable[[Path], bool] | None = None,
                log: Callable[[str], None] | None = None,
-               progress: Callable[[str, float, float], None] | None = None) -> Iterator[JobResult]:
+               progress: Callable[[str, float, float], None] | None = None,
+               writing: Callable[["JobResult"], None] | None = None) -> Iterator[JobResult]:
     """Infer every input and write its outputs; yield one :class:`JobResult` per input.
 
     Args:
@@ -159,6 +162,8 @@ def run_inputs(inputs, skeleton, config: SearchConfig, out, *, force: bool = Fal
             result of this skeleton and budget (default: that alone).
         log: callable(str) for notes and warnings as they happen (skips, clean-up, intrinsics).
         progress: callable(label, evaluations done, budget) during each search.
+        writing: callable(JobResult) just before a searched input's files are written (a
+            command says so: drawing the picture takes a moment).
 
     Raises:
         FolderInUseError: another process runs in ``out`` (before any work, nothing written).
@@ -167,20 +172,21 @@ def run_inputs(inputs, skeleton, config: SearchConfig, out, *, force: bool = Fal
     """
     skel = load_skeleton(skeleton) if not isinstance(skeleton, Skeleton) else skeleton
     cfg = config.validate()
+    check_budget(skel, cfg)  # a budget no cloud could be searched with, before any input is read
     device = resolve_device(device) if device is None or isinstance(device, str) else device
     if out is None:
         yield from _run(inputs, skel, cfg, None, force, batch_size, device, load, outputs, settings, resume, log,
-                        progress)
+                        progress, writing)
         return
     out = Path(out)
     check_output_folder(out)  # before any work: a search whose results cannot be written is lost
     with output_lock(out):  # one run a folder: before the run record and the results are read
         yield from _run(inputs, skel, cfg, out, force, batch_size, device, load, outputs, settings, resume, log,
-                        progress)
+                        progress, writing)
 
 
 def _run(inputs, skel: Skeleton, cfg: SearchConfig, out, force, batch_size, device, load, outputs, settings, resume,
-         log, progress) -> Iterator[JobResult]:
+         log, progress, writing=None) -> Iterator[JobResult]:
     load = load or LoadOptions()
     outputs = outputs or Outputs()
     say = log or (lambda msg: None)
@@ -255,6 +261,8 @@ def _run(inputs, skel: Skeleton, cfg: SearchConfig, out, force, batch_size, devi
                 r.source = inp.source if inp.path is None else (inp.source or str(inp.path))
                 jr = JobResult(inp, "done", result=r, loaded=ld, batch=number)
                 if out is not None:
+                    if writing is not None:
+                        writing(jr)
                     write_outputs(jr, out, outputs)
                     stage.append(jr.result_path)
                 yield jr

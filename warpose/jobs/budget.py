@@ -1,0 +1,109 @@
+"""The budget of a job: the default for each kind of device, and the least a search takes.
+
+* :data:`DEVICE_BUDGETS` and :func:`default_budget`: the evaluations an image gets when a job
+  (``warpose infer``, ``warpose demo``) is given no budget, by device kind; the one place these
+  defaults live. :func:`budget_note` is the line a command prints when it took the CPU's.
+* :func:`minimum_budget` and :func:`check_budget`: the fewest evaluations a search of a cloud
+  of N points takes (its start, one generation and the final scoring), read from the search's
+  own schedule, so that a command refuses a budget too small before it compiles, ray-traces or
+  loads anything. Both build the search's model of a stand-in cloud of N points on the CPU
+  (host arrays only: no kernel is compiled or launched).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ..device import resolve_device
+from ..errors import OptionError
+from ..search.config import MAX_BUDGET, SearchConfig
+from ..search.model import make_model
+from ..search.schedule import make_schedule
+from ..skeleton import Skeleton, load_skeleton
+
+__all__ = ["DEVICE_BUDGETS", "PAPER_BUDGET", "default_budget", "budget_note", "minimum_budget", "check_budget"]
+
+#: The paper's budget for one image (Section 4.2), which a CPU note points to.
+PAPER_BUDGET = 1e9
+#: Evaluations an image gets when a job is given no budget, by device kind. A GPU keeps the
+#: search's own default (``SearchConfig().budget``). The CPU's is sized for a CPU: 1e8 is one
+#: humanoid depth image in about 22 s on one core of the 2-core development machine (load 2;
+#: 4 images in about 1.5 minutes), where the paper's 1e9 takes ten times as long.
+DEVICE_BUDGETS = {"cuda": SearchConfig().budget, "cpu": 1e8}
+
+
+def _kind(device) -> str:
+    """``cuda`` or ``cpu`` for a Warp device or a device name (None: Warp's preferred device)."""
+    if device is None or isinstance(device, str) and device == "":
+        device = resolve_device(None)
+    cuda = getattr(device, "is_cuda", None)
+    return "cuda" if (cuda if cuda is not None else str(device).startswith("cuda")) else "cpu"
+
+
+def default_budget(device) -> float:
+    """The evaluations an image gets on ``device`` (a Warp device or its name) when the job
+    names no budget (:data:`DEVICE_BUDGETS`)."""
+    return float(DEVICE_BUDGETS[_kind(device)])
+
+
+def budget_note(device) -> str | None:
+    """The line a command prints when it took the default budget of ``device``: on the CPU,
+    what it searches at and how to ask for the paper's budget; None on a GPU."""
+    if _kind(device) != "cpu":
+        return None
+    return (f"CPU: searches at {_e(default_budget(device))} evaluations an image (the CPU's default); pass "
+            f"--budget {_e(PAPER_BUDGET)} for the paper's budget")
+
+
+def _e(x: float) -> str:
+    """``1e8`` for 1e8, as a user types it."""
+    mant, exp = f"{x:e}".split("e")
+    return f"{mant.rstrip('0').rstrip('.')}e{int(exp)}"
+
+
+def _stand_in(n_points: int) -> np.ndarray:
+    """A cloud of ``n_points`` points for the schedule (only its size matters to it)."""
+    return np.random.default_rng(0).normal(size=(int(n_points), 3)) * 0.3
+
+
+def _schedule(skel: Skeleton, cfg: SearchConfig, n_points: int):
+    model = make_model(skel, [_stand_in(n_points)], cfg, resolve_device("cpu"))
+    return make_schedule(model, cfg)
+
+
+def minimum_budget(skeleton, config: SearchConfig, n_points: int) -> int:
+    """The fewest evaluations a search of one cloud of ``n_points`` takes under ``config``
+    (its population, predictors, hypotheses...): the start, one generation and the final
+    scoring, as the search's schedule counts them. 0 for a variant that does not search."""
+    skel = load_skeleton(skeleton) if not isinstance(skeleton, Skeleton) else skeleton
+    cfg = replace(config, budget=MAX_BUDGET).validate()
+    if not cfg.variant_spec.searches:
+        return 0
+    sched = _schedule(skel, cfg, n_points)
+    return int(sched.evals_after(np.ones(1, dtype=np.int64))[0] + sched.final_cost[0])
+
+
+def check_budget(skeleton, config: SearchConfig, n_points: int | None = None) -> None:
+    """Refuse ``config.budget`` where the search of a cloud of ``n_points`` could not run one
+    generation; with no ``n_points``, where no cloud could (the smallest a search takes has
+    ``config.predictor_size`` points), which a job checks before it reads its inputs.
+
+    Raises:
+        OptionError: naming the budget and the least it takes.
+    """
+    skel = load_skeleton(skeleton) if not isinstance(skeleton, Skeleton) else skeleton
+    cfg = config.validate()
+    if not cfg.variant_spec.searches:
+        return
+    n = int(cfg.predictor_size if n_points is None else n_points)
+    try:
+        _schedule(skel, cfg, n)
+    except OptionError:
+        if n_points is not None:
+            raise  # the search's own words: the budget, the least, the points and the population
+        need = minimum_budget(skel, cfg, n)
+        raise OptionError(f"budget {cfg.budget:.3g} evaluations is below the {need:.3g} that any search of "
+                          f"{skel.name} with a population of {cfg.population} takes (the start, one generation and "
+                          f"the final scoring of the smallest cloud, {n} points); raise the budget") from None
