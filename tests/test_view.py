@@ -210,3 +210,84 @@ def test_capsule_mesh_spans_the_link_and_has_its_radius():
         w, x, y, zq = _wxyz_from_z(np.array(direction))
         got = quat_rotate(np.array([x, y, zq, w]), np.array([0.0, 0.0, 1.0]))
         assert np.allclose(got, np.array(direction) / np.linalg.norm(direction), atol=1e-9)
+
+
+def _off_axis(points, position, look_at) -> np.ndarray:
+    """Each point's angle [rad] off the line of sight of a camera at ``position`` looking at ``look_at``."""
+    axis = np.subtract(look_at, position)
+    axis = axis / np.linalg.norm(axis)
+    rel = np.asarray(points, dtype=np.float64) - np.asarray(position)
+    cos = rel @ axis / np.linalg.norm(rel, axis=1)
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def test_the_view_opens_framed_with_the_names_anchored_by_side_and_says_where_the_controls_are(results, browser):
+    """The camera the browser starts with (as the page reports it to the server) looks at the
+    middle of the cloud and skeleton, holds every joint in view and is near enough that the
+    cloud fills most of it (the camera at the depth camera's place left it in the middle third);
+    each joint name is anchored by its side, so names of different sides never cover each
+    other; the panel tells the controls."""
+    from warpose.io import read_point_cloud
+    from warpose.plot import link_sides
+    from warpose.view import CONTROLS_HELP, LABEL_ANCHORS, serve
+
+    result = results["fits"] / "0000_cloud_result.json"
+    v = serve(result, port=0)
+    try:
+        page = _open(browser, v.url)
+        page.wait_for_function("() => document.body.innerText.includes('right-drag to pan')", timeout=30_000)
+        clients = list(v.server.get_clients().values())
+        assert len(clients) == 1
+        cam = clients[0].camera
+        position, look_at, fov = np.array(cam.position), np.array(cam.look_at), float(cam.fov)
+        state = page.evaluate("() => { const s = window.__viserSceneTree.getState(); return Object.fromEntries("
+                              "Object.keys(s).filter(n => n.startsWith('/fit/joints/')).map(n => [s[n].message.props.text, "
+                              "s[n].message.props.anchor])); }")
+        panel = page.evaluate("() => document.body.innerText")
+    finally:
+        v.stop()
+    d = json.loads(result.read_text())
+    joints = np.array(d["joint_positions"])
+    cloud = read_point_cloud(results["data"] / "0000_cloud.ply")
+    pts = np.vstack([cloud, joints])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    assert np.linalg.norm(look_at - 0.5 * (lo + hi)) < 0.1 * np.linalg.norm(hi - lo), (look_at, lo, hi)
+    assert _off_axis(joints, position, look_at).max() < 0.5 * fov  # every joint in view
+    spread = _off_axis(cloud, position, look_at)
+    assert np.percentile(spread, 99) > 0.6 * 0.5 * fov, spread.max()  # the cloud fills the view, not its middle
+    assert np.percentile(spread, 99) < 0.5 * fov
+    # names by side: each side its own anchor, and two anchors differ in at least one direction
+    names = d["joint_names"]
+    assert set(state) == set(names)
+    sides = dict(zip(names, link_sides(names)))
+    assert {sides[n] for n in names} == {"left", "right", "centre"}
+    for n in names:
+        assert state[n] == LABEL_ANCHORS[sides[n]], n
+    anchors = set(LABEL_ANCHORS.values())
+    assert len(anchors) == 3
+    for a in anchors:
+        for b in anchors - {a}:
+            assert any(x != y for x, y in zip(a.split("-"), b.split("-")))
+    assert "right-drag to pan" in panel and "scroll to zoom" in panel and "Reset View" in panel
+    assert "Reset View" in CONTROLS_HELP
+
+
+def test_frame_camera_frames_the_points_from_the_depth_cameras_side(rng):
+    from warpose.view import frame_camera
+
+    body = rng.normal(size=(5000, 3)) * [0.25, 0.15, 0.5] + [0.3, 3.0, 0.1]
+    joints = rng.normal(size=(18, 3)) * [0.2, 0.1, 0.45] + [0.3, 3.0, 0.1]
+    fov = np.radians(75.0)
+    position, look_at = frame_camera(body, joints, fov=fov)
+    assert np.allclose(look_at, [0.3, 3.0, 0.1], atol=0.1)
+    assert position[1] < look_at[1] and position[2] > look_at[2]  # from the camera's side (-Y here), from above
+    off = _off_axis(body, position, look_at)
+    assert np.percentile(off, 98) < 0.5 * fov and np.percentile(off, 98) > 0.5 * 0.5 * fov
+    # a few stray points far away do not shrink the view
+    stray = np.vstack([body, rng.normal(size=(20, 3)) * 0.1 + [5.0, 9.0, 3.0]])
+    p2, l2 = frame_camera(stray, joints, fov=fov)
+    assert np.linalg.norm(np.subtract(p2, l2)) < 1.2 * np.linalg.norm(np.subtract(position, look_at))
+    # a scene around the depth camera itself is seen from the front (-Y); nothing to frame: None
+    p3, l3 = frame_camera(body - [0.3, 3.0, 0.1], None, fov=fov)
+    assert p3[1] < l3[1]
+    assert frame_camera(None, None) is None and frame_camera(np.zeros((0, 3)), np.zeros((0, 3))) is None

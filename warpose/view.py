@@ -21,8 +21,13 @@ Every result is read and checked before the server starts (a bad one is one
 :class:`~warpose.errors.InputError`; a NaN or infinite number in a result's link arrays is one,
 naming the file and the field; a runner-up hypothesis holding one is left out with a warning; a
 ``.jsonl`` track whose last line was cut off by a kill is shown without that line, with a
-warning); a frame's cloud is read when the frame is first shown. World frame: Z up, meters; the
-view starts from the depth camera's place (the origin), looking at the cloud.
+warning); a frame's cloud is read when the frame is first shown. World frame: Z up, meters. The
+view opens framed (:func:`frame_camera`): looking at the middle of the first frame's cloud and
+skeleton from the depth camera's side, a little above, near enough that the two fill the view;
+"Reset View" returns there. Joint names are anchored by side (:data:`LABEL_ANCHORS`): a left
+joint's name sits above and left of it, a right joint's below and right, a centre joint's above
+and right, so the names of two joints seen one behind the other never cover each other. The
+panel says where the controls are (:data:`CONTROLS_HELP`).
 
 The page answers only requests addressed to it: the HTTP ``Host`` header (and a WebSocket's or a
 request's ``Origin``, where the browser sends one) must name the served port on ``127.0.0.1``,
@@ -56,11 +61,12 @@ from .camera import Intrinsics, load_intrinsics
 from .clean import CleanConfig, clean_cloud
 from .errors import InputError, OptionError, WarposeError, WarposeWarning
 from .io import depth_to_points, load_cloud, read_depth_png, read_json, read_json_lines
-from .plot import facing, link_colors
+from .plot import facing, link_colors, link_sides
 from .plot import posed_of as posed
 from .skeleton import load_skeleton, skeleton_from_dict
 
-__all__ = ["Frame", "load_frames", "frame_cloud", "capsule_mesh", "Viewer", "serve", "MAX_POINTS", "DEFAULT_PORT"]
+__all__ = ["Frame", "load_frames", "frame_cloud", "capsule_mesh", "frame_camera", "Viewer", "serve", "MAX_POINTS",
+           "DEFAULT_PORT", "LABEL_ANCHORS", "CONTROLS_HELP"]
 
 #: Default cap on the cloud points sent to the browser per frame.
 MAX_POINTS = 100_000
@@ -70,6 +76,16 @@ _HYPOTHESIS_RGB = (200, 200, 200)
 DEFAULT_PORT = 8080
 _PORT_TRIES = 100
 _RESOLVE_SECONDS = 5.0
+#: Where a joint's name sits against its joint on the screen, by the joint's side
+#: (:func:`warpose.plot.link_sides`): each side its own quadrant, so two names at one point never overlap.
+LABEL_ANCHORS = {"left": "bottom-right", "right": "top-left", "centre": "bottom-left"}
+#: The panel's note on the controls (viser's mouse and keyboard camera controls).
+CONTROLS_HELP = ("**Controls**: drag to turn the view, right-drag to pan, scroll to zoom; keys W A S D move, Q E "
+                 "down and up, the arrows turn. **Reset View** (under the sliders icon at the top of this panel) "
+                 "returns to the first view.")
+#: The middle share of the view (in height and width) that the framed scene fills.
+_FILL = 0.75
+_ELEVATION = math.radians(15.0)  # the framed view looks a little down on the scene
 #: The link arrays of a result (and of a hypothesis given by them), which must be finite.
 _LINK_ARRAYS = ("link_origin", "link_rotation", "link_length", "link_radius", "joint_positions")
 
@@ -345,6 +361,52 @@ def capsule_mesh(length: float, radius: float, *, n_theta: int = 20, n_hemi: int
             faces.append((p0, p1, q1))
             faces.append((p0, q1, q0))
     return v.astype(np.float32), np.asarray(faces, dtype=np.uint32)
+
+
+def frame_camera(cloud, joints, *, fov: float = math.radians(75.0), aspect: float = 1.0, eye=(0.0, 0.0, 0.0)):
+    """(position, look_at) of a camera that frames a cloud and a skeleton, or None when there
+    is nothing to frame.
+
+    The camera looks at the middle of their bounding box (the cloud's points from its 1st to
+    its 99th percentile on each axis, so a few stray points do not shrink the view) from the
+    side of ``eye`` (the depth camera's place, the world origin), raised by 15 degrees, from the
+    nearest distance at which every such point and every joint lies within the middle 80 % of
+    a view of vertical field of view ``fov`` [rad] and width/height ``aspect`` (1: a square,
+    which leaves room for the panel beside the scene). Where the box's middle is at ``eye``
+    itself it looks from -Y (the front).
+    """
+    parts = []
+    if cloud is not None and len(cloud):
+        c = np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
+        c = c[np.all(np.isfinite(c), axis=1)]
+        if len(c):
+            lo, hi = np.percentile(c, 1, axis=0), np.percentile(c, 99, axis=0)
+            c = c[np.all((c >= lo) & (c <= hi), axis=1)]
+            parts.append(c[:: max(1, len(c) // 4000)])
+    if joints is not None and len(joints):
+        j = np.asarray(joints, dtype=np.float64).reshape(-1, 3)
+        parts.append(j[np.all(np.isfinite(j), axis=1)])
+    pts = np.vstack(parts) if parts else np.zeros((0, 3))
+    if not len(pts):
+        return None
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    back = np.asarray(eye, dtype=np.float64) - centre
+    back[2] = 0.0
+    n = float(np.linalg.norm(back))
+    back = back / n if n > 1e-9 else np.array([0.0, -1.0, 0.0])
+    toward = math.cos(_ELEVATION) * back + np.array([0.0, 0.0, math.sin(_ELEVATION)])  # centre -> camera
+    right = np.cross(-toward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, -toward)
+    rel = pts - centre
+    depth = rel @ toward  # toward the camera: a point this much nearer to it than the centre
+    tan_v = math.tan(0.5 * fov) * _FILL
+    tan_h = tan_v * float(aspect)
+    need = np.maximum(np.abs(rel @ up) / tan_v, np.abs(rel @ right) / tan_h) + depth
+    distance = max(float(need.max()), 0.1)
+    position = centre + distance * toward
+    return tuple(float(x) for x in position), tuple(float(x) for x in centre)
 
 
 def _wxyz_from_z(direction: np.ndarray) -> np.ndarray:
@@ -645,6 +707,7 @@ class Viewer:
         self.show_hyp.on_update(lambda _: self._visibility())
         gui.add_markdown("Links by side: **left blue**, **right red**, centre green. A fit with left and right "
                          "swapped explains the cloud as well as the true one: check which side each colour is on.")
+        self.controls = gui.add_markdown(CONTROLS_HELP)
 
     def _play_loop(self):
         while True:
@@ -707,7 +770,8 @@ class Viewer:
                 if j < len(posed.joints):
                     key = f"/fit/joints/{j:02d}_{_safe(name)}"
                     nodes[key] = scene.add_label(key, str(name), position=tuple(float(x) for x in posed.joints[j]),
-                                                 font_screen_scale=0.8, visible=bool(self.show_labels.value))
+                                                 font_screen_scale=0.8, visible=bool(self.show_labels.value),
+                                                 anchor=LABEL_ANCHORS[link_sides([name])[0]])
                     labels.append(nodes[key])
             hyp = []
             for j, (hp, _fit) in enumerate(fr.hypotheses):
@@ -730,13 +794,12 @@ class Viewer:
                                                  position=tuple(float(x) for x in o), visible=visible)
 
     def _camera(self, cloud, posed):
-        pts = cloud if cloud is not None and len(cloud) else posed.joints
-        if pts is None or not len(pts):
+        """The first frame's framing as the start of every new client's view (and Reset View's)."""
+        cam = self.server.initial_camera
+        framed = frame_camera(cloud, posed.joints, fov=float(cam.fov))
+        if framed is None:
             return
-        c = np.asarray(pts, dtype=np.float64).mean(axis=0)
-        cam = self.server.initial_camera  # start from the depth camera's place (the origin), a little raised
-        cam.position = (0.0, 0.0, 0.3)
-        cam.look_at = tuple(float(x) for x in c)
+        cam.position, cam.look_at = framed
         cam.up = (0.0, 0.0, 1.0)
 
     def _info(self, i: int, cloud) -> str:
