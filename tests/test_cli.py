@@ -383,3 +383,66 @@ def test_color_image_is_drawn_under_the_skeleton(small, tmp_path):
     bad = warpose("infer", small["dir"] / "mm.png", small["dir"] / "tum.png", *FAST, "--color", tmp_path / "rgb.png",
                   "--out", tmp_path / "out2")
     assert bad.returncode == 2 and "--color" in bad.stderr
+
+
+def test_demo_refuses_a_budget_too_small_before_the_wait_for_the_searchs_kernels(tmp_path):
+    """From an empty kernel cache: a budget no cloud takes is refused before anything is
+    compiled or ray-traced; one too small for the demo's own cloud once the ray tracer alone
+    has compiled and rendered it, before the search's kernels compile (the long wait)."""
+    env = dict(os.environ, MPLBACKEND="Agg", WARP_CACHE_PATH=str(tmp_path / "cache"))
+
+    def demo(*args):
+        return subprocess.run([sys.executable, "-m", "warpose", "demo", "--device", "cpu", *args], cwd=tmp_path,
+                              env=env, capture_output=True, text=True, timeout=900)
+
+    def compiled():
+        return sorted(p.name for p in (tmp_path / "cache").rglob("wp_*") if p.is_dir())
+
+    p = demo("--budget", "1e5")
+    assert p.returncode == 2 and p.stdout == "", p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("warpose: error: budget 1e+05 evaluations is below the"), lines
+    assert "any search of humanoid" in lines[0]
+    assert compiled() == []  # nothing compiled, nothing ray-traced
+    p = demo("--budget", "1e6")
+    assert p.returncode == 2 and p.stdout == "", p.stderr
+    err = p.stderr.strip().splitlines()
+    assert err[-1].startswith("warpose: error: budget 1e+06 evaluations is below the") and " points " in err[-1], err
+    assert any("compiling the ray tracer's kernels (first run only)" in line for line in err), err
+    assert any(line.startswith("rendering") for line in err), err
+    assert not any("compiling kernels" in line for line in err), err  # the search's kernels were never waited for
+    assert compiled() and all(n.startswith("wp_warpose.kernels.raycast") for n in compiled()), compiled()
+    assert list(tmp_path.glob("demo*")) == []
+
+
+def test_demo_says_each_phase_on_stderr_in_order(tmp_path):
+    proc = ok(warpose("demo", "--budget", "3e6", "--skeleton", "spider", "--device", "cpu", "--out", tmp_path / "d"))
+    err = proc.stderr.splitlines()
+
+    def at(words):
+        hits = [i for i, line in enumerate(err) if words in line]
+        assert hits, (words, err)
+        return hits[0]
+
+    start, render, search, write = at("demo of a random spider pose"), at("rendering"), at("searching"), at("writing: ")
+    assert start < render < search < write, err
+    compile_line = [i for i, line in enumerate(err) if "kernels: cached" in line or "compiling kernels" in line]
+    assert compile_line and render < compile_line[0] < search, err  # the search's kernels: compiled or cached
+    assert str(tmp_path / "d" / "demo_result.json") in err[write]
+    assert "mean joint error" in proc.stdout and (tmp_path / "d" / "demo_result.json").is_file()
+    assert "CPU: searches at" not in proc.stderr  # a budget was given: no note of the default
+
+
+def test_infer_on_the_cpu_without_a_budget_takes_the_cpus_default_and_says_so(small, tmp_path):
+    from warpose.jobs import DEVICE_BUDGETS
+
+    args = ["infer", small["dir"] / "cloud_ply.ply", "--skeleton", "spider", "--population", "16", "--device", "cpu",
+            "--no-picture", "--no-usd", "--time-limit", "1"]
+    proc = ok(warpose(*args, "--out", tmp_path / "a"))
+    notes = [line for line in proc.stderr.splitlines() if "CPU: searches at" in line]
+    assert notes == ["warpose: note: CPU: searches at 1e8 evaluations an image (the CPU's default); pass --budget 1e9 "
+                     "for the paper's budget"], proc.stderr
+    assert result(tmp_path / "a" / "cloud_ply_result.json")["budget"] == DEVICE_BUDGETS["cpu"]
+    proc = ok(warpose(*args, "--budget", "3e5", "--out", tmp_path / "b"))
+    assert "CPU: searches at" not in proc.stderr
+    assert result(tmp_path / "b" / "cloud_ply_result.json")["budget"] == 3e5

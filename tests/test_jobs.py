@@ -15,6 +15,7 @@ from warpose.errors import OptionError
 from warpose.io import write_point_cloud
 from warpose.jobs import Input, LoadOptions, Outputs, run_inputs, run_settings, with_config
 from warpose.result import InferResult
+from warpose.search import SearchConfig
 from warpose.skeleton import load_skeleton
 from warpose.synth import surface_points
 
@@ -140,3 +141,44 @@ def test_a_failed_search_keeps_its_error_and_names_the_input():
     (job,) = list(run_inputs([Input.cloud("tiny budget", p)], SKEL, with_config(CFG, budget=1e3), None, device="cpu"))
     assert job.status == "failed" and isinstance(job.exception, OptionError)
     assert job.error.startswith("tiny budget: ") and str(job.exception) in job.error
+
+
+def test_the_default_budget_is_the_devices_and_the_cpu_says_so():
+    assert wjobs.default_budget("cpu") == wjobs.DEVICE_BUDGETS["cpu"]
+    assert wjobs.default_budget("cuda:0") == wjobs.DEVICE_BUDGETS["cuda"] == SearchConfig().budget
+    assert wjobs.default_budget(resolve_device("cpu")) == wjobs.DEVICE_BUDGETS["cpu"]
+    note = wjobs.budget_note("cpu")
+    assert note.startswith("CPU: searches at 1e8 evaluations an image") and "--budget 1e9" in note
+    assert wjobs.budget_note("cuda") is None  # a GPU's default is the search's own: nothing to say
+
+
+def test_minimum_budget_is_where_the_search_starts_refusing():
+    """The least the job layer computes is the search's own limit: at it the search runs one
+    generation or more, one evaluation less it refuses; check_budget refuses the same."""
+    import warpose
+
+    points, _ = _cloud(2)
+    cfg = with_config(population=16, seed=1)
+    need = wjobs.minimum_budget(SKEL, cfg, len(points))
+    assert need > 0
+    res = warpose.infer(points, SKEL, budget=need, population=16, seed=1, device="cpu")
+    assert res.generations >= 1 and res.evals <= need
+    with pytest.raises(OptionError, match="is below the"):
+        warpose.infer(points, SKEL, budget=need - 1, population=16, seed=1, device="cpu")
+    wjobs.check_budget(SKEL, with_config(cfg, budget=need), len(points))
+    with pytest.raises(OptionError, match=f"{len(points)} points"):
+        wjobs.check_budget(SKEL, with_config(cfg, budget=need - 1), len(points))
+    # with no cloud: the least of the smallest cloud a search takes (a predictor's points)
+    floor = wjobs.minimum_budget(SKEL, cfg, cfg.predictor_size)
+    assert floor < need
+    with pytest.raises(OptionError, match="any search of spider"):
+        wjobs.check_budget(SKEL, with_config(cfg, budget=floor - 1))
+    wjobs.check_budget(SKEL, with_config(cfg, budget=floor))
+    assert wjobs.minimum_budget(SKEL, with_config(cfg, variant="Static"), 300) == 0  # no search, no least
+
+
+def test_a_budget_no_cloud_takes_is_refused_before_any_input_is_read_or_folder_made(tmp_path):
+    missing = Input.file(tmp_path / "not-there.ply")
+    with pytest.raises(OptionError, match="any search of spider"):
+        next(run_inputs([missing], SKEL, with_config(CFG, budget=1e3), tmp_path / "out", device="cpu"))
+    assert not (tmp_path / "out").exists()
