@@ -138,7 +138,9 @@ def test_one_stage_of_every_result_is_written_when_asked(tmp_path):
 
 def test_a_failed_search_keeps_its_error_and_names_the_input():
     p, _ = _cloud(7, 2000)
-    (job,) = list(run_inputs([Input.cloud("tiny budget", p)], SKEL, with_config(CFG, budget=1e3), None, device="cpu"))
+    budget = wjobs.minimum_budget(SKEL, CFG, len(p)) - 1  # enough for the smallest cloud, not for this one
+    assert budget >= wjobs.minimum_budget(SKEL, CFG, CFG.predictor_size)
+    (job,) = list(run_inputs([Input.cloud("tiny budget", p)], SKEL, with_config(CFG, budget=budget), None, device="cpu"))
     assert job.status == "failed" and isinstance(job.exception, OptionError)
     assert job.error.startswith("tiny budget: ") and str(job.exception) in job.error
 
