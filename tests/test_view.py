@@ -236,10 +236,18 @@ def test_the_view_opens_framed_with_the_names_anchored_by_side_and_says_where_th
     try:
         page = _open(browser, v.url)
         page.wait_for_function("() => document.body.innerText.includes('right-drag to pan')", timeout=30_000)
-        clients = list(v.server.get_clients().values())
-        assert len(clients) == 1
-        cam = clients[0].camera
-        position, look_at, fov = np.array(cam.position), np.array(cam.look_at), float(cam.fov)
+        fov = float(list(v.server.get_clients().values())[0].camera.fov)
+        # the browser's own camera and its orbit target (three.js, Y up: world (x, y, z) is at (-y, z, -x) there)
+        view = ("() => { const m = window.__viserMutable, c = m.camera; "
+                "return [c.position.toArray(), m.cameraControl.getTarget(c.position.clone()).toArray()]; }")
+        d = json.loads(result.read_text())
+        centre = 0.5 * (np.min(d["joint_positions"], axis=0) + np.max(d["joint_positions"], axis=0))
+        for _ in range(60):  # the page moves its camera when the server's framing arrives
+            p3, t3 = page.evaluate(view)
+            position, look_at = (np.array([-a[2], -a[0], a[1]]) for a in (p3, t3))
+            if np.linalg.norm(look_at - centre) < 0.5:
+                break
+            page.wait_for_timeout(500)
         state = page.evaluate("() => { const s = window.__viserSceneTree.getState(); return Object.fromEntries("
                               "Object.keys(s).filter(n => n.startsWith('/fit/joints/')).map(n => [s[n].message.props.text, "
                               "s[n].message.props.anchor])); }")

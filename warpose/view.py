@@ -680,8 +680,10 @@ class Viewer:
             raise OptionError(f"--port {want}: {host} port {want} is already in use (give another --port, or 0 "
                               "for any free one)")
         self.server.scene.set_up_direction("+z")
+        self._framing = None  # (position, look_at) of the first frame's view
         self._gui()
         self.show(0)
+        self.server.on_client_connect(self._frame_client)
 
     # --------------------------------------------------------------- GUI
 
@@ -799,8 +801,21 @@ class Viewer:
         framed = frame_camera(cloud, posed.joints, fov=float(cam.fov))
         if framed is None:
             return
+        self._framing = framed
         cam.position, cam.look_at = framed
         cam.up = (0.0, 0.0, 1.0)
+
+    def _frame_client(self, client) -> None:
+        """A new client's own camera set to the framing too (viser calls this once the page has
+        reported its camera): the initial camera alone is applied by the page only when its
+        messages win a race with the page's own start, which a loaded machine can lose."""
+        if self._framing is None:
+            return
+        position, look_at = self._framing
+        with client.atomic():
+            client.camera.up_direction = (0.0, 0.0, 1.0)
+            client.camera.position = position
+            client.camera.look_at = look_at
 
     def _info(self, i: int, cloud) -> str:
         fr = self.frames[i]
