@@ -26,9 +26,9 @@ from ..search.config import MAX_BUDGET, MAX_SEED
 from ..skeleton import load_skeleton
 
 __all__ = ["Reporter", "Parser", "HelpFormatter", "add_common", "search_config", "clean_config", "load_skeleton_arg",
-           "resolve_device_arg", "compile_kernels_arg", "default_budget_arg", "BUDGET_HELP", "ray_inputs", "json_text", "one_line", "fmt_evals", "budget_arg", "seed_arg", "device_arg",
-           "positive_int", "nonneg_int", "positive_float", "DEFAULTS", "EXIT_OK", "EXIT_FAILED_INPUTS", "EXIT_ERROR",
-           "EXIT_INTERRUPTED"]
+           "resolve_device_arg", "compile_kernels_arg", "default_budget_arg", "BUDGET_HELP", "ray_inputs", "json_text",
+           "one_line", "fmt_evals", "budget_arg", "seed_arg", "device_arg", "positive_int", "nonneg_int", "positive_float",
+           "DEFAULTS", "EXIT_OK", "EXIT_FAILED_INPUTS", "EXIT_ERROR", "EXIT_INTERRUPTED"]
 
 EXIT_OK, EXIT_FAILED_INPUTS, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: The search's own defaults, shown by ``--help``: the command line repeats none of them.

@@ -14,9 +14,9 @@ from ..io import loads_json
 from ..jobs import (
     RUN_MANIFEST,
     Input,
-    check_budget,
     LoadOptions,
     Outputs,
+    check_budget,
     expand_inputs,
     load_color,
     output_names,
