@@ -166,6 +166,41 @@ def test_hill_climb_leaves_rows_beyond_n_alone(device, rng):
     np.testing.assert_array_equal(rest, g[:, 10:].astype(np.float32))
 
 
+def test_hill_climb_builds_and_loads_every_copy_before_the_cpu_threads_start(rng, monkeypatch):
+    """On the CPU the hill-climb is cut into one launch per thread, each on its own copy of the
+    kernel: every copy is built in the calling thread and its module loaded before the threads
+    start (building parses kernel source, and Python 3.11's AST recursion counter is not
+    thread-safe: CPython issue 106905)."""
+    import threading
+
+    from warpose.kernel_cache import _loaded
+    from warpose.search import step as st
+
+    skel, clouds, pop, g, subset = climb_setup("cpu", rng, M=24)
+    pop.policy.threads = 2
+    assert len(pop.policy.split_rows(24)) == 2
+    built, checked = [], []
+    real_kernel, real_parallel = st.hill_climb_kernel, pop.policy.parallel
+
+    def kernel(*args):
+        built.append((threading.current_thread() is threading.main_thread(), args))
+        return real_kernel(*args)
+
+    def parallel(fns):
+        dev = pop.policy.device
+        checked.append([_loaded(real_kernel(pop.model.max_links, pop.model.max_genome, c, 0).module, dev)
+                        for c in range(len(fns))])
+        return real_parallel(fns)
+
+    monkeypatch.setattr(st, "hill_climb_kernel", kernel)
+    monkeypatch.setattr(pop.policy, "parallel", parallel)
+    pop.upload(g)
+    pop.hill_climb(24, subset, 2)
+    assert sorted(a[2] for _, a in built) == [0, 1]
+    assert all(main for main, _ in built), "a kernel copy was built inside a launch thread"
+    assert checked == [[True, True]], "a copy's module was not loaded before the threads started"
+
+
 # ---------------------------------------------------------------------------------------------
 # the device-resident search
 

@@ -110,10 +110,17 @@ def hill_climb(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, 
     # not atomic across threads), added up afterwards
     counters = [state.evals] + [_thread_counter(model, state, c) for c in range(1, len(parts))]
 
+    # every copy built and loaded here, before the launch threads start: building a kernel
+    # parses its source, and Python 3.11's AST recursion counter is not thread-safe
+    # (CPython issue 106905, "AST constructor recursion depth mismatch")
+    kernels = [hill_climb_kernel(model.max_links, model.max_genome, c, policy.max_registers) for c in range(len(parts))]
+    if len(parts) > 1:
+        for k in kernels:
+            wp.load_module(k.module, device=model.device, block_dim=block, max_workers=0)
+
     def launch(copy: int, r0: int, r1: int):
-        kernel = hill_climb_kernel(model.max_links, model.max_genome, copy, policy.max_registers)
         wp.launch_tiled(
-            kernel,
+            kernels[copy],
             dim=(model.B, r1 - r0),
             inputs=[model.skel, model.images, clock, state.subsets, state.current, int(use_full), int(score_first),
                     steps, int(purpose), int(r0)],
