@@ -4,12 +4,51 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
+import sys
 import zlib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from faultkit import LIVE, run, stop, timeout_s  # noqa: E402
+
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+#: Set in the child pytest of a test marked ``in_subprocess`` (the test runs there, not here).
+CHILD = "WARPOSE_TEST_IN_SUBPROCESS"
+
+
+def pytest_pyfunc_call(pyfuncitem):
+    """A test marked ``in_subprocess`` runs, with the same assertions, in a child pytest of its
+    own (``python -m pytest NODEID``): deep recursion there cannot leave this interpreter's
+    recursion counters inconsistent for the tests after it (CPython issue 106905)."""
+    if pyfuncitem.get_closest_marker("in_subprocess") is None or os.environ.get(CHILD):
+        return None
+    root = Path(pyfuncitem.config.rootpath)
+    env = dict(os.environ, **{CHILD: "1"})
+    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "-o", "addopts=", "--no-header",
+           pyfuncitem.nodeid]
+    p = run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=600)
+    tail = (p.stdout + p.stderr)[-6000:]
+    if p.returncode == 0 and " passed" not in p.stdout and " skipped" in p.stdout:
+        pytest.skip(f"skipped in the child process:\n{tail}")
+    assert p.returncode == 0 and " passed" in p.stdout, f"the child pytest of {pyfuncitem.nodeid} " \
+                                                        f"exited {p.returncode}:\n{tail}"
+    return True
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _no_leaked_processes():
+    """Every process a test started through faultkit.start / run and did not stop is ended
+    (with its process group) when the session ends, however the tests ended."""
+    try:
+        yield
+    finally:
+        for p in list(LIVE):
+            stop(p, signal.SIGKILL)
 
 
 def _devices():
@@ -75,7 +114,7 @@ def browser():
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=CHROMIUM,
+        b = pw.chromium.launch(executable_path=CHROMIUM, timeout=timeout_s(30_000),
                                args=["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"])
         try:
             yield b

@@ -1,5 +1,8 @@
 """Helpers of the fault tests (issue 10): the command line in a subprocess, one-line refusals,
-read-only folders and a full disk.
+read-only folders and a full disk; and the waits and processes of every test (issue 26):
+:func:`timeout_s` scales a wait by ``WARPOSE_TEST_TIMEOUT_SCALE``, :func:`run` / :func:`start`
+/ :func:`stop` run a subprocess in a process group of its own and end the group however the
+test ends.
 
 Root ignores file permissions, so a read-only folder is a read-only tmpfs mounted there (root
 may mount; a user may not, but then ``chmod`` works); a full disk is a small tmpfs. Where
@@ -10,8 +13,10 @@ fail with ENOSPC run everywhere).
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +30,125 @@ FAST = ["--skeleton", "spider", "--budget", "3e5", "--population", "16", "--devi
 API_FAST = dict(budget=3e5, population=16, device="cpu")
 
 
+# ----------------------------------------------------------------------------- waits and processes
+
+#: Default of ``WARPOSE_TEST_TIMEOUT_SCALE``: generous enough for a load average of 8 on 2 cores.
+DEFAULT_TIMEOUT_SCALE = 4.0
+
+
+def timeout_scale() -> float:
+    """The factor every subprocess or server wait of the tests is multiplied by:
+    ``WARPOSE_TEST_TIMEOUT_SCALE`` (default :data:`DEFAULT_TIMEOUT_SCALE`)."""
+    raw = os.environ.get("WARPOSE_TEST_TIMEOUT_SCALE", "")
+    try:
+        scale = float(raw) if raw.strip() else DEFAULT_TIMEOUT_SCALE
+    except ValueError:
+        raise ValueError(f"WARPOSE_TEST_TIMEOUT_SCALE={raw!r} is not a number") from None
+    if not scale > 0:
+        raise ValueError(f"WARPOSE_TEST_TIMEOUT_SCALE={raw!r} must be above 0")
+    return scale
+
+
+def timeout_s(seconds: float) -> float:
+    """``seconds`` (what an idle machine needs) times :func:`timeout_scale`."""
+    return float(seconds) * timeout_scale()
+
+
+#: Processes started through :func:`start` that have not been stopped yet (conftest stops any
+#: left at the end of the session).
+LIVE: set = set()
+
+
+def start(cmd, **kwargs) -> subprocess.Popen:
+    """``subprocess.Popen(cmd, ...)`` in a process group of its own (so :func:`stop` ends the
+    children it spawns too), remembered in :data:`LIVE` until stopped."""
+    p = subprocess.Popen([str(c) for c in cmd], start_new_session=True, **kwargs)
+    LIVE.add(p)
+    return p
+
+
+def stop(p: subprocess.Popen, sig=signal.SIGTERM, grace: float = 10.0) -> None:
+    """End ``p`` and its process group: ``sig`` to the group, SIGKILL after ``grace`` seconds
+    (scaled), then reap it. Safe to call twice."""
+    try:
+        if p.poll() is None:
+            try:
+                os.killpg(p.pid, sig)
+            except (ProcessLookupError, PermissionError):
+                pass
+            try:
+                p.wait(timeout=timeout_s(grace))
+            except subprocess.TimeoutExpired:
+                pass
+        try:
+            os.killpg(p.pid, signal.SIGKILL)  # whatever of the group is left
+        except (ProcessLookupError, PermissionError):
+            pass
+        if p.poll() is None:
+            p.kill()
+        p.wait()
+    finally:
+        for f in (p.stdin, p.stdout, p.stderr):
+            if f is not None:
+                try:
+                    f.close()
+                except OSError:
+                    pass
+        LIVE.discard(p)
+
+
+def run(cmd, *, timeout: float, check: bool = False, input=None, **kwargs) -> subprocess.CompletedProcess:
+    """``subprocess.run`` with the wait scaled (:func:`timeout_s`) and the process group ended
+    however the wait ends (done, timed out, interrupted). ``capture_output`` and ``text`` as
+    for ``subprocess.run``."""
+    if kwargs.pop("capture_output", False):
+        kwargs.setdefault("stdout", subprocess.PIPE)
+        kwargs.setdefault("stderr", subprocess.PIPE)
+    if input is not None:
+        kwargs.setdefault("stdin", subprocess.PIPE)
+    p = start(cmd, **kwargs)
+    try:
+        out, err = p.communicate(input=input, timeout=timeout_s(timeout))
+    finally:
+        stop(p, signal.SIGKILL)
+    done = subprocess.CompletedProcess(p.args, p.returncode, out, err)
+    if check:
+        done.check_returncode()
+    return done
+
+
+def first_line(p: subprocess.Popen, timeout: float) -> str:
+    """The first line ``p`` writes on its stdout (a server's URL line), waiting at most
+    ``timeout`` seconds (scaled); "" if it exits or stays silent that long."""
+    got: list = []
+    t = threading.Thread(target=lambda: got.append(p.stdout.readline()), daemon=True)
+    t.start()
+    t.join(timeout_s(timeout))
+    return got[0] if got else ""
+
+
+def interrupt(p: subprocess.Popen, timeout: float = 30.0) -> tuple[int, str, str]:
+    """Ctrl-C (SIGINT) to ``p`` alone and its (returncode, stdout, stderr) once it exits; if it
+    does not exit within ``timeout`` seconds (scaled), its process group is killed and the
+    test fails saying so."""
+    try:
+        p.send_signal(signal.SIGINT)
+        try:
+            out, err = p.communicate(timeout=timeout_s(timeout))
+        except subprocess.TimeoutExpired:
+            stop(p, signal.SIGKILL)
+            raise AssertionError(f"{p.args[:4]}... did not stop within {timeout_s(timeout):.0f} s of Ctrl-C") from None
+        return p.returncode, out, err
+    finally:
+        stop(p, signal.SIGKILL)
+
+
 def warpose_cli(*args, cwd=None, timeout=300, env=None) -> subprocess.CompletedProcess:
+    """``python -m warpose ARGS`` in a subprocess; ``timeout`` seconds on an idle machine
+    (scaled by :func:`timeout_scale`)."""
     e = dict(os.environ, MPLBACKEND="Agg", **(env or {}))
-    return subprocess.run([sys.executable, "-m", "warpose", *map(str, args)], cwd=cwd, env=e,
-                          capture_output=True, text=True, timeout=timeout)
+    return run([sys.executable, "-m", "warpose", *map(str, args)], cwd=cwd, env=e,
+               capture_output=True, text=True, timeout=timeout)
 
 
 def has(text: str, needles) -> None:
@@ -150,15 +270,16 @@ def lock_holder(tmp_path):
 
     def hold(folder):
         ready = tmp_path / f"lock-ready-{len(procs)}"
-        p = subprocess.Popen([sys.executable, "-c", _HOLD_LOCK, str(folder), str(ready)])
+        p = start([sys.executable, "-c", _HOLD_LOCK, str(folder), str(ready)])
         procs.append(p)
-        t = time.time()
+        t = time.monotonic()
         while not ready.exists():
-            assert p.poll() is None and time.time() - t < 60, "the lock holder did not start"
+            assert p.poll() is None and time.monotonic() - t < timeout_s(60), "the lock holder did not start"
             time.sleep(0.05)
         return p
 
-    yield hold
-    for p in procs:
-        p.kill()
-        p.wait()
+    try:
+        yield hold
+    finally:
+        for p in procs:
+            stop(p, signal.SIGKILL)

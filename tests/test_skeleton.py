@@ -361,16 +361,25 @@ def test_huge_direction_and_axis_are_normalised_without_overflow():
 @pytest.mark.parametrize("suffix, text", [
     (".json", "1" * 5000),  # an integer beyond Python's 4300-digit conversion limit
     (".toml", "a = " + "1" * 5000),
-    (".json", "[" * 100000),  # nested beyond the recursion limit
-    (".toml", "a = " + "[" * 100000),
-])
+], ids=["json-digits", "toml-digits"])
 def test_pathological_files_raise_skeleton_error(tmp_path, suffix, text):
-    """Files that make the JSON or TOML parser itself fail (integers beyond the digit limit,
-    nesting beyond the recursion limit) raise SkeletonError, not ValueError or RecursionError."""
+    """Files that make the JSON or TOML parser itself fail (integers beyond the digit limit)
+    raise SkeletonError, not ValueError."""
     p = tmp_path / f"x{suffix}"
     p.write_text(text)
     with pytest.raises(SkeletonError, match="not valid"):
         load_skeleton(p)
+
+
+@pytest.mark.in_subprocess  # the TOML parser recurses until Python's limit: not in the pytest process
+def test_files_nested_beyond_the_recursion_limit_raise_skeleton_error(tmp_path):
+    """Nesting beyond the recursion limit (JSON, refused by its depth scan before parsing; TOML,
+    whose parser recurses) raises SkeletonError, not RecursionError."""
+    for suffix, text in ((".json", "[" * 100000), (".toml", "a = " + "[" * 100000)):
+        p = tmp_path / f"x{suffix}"
+        p.write_text(text)
+        with pytest.raises(SkeletonError, match="not valid"):
+            load_skeleton(p)
 
 
 def test_negligible_rotation_range_is_fixed_both_ways():
