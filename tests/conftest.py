@@ -21,22 +21,64 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 CHILD = "WARPOSE_TEST_IN_SUBPROCESS"
 
 
+def _junit_key(nodeid: str) -> tuple[str, str]:
+    """(classname, name) of a test in pytest's JUnit XML, from its node id."""
+    parts = nodeid.split("::")
+    cls = parts[0].replace("/", ".").removesuffix(".py")
+    return ".".join([cls, *parts[1:-1]]), parts[-1]
+
+
+def _run_children(item) -> dict:
+    """Run every selected ``in_subprocess`` test of ``item``'s file in one child pytest
+    (``python -m pytest NODEID ...``, its JUnit XML read back): {(classname, name): (outcome,
+    text)}."""
+    import tempfile
+    import xml.etree.ElementTree as ET
+
+    path = item.nodeid.split("::")[0]
+    ids = [i.nodeid for i in item.session.items
+           if i.get_closest_marker("in_subprocess") is not None and i.nodeid.split("::")[0] == path]
+    env = dict(os.environ, **{CHILD: "1"})
+    with tempfile.TemporaryDirectory(prefix="warpose-child-") as d:
+        xml = Path(d) / "junit.xml"
+        cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=", "--no-header",
+               f"--junitxml={xml}", *ids]
+        p = run(cmd, cwd=Path(item.config.rootpath), env=env, capture_output=True, text=True, timeout=600 + 60 * len(ids))
+        tail = (p.stdout + p.stderr)[-6000:]
+        results = {}
+        if xml.is_file():
+            for case in ET.parse(xml).getroot().iter("testcase"):
+                outcome, text = "passed", ""
+                for kind in ("failure", "error", "skipped"):
+                    el = case.find(kind)
+                    if el is not None:
+                        outcome, text = kind, (el.get("message") or "") + "\n" + (el.text or "")
+                        break
+                key = (case.get("classname"), case.get("name"))
+                if outcome != "passed" or key not in results:  # a failing teardown is a second entry
+                    results[key] = (outcome, text)
+    return {"results": results, "rc": p.returncode, "tail": tail}
+
+
 def pytest_pyfunc_call(pyfuncitem):
-    """A test marked ``in_subprocess`` runs, with the same assertions, in a child pytest of its
-    own (``python -m pytest NODEID``): deep recursion there cannot leave this interpreter's
+    """A test marked ``in_subprocess`` runs, with the same assertions, in a child pytest (one
+    child for the marked tests of a file): deep recursion there cannot leave this interpreter's
     recursion counters inconsistent for the tests after it (CPython issue 106905)."""
     if pyfuncitem.get_closest_marker("in_subprocess") is None or os.environ.get(CHILD):
         return None
-    root = Path(pyfuncitem.config.rootpath)
-    env = dict(os.environ, **{CHILD: "1"})
-    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "-o", "addopts=", "--no-header",
-           pyfuncitem.nodeid]
-    p = run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=600)
-    tail = (p.stdout + p.stderr)[-6000:]
-    if p.returncode == 0 and " passed" not in p.stdout and " skipped" in p.stdout:
-        pytest.skip(f"skipped in the child process:\n{tail}")
-    assert p.returncode == 0 and " passed" in p.stdout, f"the child pytest of {pyfuncitem.nodeid} " \
-                                                        f"exited {p.returncode}:\n{tail}"
+    cache = pyfuncitem.config.__dict__.setdefault("_warpose_children", {})
+    path = pyfuncitem.nodeid.split("::")[0]
+    if path not in cache:
+        cache[path] = _run_children(pyfuncitem)
+    child = cache[path]
+    got = child["results"].get(_junit_key(pyfuncitem.nodeid))
+    if got is None:
+        pytest.fail(f"the child pytest (exit {child['rc']}) did not run {pyfuncitem.nodeid}:\n{child['tail']}")
+    outcome, text = got
+    if outcome == "skipped":
+        pytest.skip(f"in the child pytest: {text.strip()}")
+    if outcome != "passed":
+        pytest.fail(f"in the child pytest ({outcome}):\n{text[-8000:]}", pytrace=False)
     return True
 
 

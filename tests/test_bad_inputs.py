@@ -8,7 +8,6 @@ from __future__ import annotations
 import copy
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -103,18 +102,46 @@ def _chain(n: int, *, radius=(0.1, 0.5), length=(0.1, 0.2)) -> dict:
          "rotation": [{"axis": [1, 0, 0], "range": [-45, 45]}]} for i in range(n)]}
 
 
+def calls_by_warpose(fn) -> tuple[int, object]:
+    """(how many calls warpose's own code makes while ``fn()`` runs, its value or the
+    SkeletonError it raised): the work a load does, counted (Python calls and calls into C,
+    made from a frame of a warpose module), not timed."""
+    root = str(Path(warpose.__file__).resolve().parent)
+    n = 0
+
+    def profile(frame, event, arg):
+        nonlocal n
+        if frame.f_code.co_filename.startswith(root):
+            n += 1
+
+    sys.setprofile(profile)
+    try:
+        try:
+            out = fn()
+        except SkeletonError as e:
+            out = e
+    finally:
+        sys.setprofile(None)
+    return n, out
+
+
+#: Calls a skeleton load makes per link (about 180 measured) and on top, with room to spare;
+#: and the most a refusal by size or by link count may make (about 80 measured): it reads no link.
+CALLS_PER_LINK, CALLS_BASE, CALLS_REFUSAL = 400, 2000, 500
+
+
 @pytest.mark.parametrize("n", [1500, 5000, 1_000_000])
 def test_long_chain_skeletons_are_refused_fast(tmp_path, n):
     """The issue's chains (a RecursionError after 64 s; still running after 180 s) are refused
-    at once: above MAX_LINKS links, or a file beyond the size limit."""
+    at once: above MAX_LINKS links, or a file beyond the size limit, before a link is read
+    (bounded work: the calls warpose makes, not a time)."""
     p = tmp_path / f"chain{n}.json"
     p.write_text(_chain_text(n))
-    t0 = time.perf_counter()
-    with pytest.raises(SkeletonError) as ei:
-        load_skeleton(p)
-    assert time.perf_counter() - t0 < 5.0
+    calls, err = calls_by_warpose(lambda: load_skeleton(p))
+    assert isinstance(err, SkeletonError), err
+    assert calls <= CALLS_REFUSAL, f"{calls} calls to refuse {n} links"
     big = p.stat().st_size > 4 * 2**20
-    has(str(ei.value), [p.name, "MiB", "larger than"] if big else [f"{n} links", f"more than the {MAX_LINKS}"])
+    has(str(err), [p.name, "MiB", "larger than"] if big else [f"{n} links", f"more than the {MAX_LINKS}"])
     one_line_error(warpose_cli("skeleton", p), [p.name])
 
 
@@ -169,14 +196,16 @@ if given is not None:
     def skeleton_files(draw):
         return _random_skeleton(draw)
 
+    @pytest.mark.in_subprocess  # chains 1e5 deep: should a reader recurse, not in the pytest process
     @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                       HealthCheck.too_slow])
     @given(data=st.data(), toml=st.booleans())
-    def test_random_skeleton_files_load_or_are_refused_within_a_second(tmp_path, data, toml):
+    def test_random_skeleton_files_load_or_are_refused_with_work_linear_in_the_links(tmp_path, data, toml):
         """Random skeleton files of up to 1e5 links (chains, stars, trees; cycles, unknown
-        parents, duplicate names) load or are refused with a SkeletonError in under a second
-        of CPU each: loading takes time linear in the file, and more than MAX_LINKS links (or
-        a file beyond the size limit) is refused before the links are read."""
+        parents, duplicate names) load or are refused with a SkeletonError, with work linear in
+        the links (the calls warpose makes: at most CALLS_PER_LINK a link), and more than
+        MAX_LINKS links (or a file beyond the size limit) is refused before the links are read
+        (at most CALLS_REFUSAL calls). Work, not time: the machine's load does not count."""
         d, valid = data.draw(skeleton_files())
         if toml and len(d["links"]) <= 20_000:
             p = tmp_path / "random.toml"
@@ -186,18 +215,18 @@ if given is not None:
         else:
             p = tmp_path / "random.json"
             p.write_text(json.dumps(d))
-        t0 = time.process_time()  # this process's CPU time: the machine's other load does not count
-        try:
-            sk = load_skeleton(p)
-        except SkeletonError as e:
+        n = len(d["links"])
+        calls, sk = calls_by_warpose(lambda: load_skeleton(p))
+        if isinstance(sk, SkeletonError):
+            e = sk
             assert not valid, f"a valid skeleton was refused: {e}"
             assert str(p) in str(e) or "random" in str(e) or "link '" in str(e)  # names the file or the link
         else:
-            assert valid and sk.n_links == len(d["links"])
+            assert valid and sk.n_links == n
             order = {name: k for k, name in enumerate(sk.link_names)}
             assert all(l.parent == "root" or order[l.parent] < order[l.name] for l in sk.links)  # parents first
-        spent = time.process_time() - t0
-        assert spent < 1.0, f"{len(d['links'])} links took {spent:.2f} s of CPU"
+        bound = CALLS_REFUSAL if n > MAX_LINKS else CALLS_PER_LINK * n + CALLS_BASE
+        assert calls <= bound, f"{n} links took {calls} calls (at most {bound})"
 
 
 def test_a_skeleton_whose_links_all_have_zero_length_is_refused(tmp_path, scene):

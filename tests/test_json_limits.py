@@ -1,10 +1,13 @@
 """JSON nested 200,000 deep, or larger than warpose reads, to every JSON reader (issue 22): one
-clean :class:`~warpose.errors.InputError` (or OptionError for an option), within a second, and
-never a ``RecursionError``.
+clean :class:`~warpose.errors.InputError` (or OptionError for an option), refused before the
+parser sees the text, and never a ``RecursionError``.
 
 Every reader goes through :mod:`warpose.strict_json`, whose depth check is a linear scan that
-never recurses: these tests never let the parser reach its recursion limit in this process (a
-``RecursionError`` deep in C once left the interpreter broken for later tests).
+never recurses. The tests that hand deep text to a reader in Python run in a child pytest of
+their own (``in_subprocess``, tests/conftest.py): should a reader reach the parser's recursion
+limit, the ``RecursionError`` deep in C leaves that process, not the suite's, broken (issue 26).
+What they bound is work, not time: :func:`_refused_fast` checks that the parser never got a
+value nested deeper than the limit, nor a text larger than it.
 """
 
 from __future__ import annotations
@@ -12,7 +15,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -144,19 +146,45 @@ def _readers(tmp_path: Path):
             ("eval-track", eval_track), ("dataset.json", dataset_json), ("run-record", manifest)]
 
 
+class _ParserWatch:
+    """``json.loads`` and ``json.load`` watched while the block runs: what the parser was handed
+    (its depth by the scan, its size), so a test can say it never saw a value too deep or too
+    large (the work a refusal does, in place of a wall-clock limit)."""
+
+    def __init__(self, mp):
+        self.depths, self.sizes = [], []
+        real_loads = json.loads
+
+        def loads(s, *a, **k):
+            b = s.encode("utf-8", "surrogatepass") if isinstance(s, str) else bytes(s)
+            self.depths.append(json_depth(b))
+            self.sizes.append(len(b))
+            return real_loads(s, *a, **k)
+
+        def load(fp, *a, **k):
+            return loads(fp.read(), *a, **k)
+
+        mp.setattr(json, "loads", loads)
+        mp.setattr(json, "load", load)
+
+
 def _refused_fast(fn, text: str, *names) -> str:
-    t0 = time.perf_counter()
-    with pytest.raises(WarposeError) as ei:
-        fn(text)
-    took = time.perf_counter() - t0
+    """``fn(text)`` refuses with one clean InputError (or OptionError) naming ``names``, and the
+    JSON parser never got a value nested deeper than MAX_JSON_DEPTH nor a text over the limit."""
+    with pytest.MonkeyPatch.context() as mp:
+        watch = _ParserWatch(mp)
+        with pytest.raises(WarposeError) as ei:
+            fn(text)
     assert isinstance(ei.value, (InputError, OptionError)), repr(ei.value)
-    assert took < 1.0, f"took {took:.2f} s"
+    assert all(d <= MAX_JSON_DEPTH for d in watch.depths), f"the parser got a value {max(watch.depths)} deep"
+    assert all(n <= strict_json.MAX_JSON_BYTES for n in watch.sizes), f"the parser got {max(watch.sizes)} bytes"
     msg = str(ei.value)
     assert "\n" not in msg and "Recursion" not in msg
     has(msg, names)
     return msg
 
 
+@pytest.mark.in_subprocess
 @pytest.mark.parametrize("kind", ["arrays", "objects", "mixed"])
 def test_200000_deep_json_is_refused_by_every_reader(tmp_path, kind):
     text = _deep(DEEP, kind)
@@ -169,10 +197,11 @@ _deep_text = st.builds(_deep, st.integers(MAX_JSON_DEPTH + 1, 300_000), st.sampl
 _big_text = st.builds(lambda v, n: json.dumps([v] * n), _values, st.integers(200, 400))
 
 
+@pytest.mark.in_subprocess
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                   HealthCheck.too_slow])
 @given(data=st.data())
-def test_random_nested_or_oversized_json_to_every_reader_is_one_clean_error_within_a_second(tmp_path, data):
+def test_random_nested_or_oversized_json_to_every_reader_is_one_clean_error_before_parsing(tmp_path, data):
     readers = _readers(tmp_path)
     name, fn = readers[data.draw(st.integers(0, len(readers) - 1), label="reader")]
     if data.draw(st.booleans(), label="oversized"):
@@ -219,6 +248,7 @@ def test_the_limits_are_far_above_warposes_own_files(tmp_path):
     assert read_json(p, "result")["format"] == "warpose-result/1"
 
 
+@pytest.mark.in_subprocess
 def test_json_lines_refuse_a_deep_line_by_its_number(tmp_path):
     p = tmp_path / "t.jsonl"
     p.write_text('{"a": 1}\n' + "[" * DEEP + "\n")
@@ -228,6 +258,7 @@ def test_json_lines_refuse_a_deep_line_by_its_number(tmp_path):
     assert read_json_lines(p, "track", complete_only=True) == [(1, {"a": 1})]
 
 
+@pytest.mark.in_subprocess
 def test_readers_that_only_look_ignore_a_deep_file(tmp_path):
     """The truth-skeleton warning of infer and a recording's frame rate read what they can and
     pass over a file they cannot read (as before), without an error."""
@@ -246,11 +277,19 @@ def test_readers_that_only_look_ignore_a_deep_file(tmp_path):
     assert open_recording(rec, intrinsics=SMALL).fps == 30.0
 
 
-def test_a_deep_track_record_is_refused_on_resume(tmp_path):
+@pytest.mark.in_subprocess
+def test_a_deep_track_record_is_refused_on_resume(tmp_path, monkeypatch):
     """track-run.json of a track folder nested 200,000 deep: run_track refuses it in words (and
     says --force) before any frame, leaving the folder as it was."""
+    from warpose import track as wtrack
     from warpose.io import write_depth_png
     from warpose.track import run_track
+
+    def no_frame(*a, **k):
+        raise AssertionError("a frame was prepared or searched before the record was checked")
+
+    monkeypatch.setattr(wtrack, "prepare_cloud", no_frame)
+    monkeypatch.setattr(wtrack.Tracker, "step", no_frame)
 
     rec = tmp_path / "rec"
     rec.mkdir()
@@ -260,10 +299,11 @@ def test_a_deep_track_record_is_refused_on_resume(tmp_path):
     out.mkdir()
     (out / "track-run.json").write_text("[" * DEEP)
     before = files_under(out)
-    t0 = time.perf_counter()
-    with pytest.raises(InputError, match=r"track-run\.json: cannot read track record JSON \(nested more than 64.*--force"):
-        run_track([rec], out, "spider", device="cpu", video=False, usd=False, plot=False, intrinsics=SMALL)
-    assert time.perf_counter() - t0 < 2.0  # the tracker's set-up included
+    with pytest.MonkeyPatch.context() as mp:
+        watch = _ParserWatch(mp)
+        with pytest.raises(InputError, match=r"track-run\.json: cannot read track record JSON \(nested more than 64.*--force"):
+            run_track([rec], out, "spider", device="cpu", video=False, usd=False, plot=False, intrinsics=SMALL)
+    assert all(d <= MAX_JSON_DEPTH for d in watch.depths)  # the parser never saw the record
     assert files_under(out) == before
 
 
@@ -287,6 +327,7 @@ def test_the_command_line_refuses_deep_json_in_one_line(tmp_path):
     assert files_under(out) == []
 
 
+@pytest.mark.in_subprocess
 def test_deep_storage_options_are_an_option_error(tmp_path):
     cloud = tmp_path / "c.npy"
     np.save(cloud, np.random.default_rng(0).normal(size=(200, 3)))
