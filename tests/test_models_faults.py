@@ -9,7 +9,6 @@ Every bad file is built here, small; each case runs through ``import_model`` and
 
 from __future__ import annotations
 
-import time
 import warnings
 from pathlib import Path
 
@@ -208,14 +207,20 @@ def _cases():
 
 
 @pytest.mark.parametrize("case", _cases())
-def test_bad_model_is_refused_by_the_api_naming_the_element(tmp_path, case):
+def test_bad_model_is_refused_by_the_api_naming_the_element(tmp_path, case, monkeypatch):
     """import_model raises SkeletonError (a WarposeError), one line naming the file and the
-    element at fault, within seconds (the 100,000-link files are counted, not fitted)."""
+    element at fault; the files of more than 1000 links are counted, not fitted (no capsule is
+    fitted before the refusal: bounded work, not a time limit)."""
+    import warpose.models.tree as tree
+
+    fitted = []
+    real_fit = tree.fit_link
+    monkeypatch.setattr(tree, "fit_link", lambda *a, **k: fitted.append(1) or real_fit(*a, **k))
     p, names = case_files(tmp_path, case)
-    t0 = time.monotonic()
     msg = api_refuses(SkeletonError, import_model, p, names=[str(p), *names])
     assert "\n" not in msg
-    assert time.monotonic() - t0 < 10.0, f"{case}: refused only after {time.monotonic() - t0:.1f} s"
+    if "1001" in case or "100000" in case:
+        assert fitted == [], f"{case}: {len(fitted)} capsules fitted before the refusal"
 
 
 @pytest.mark.parametrize("case", _cases())
@@ -226,13 +231,10 @@ def test_bad_model_is_refused_by_skeleton_import_with_one_line(tmp_path, case):
     out, cwd = tmp_path / "out", tmp_path / "cwd"
     out.mkdir()
     cwd.mkdir()
-    t0 = time.monotonic()
     r = warpose_cli("skeleton", "import", p, "--out", out / "s.json", "--report", out / "r.json", cwd=cwd, timeout=120)
-    one_line_error(r, [p.name, *names])
+    one_line_error(r, [p.name, *names])  # refused at once, not after minutes of fitting: the API test counts the fits
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert files_under(out) == [] and files_under(cwd) == []
-    if "100000" in case:
-        assert time.monotonic() - t0 < 60.0  # the process starts in seconds (more on a loaded machine); the file is refused at once, not after minutes of fitting
 
 
 @pytest.mark.parametrize("case", ["urdf nan mesh vertices", "urdf cycle beside the tree", "mjcf range 1 -1",
@@ -254,6 +256,7 @@ def test_bad_model_is_refused_by_infer_and_synth(tmp_path, case):
 # --------------------------------------------------------------------------- choices that import
 
 
+@pytest.mark.in_subprocess  # deeper than the recursion limit: should a reader recurse, not in the pytest process
 def test_a_chain_deeper_than_the_recursion_limit_imports(tmp_path):
     """999 links, the joints at one point and one capsule at the end: 1000 skeleton links, read
     and built without recursion (it was a RecursionError in the URDF reader's visit)."""
