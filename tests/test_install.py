@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import zipfile
 from pathlib import Path
 
 import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from faultkit import first_line, interrupt, run, start  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -59,8 +61,8 @@ def venv(tmp_path_factory):
     """(python, bin folder, environment, work folder) of a fresh venv holding the wheel only."""
     tmp = tmp_path_factory.mktemp("install")
     wheel_dir = tmp / "wheel"
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(wheel_dir), str(ROOT)],
-                   check=True, cwd=tmp)
+    run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(wheel_dir), str(ROOT)],
+        check=True, cwd=tmp, timeout=600)
     wheels = list(wheel_dir.glob("warpose-*.whl"))
     assert len(wheels) == 1
     names = zipfile.ZipFile(wheels[0]).namelist()
@@ -79,11 +81,11 @@ def venv(tmp_path_factory):
         assert any(line.lower().startswith(f"requires-dist: {dep}") and "extra ==" not in line
                    for line in meta.splitlines()), f"{dep} is not a plain dependency"
     v = tmp / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(v)], check=True)
+    run([sys.executable, "-m", "venv", str(v)], check=True, timeout=300)
     py = v / "bin" / "python"
     env = {k: val for k, val in os.environ.items() if k not in ("PYTHONPATH", "WARP_CACHE_PATH")}
     env["MPLBACKEND"] = "Agg"
-    subprocess.run([str(py), "-m", "pip", "install", "-q", str(wheels[0])], check=True, env=env, cwd=tmp, timeout=3000)
+    run([str(py), "-m", "pip", "install", "-q", str(wheels[0])], check=True, env=env, cwd=tmp, timeout=3000)
     work = tmp / "work"
     work.mkdir()
     return py, v / "bin", env, work
@@ -91,12 +93,12 @@ def venv(tmp_path_factory):
 
 def test_the_wheel_ships_the_kernels_and_infers_through_the_api(venv):
     py, _, env, work = venv
-    out = subprocess.run([str(py), "-c", SCRIPT], capture_output=True, text=True, env=env, cwd=work, timeout=600)
+    out = run([str(py), "-c", SCRIPT], capture_output=True, text=True, env=env, cwd=work, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "OK" in out.stdout and str(py.parents[1]) in out.stdout
     for extra in ("ray", "models"):  # no extra came with it
-        got = subprocess.run([str(py), "-c", f"import warpose.extras as e; print(e.available({extra!r}))"],
-                             capture_output=True, text=True, env=env, cwd=work)
+        got = run([str(py), "-c", f"import warpose.extras as e; print(e.available({extra!r}))"],
+                  capture_output=True, text=True, env=env, cwd=work, timeout=120)
         assert got.stdout.strip() == "False", (extra, got.stdout, got.stderr)
 
 
@@ -104,9 +106,9 @@ def test_the_quick_start_runs_after_a_plain_install(venv, tmp_path):
     py, bindir, env, work = venv
     env = dict(env, WARP_CACHE_PATH=str(tmp_path / "warp-cache"))  # an empty kernel cache: a first run
 
-    def run(*args, first=False):
-        p = subprocess.run([str(bindir / "warpose"), *map(str, args)], capture_output=True, text=True, env=env,
-                           cwd=work, timeout=900)
+    def warpose(*args, first=False):
+        p = run([str(bindir / "warpose"), *map(str, args)], capture_output=True, text=True, env=env, cwd=work,
+                timeout=900)
         assert p.returncode == 0, (args, p.stderr[-3000:])
         assert "Traceback" not in p.stderr and "CUDA driver" not in p.stderr, (args, p.stderr[-3000:])
         if first:  # said before the wait, and how long it took after
@@ -121,35 +123,36 @@ def test_the_quick_start_runs_after_a_plain_install(venv, tmp_path):
             f = work / folder / n
             assert f.is_file() and f.stat().st_size > 0, f"{f} was not written"
 
-    run("demo", "--out", "demo", "--budget", 2e6, first=True)
+    warpose("demo", "--out", "demo", "--budget", 2e6, first=True)
     files("demo", "demo_result.json", "demo.png", "demo.usda", "demo_cloud.ply", "demo_depth.png")
-    run("synth", "-n", 2, "--out", "data")
+    warpose("synth", "-n", 2, "--out", "data")
     files("data", "0000_depth.png", "0000_cloud.ply", "0000_truth.json", "0001_truth.json", "intrinsics.json")
-    run("infer", "data/0000_depth.png", "data/0001_cloud.ply", "--out", "fits", "--budget", 1e6, "--population", 64)
+    warpose("infer", "data/0000_depth.png", "data/0001_cloud.ply", "--out", "fits", "--budget", 1e6, "--population", 64)
     files("fits", "0000_depth_result.json", "0000_depth.png", "0000_depth.usda", "0001_cloud_result.json",
           "0001_cloud.png", "0001_cloud.usda")
     png = json.loads((work / "fits" / "0000_depth_result.json").read_text())
     assert png["intrinsics"]["from"] == str(Path("data") / "intrinsics.json")  # synth's camera, not kinect
-    ev = run("eval", "fits", "--data", "data")
+    ev = warpose("eval", "fits", "--data", "data")
     assert "2 result(s)" in ev.stdout and "Joint*" in ev.stdout and "JointSym" not in ev.stdout
-    run("export", "fits/0000_depth_result.json", "fits/0001_cloud_result.json", "--out", "poses.usda",
+    warpose("export", "fits/0000_depth_result.json", "fits/0001_cloud_result.json", "--out", "poses.usda",
         "--points", "data/0000_cloud.ply", "data/0001_cloud.ply")
     files(".", "poses.usda")
-    run("skeleton", "humanoid", "--draw", "skeleton.png")
+    warpose("skeleton", "humanoid", "--draw", "skeleton.png")
     files(".", "skeleton.png")
     # warpose view starts its server from the plain install too (viser is a dependency)
-    v = subprocess.Popen([str(bindir / "warpose"), "view", "fits", "--port", "18731"], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=env, cwd=work)
-    line = v.stdout.readline()
-    v.send_signal(signal.SIGINT)
-    _, err = v.communicate(timeout=60)
+    v = start([str(bindir / "warpose"), "view", "fits", "--port", "0"], stdout=subprocess.PIPE,
+              stderr=subprocess.PIPE, text=True, env=env, cwd=work)
+    try:
+        line = first_line(v, 60)
+    finally:  # stopped however the wait ended (its process group killed if Ctrl-C does not end it)
+        rc, _, err = interrupt(v, 60)
     assert line.startswith("warpose view: http://") and "(2 frames;" in line, (line, err[-3000:])
-    assert v.returncode == 0, err[-3000:]
+    assert rc == 0, err[-3000:]
 
 
 def test_a_feature_whose_extra_is_missing_is_one_line_exit_2_and_writes_nothing(venv):
     py, _, env, work = venv
-    p = subprocess.run([str(py), "-c", MISSING_EXTRA], capture_output=True, text=True, env=env, cwd=work, timeout=120)
+    p = run([str(py), "-c", MISSING_EXTRA], capture_output=True, text=True, env=env, cwd=work, timeout=120)
     assert p.returncode == 2, (p.returncode, p.stderr[-3000:])
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1, p.stderr

@@ -22,6 +22,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from faultkit import first_line, interrupt, run, start, stop, timeout_s  # noqa: E402
+
 pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,8 +33,8 @@ L_HUMANOID = 17
 
 
 def warpose(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "warpose", *map(str, args)], capture_output=True, text=True, env=ENV,
-                          timeout=timeout)
+    return run([sys.executable, "-m", "warpose", *map(str, args)], capture_output=True, text=True, env=ENV,
+               timeout=timeout)
 
 
 @pytest.fixture(scope="module")
@@ -64,31 +67,35 @@ def results(tmp_path_factory):
 
 
 class Viewer:
-    """``warpose view`` running as a subprocess, stopped with Ctrl-C (SIGINT) at the end."""
+    """``warpose view`` running as a subprocess, stopped with Ctrl-C (SIGINT) at the end; its
+    process group is killed if it does not start or stop in time (faultkit)."""
 
     def __init__(self, *args):
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
-        self.proc = subprocess.Popen([sys.executable, "-m", "warpose", "view", *map(str, args), "--port", str(port)],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
-        line = self.proc.stdout.readline()  # the URL, printed once the server listens
-        assert line.startswith("warpose view: http://"), (line, self.proc.stderr.read() if self.proc.poll() else "")
+        self.proc = start([sys.executable, "-m", "warpose", "view", *map(str, args), "--port", str(port)],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+        try:
+            line = first_line(self.proc, 60)  # the URL, printed once the server listens
+            assert line.startswith("warpose view: http://"), (line, self.proc.stderr.read() if self.proc.poll() else "")
+        except BaseException:
+            stop(self.proc, signal.SIGKILL)
+            raise
         self.url = line.split()[2]
         self.first_line = line
 
     def stop(self):
-        self.proc.send_signal(signal.SIGINT)
-        out, err = self.proc.communicate(timeout=30)
-        return self.proc.returncode, out, err
+        return interrupt(self.proc, 30)
 
 
 
 def _open(browser, url):
     page = browser.new_page(viewport={"width": 1280, "height": 800})
+    page.set_default_timeout(timeout_s(30_000))  # every wait of the page, scaled
     page.goto(url)
     page.wait_for_function("() => window.__viserMutable && window.__viserMutable.scene "
-                           "&& window.__viserMutable.nodeRefFromName['/fit/capsules/16_shin_r']", timeout=90_000)
+                           "&& window.__viserMutable.nodeRefFromName['/fit/capsules/16_shin_r']", timeout=timeout_s(90_000))
     page.wait_for_timeout(1500)  # the cloud and labels arrive with the same batch; let it render
     return page
 
@@ -145,7 +152,7 @@ def test_view_of_a_sequence_folder_shows_capsules_cloud_names_and_the_slider_mov
         assert slider.get_attribute("aria-valuenow") == "1"  # frames count from 1
         slider.focus()
         page.keyboard.press("ArrowRight")
-        page.wait_for_function("() => document.body.innerText.includes('frame 2 of 2')", timeout=30_000)
+        page.wait_for_function("() => document.body.innerText.includes('frame 2 of 2')", timeout=timeout_s(30_000))
         page.wait_for_timeout(1000)
         s1 = page.evaluate(SCENE)
         assert s1["capsules"] == L_HUMANOID and s1["points"] == results["n_points"][1]
@@ -167,7 +174,7 @@ def test_view_of_a_jsonl_track_shows_runner_up_hypotheses_and_caps_the_points(re
         slider = page.get_by_role("slider").first
         slider.focus()
         page.keyboard.press("ArrowRight")
-        page.wait_for_function("() => document.body.innerText.includes('2 runner-up hypotheses')", timeout=30_000)
+        page.wait_for_function("() => document.body.innerText.includes('2 runner-up hypotheses')", timeout=timeout_s(30_000))
         page.wait_for_timeout(1000)
         s1 = page.evaluate(SCENE)
         assert s1["hypothesis_meshes"] == 2 * L_HUMANOID and s1["capsules"] == L_HUMANOID

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faultkit import api_refuses, files_under, one_line_error, warpose_cli
+from faultkit import api_refuses, files_under, first_line, interrupt, one_line_error, start, stop, timeout_s, warpose_cli
 from warpose.errors import InputError, OptionError, WarposeWarning
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,21 +66,24 @@ def write(path: Path, d) -> Path:
 
 
 class ViewProc:
-    """``warpose view ... --port 0`` as a subprocess (the URL line read), stopped with SIGINT."""
+    """``warpose view ... --port 0`` as a subprocess (the URL line read), stopped with SIGINT;
+    its process group is killed if it does not start or stop in time (faultkit)."""
 
     def __init__(self, *args):
-        self.proc = subprocess.Popen([sys.executable, "-m", "warpose", "view", *map(str, args), "--port", "0"],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
-        line = self.proc.stdout.readline()
-        assert line.startswith("warpose view: http://127.0.0.1:"), (line, self.proc.stderr.read() if self.proc.poll() else "")
+        self.proc = start([sys.executable, "-m", "warpose", "view", *map(str, args), "--port", "0"],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+        try:
+            line = first_line(self.proc, 60)
+            assert line.startswith("warpose view: http://127.0.0.1:"), (line, self.proc.stderr.read() if self.proc.poll() else "")
+        except BaseException:
+            stop(self.proc, signal.SIGKILL)
+            raise
         self.first_line = line
         self.url = line.split()[2]
         self.port = int(self.url.rsplit(":", 1)[1])
 
     def stop(self):
-        self.proc.send_signal(signal.SIGINT)
-        out, err = self.proc.communicate(timeout=30)
-        return self.proc.returncode, out, err
+        return interrupt(self.proc, 30)
 
 
 def raw_request(port: int, headers: dict, *, websocket: bool, listen: float = 0.0) -> tuple[str, bytes]:
@@ -95,9 +98,9 @@ def raw_request(port: int, headers: dict, *, websocket: bool, listen: float = 0.
     else:
         lines += ["Connection: close"]
     data = b""
-    with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout_s(10)) as s:
         s.sendall(("\r\n".join(lines) + "\r\n\r\n").encode())
-        end = time.monotonic() + (listen or 10.0)  # a refusal or a page: until the server closes
+        end = time.monotonic() + (listen or timeout_s(10))  # a refusal or a page: until the server closes
         s.settimeout(0.25)
         while time.monotonic() < end:
             try:
@@ -193,10 +196,11 @@ def test_strings_from_the_file_show_literally_in_chromium_and_run_no_script(tmp_
     v = ViewProc(write(folder / "r.json", d))
     try:
         page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.set_default_timeout(timeout_s(30_000))  # every wait of the page, scaled
         page.goto(v.url)
         page.wait_for_function("() => window.__viserMutable && window.__viserMutable.nodeRefFromName"
                                " && Object.keys(window.__viserSceneTree.getState()).some(n => n.startsWith('/fit/joints/'))"
-                               " && document.body.innerText.includes('Links by side')", timeout=90_000)
+                               " && document.body.innerText.includes('Links by side')", timeout=timeout_s(90_000))
         page.wait_for_timeout(1500)  # any onerror of a broken image would have fired by now
         got = page.evaluate("""() => ({
             xss: [window.__xss, window.__xss2, window.__xss3], title: document.title, text: document.body.innerText,
@@ -248,7 +252,7 @@ def test_a_bad_port_or_host_is_one_line_within_seconds(tmp_path, args, names):
     r = write(tmp_path / "r.json", result_dict())
     t = time.monotonic()
     p = warpose_cli("view", r, *args, timeout=60, env={"PYTHONPATH": ENV["PYTHONPATH"]})
-    assert time.monotonic() - t < 30
+    assert time.monotonic() - t < timeout_s(30)  # a refusal, not a hang (scaled: the process's start-up counts)
     one_line_error(p, names)
     assert p.stdout == ""  # nothing served
     assert files_under(tmp_path) == ["r.json"]
