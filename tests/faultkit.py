@@ -256,7 +256,7 @@ from pathlib import Path
 from warpose.jobs.lock import output_lock
 with output_lock(sys.argv[1]):
     Path(sys.argv[2]).write_text("held")
-    time.sleep(120)
+    time.sleep(float(sys.argv[3]))
 """
 
 
@@ -270,7 +270,7 @@ def lock_holder(tmp_path):
 
     def hold(folder):
         ready = tmp_path / f"lock-ready-{len(procs)}"
-        p = start([sys.executable, "-c", _HOLD_LOCK, str(folder), str(ready)])
+        p = start([sys.executable, "-c", _HOLD_LOCK, str(folder), str(ready), str(timeout_s(120))])
         procs.append(p)
         t = time.monotonic()
         while not ready.exists():

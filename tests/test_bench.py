@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import json
-import subprocess
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 import sys
 
 
 def test_bench_tiny_prints_tables_and_writes_its_report(tmp_path):
     out = tmp_path / "bench.json"
-    p = subprocess.run([sys.executable, "-m", "warpose", "bench", "--size", "tiny", "--device", "cpu", "--out", str(out)],
-                       capture_output=True, text=True, timeout=600)
+    p = scaled_run([sys.executable, "-m", "warpose", "bench", "--size", "tiny", "--device", "cpu", "--out", str(out)],
+                   capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "evals/s" in p.stdout and "numpy" in p.stdout  # the tables are the result: stdout
     assert "CUDA driver" not in p.stderr and "evals/s" not in p.stderr
@@ -27,8 +27,8 @@ def test_bench_tiny_prints_tables_and_writes_its_report(tmp_path):
 
 
 def test_bench_json_prints_only_the_report_and_quiet_keeps_stderr_empty():
-    p = subprocess.run([sys.executable, "-m", "warpose", "bench", "--size", "tiny", "--device", "cpu", "--json", "--quiet"],
-                       capture_output=True, text=True, timeout=600)
+    p = scaled_run([sys.executable, "-m", "warpose", "bench", "--size", "tiny", "--device", "cpu", "--json", "--quiet"],
+                   capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     rep = json.loads(p.stdout)  # nothing but the JSON report on stdout
     assert rep["size"] == "tiny" and rep["fitness"][0]["evals_per_s"] > 0

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 pytest.importorskip("pxr", reason="usd-core (pxr) is not installed: pip install 'warpose[usd]'")
 
@@ -42,7 +42,7 @@ def run_blender(usd_path: Path, frames: list[int], tmp_path: Path, *, addon: Pat
     extra = ["--addon", str(addon)] if addon is not None else []
     cmd = [py, str(HERE / "blender_check.py"), *extra, str(usd_path), str(report), *map(str, frames)]
     try:
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+        p = scaled_run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path)
     except OSError as e:
         pytest.fail(f"cannot run {py} (WARPOSE_BPY_PYTHON?): {e}")
     if p.returncode == NO_BPY:

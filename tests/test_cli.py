@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 from warpose.camera import Intrinsics
 
@@ -29,8 +30,8 @@ SUBCOMMANDS = ("demo", "infer", "synth", "eval", "paper", "skeleton", "export", 
 def warpose(*args, cwd=None, timeout=300) -> subprocess.CompletedProcess:
     """Run the command line; stdout and stderr as text."""
     env = dict(os.environ, MPLBACKEND="Agg")
-    return subprocess.run([sys.executable, "-m", "warpose", *map(str, args)], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    return scaled_run([sys.executable, "-m", "warpose", *map(str, args)], cwd=cwd, env=env,
+                      capture_output=True, text=True, timeout=timeout)
 
 
 def ok(proc: subprocess.CompletedProcess) -> subprocess.CompletedProcess:

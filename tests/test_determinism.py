@@ -6,7 +6,6 @@ plane that does not extend well beyond the subject is never cut out of it.
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -15,6 +14,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from faultkit import warpose_cli  # noqa: E402
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 pytest.importorskip("PIL", reason="Pillow reads depth PNGs")
 pytest.importorskip("open3d", reason="the clean-up's outlier and cluster steps use open3d")
@@ -94,8 +94,8 @@ def test_clean_up_of_a_depth_png_repeats_exactly_across_processes(pngs, tmp_path
     here, _ = _clean(files["room1"])
     for k in range(2):
         out = tmp_path / f"kept{k}.npy"
-        proc = subprocess.run([sys.executable, "-c", _CHILD, str(files["room1"]), str(d / "cam.json"), str(out)],
-                              capture_output=True, text=True, timeout=300)
+        proc = scaled_run([sys.executable, "-c", _CHILD, str(files["room1"]), str(d / "cam.json"), str(out)],
+                          capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr
         np.testing.assert_array_equal(np.load(out), here)
     assert json.loads((tmp_path / "kept0.npy.json").read_text()) == json.loads((tmp_path / "kept1.npy.json").read_text())

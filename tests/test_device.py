@@ -4,11 +4,11 @@ compile) and warpose.extras (a missing optional extra is one error naming its pi
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 from warpose import device as wdev
 from warpose import extras
@@ -68,14 +68,14 @@ def test_a_cold_cache_announces_the_compile_once_and_a_warm_one_says_nothing(tmp
     env = {**os.environ, "PYTHONPATH": str(ROOT), "WARP_CACHE_PATH": str(tmp_path / "cache")}
     code = ("from warpose.kernel_cache import compile_kernels; import sys; "
             "s = compile_kernels('cpu'); print('compiled' if s else 'cached')")
-    first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=900)
+    first = scaled_run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=900)
     assert first.returncode == 0, first.stderr[-3000:]
     assert first.stdout.strip() == "compiled"
     err = first.stderr.strip().splitlines()
     assert err[0] == "warpose: compiling kernels (first run only, 10 to 40 s on a CPU)", err  # before the wait
     assert "kernel module(s) for cpu in" in err[-1] and str(tmp_path / "cache") in err[-1], err
     assert not any("CUDA driver" in line for line in err)
-    second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    second = scaled_run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert second.returncode == 0 and second.stdout.strip() == "cached" and second.stderr == "", second.stderr
 
 

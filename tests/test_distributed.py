@@ -41,10 +41,12 @@ def local_ray():
     if ray.is_initialized():
         ray.shutdown()
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    # the test's worker classes travel by value (the tests folder is not importable in Ray's workers)
-    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    yield
-    ray.shutdown()
+    try:
+        # the test's worker classes travel by value (the tests folder is not importable in Ray's workers)
+        ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+        yield
+    finally:
+        ray.shutdown()  # its GCS, raylet and workers stop with it, however the tests ended
 
 
 @pytest.fixture(scope="module")
@@ -244,13 +246,15 @@ def s3():
     port = _free_port()
     server = server_mod.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
     server.start()
-    url = f"http://127.0.0.1:{port}"
-    client = boto3.client("s3", endpoint_url=url, aws_access_key_id="testing", aws_secret_access_key="testing",
-                          region_name="us-east-1")
-    client.create_bucket(Bucket="warpose")
-    opts = {"key": "testing", "secret": "testing", "client_kwargs": {"endpoint_url": url, "region_name": "us-east-1"}}
-    yield {"client": client, "options": opts, "url": url}
-    server.stop()
+    try:
+        url = f"http://127.0.0.1:{port}"
+        client = boto3.client("s3", endpoint_url=url, aws_access_key_id="testing", aws_secret_access_key="testing",
+                              region_name="us-east-1")
+        client.create_bucket(Bucket="warpose")
+        opts = {"key": "testing", "secret": "testing", "client_kwargs": {"endpoint_url": url, "region_name": "us-east-1"}}
+        yield {"client": client, "options": opts, "url": url}
+    finally:
+        server.stop()
 
 
 def _s3_results(client, prefix: str) -> dict:

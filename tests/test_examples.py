@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--budget", "8e5", "--population", "16", "--device", "cpu"]  # above the start, a generation and the final scoring
@@ -29,8 +29,8 @@ def test_every_example_is_tested():
 @pytest.mark.parametrize("script", sorted(CASES))
 def test_example_runs(script, tmp_path):
     args = [a.replace("{tmp}", str(tmp_path)) for a in CASES[script]]
-    p = subprocess.run([sys.executable, str(ROOT / "examples" / script), *args], capture_output=True, text=True,
-                       timeout=600, cwd=tmp_path)
+    p = scaled_run([sys.executable, str(ROOT / "examples" / script), *args], capture_output=True, text=True,
+                   timeout=600, cwd=tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
     assert p.stdout.strip()
     for name in WRITES.get(script, ()):  # what the example says it writes is there

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 import warpose
 from warpose import io as wio
@@ -52,8 +53,8 @@ def _cuda_available() -> bool:
 
 def warpose_cli(*args, cwd=None, timeout=300) -> subprocess.CompletedProcess:
     env = dict(os.environ, MPLBACKEND="Agg")
-    return subprocess.run([sys.executable, "-m", "warpose", *map(str, args)], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    return scaled_run([sys.executable, "-m", "warpose", *map(str, args)], cwd=cwd, env=env,
+                      capture_output=True, text=True, timeout=timeout)
 
 
 def _has(text: str, needles) -> None:

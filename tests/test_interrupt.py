@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from faultkit import run as scaled_run, start, stop, timeout_s  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 from warpose.skeleton import load_skeleton
 from warpose.synth import surface_points
@@ -36,8 +37,8 @@ def _clouds(folder: Path, n: int) -> list[Path]:
 
 
 def _run(inputs, out: Path, *extra) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "warpose", "infer", *map(str, inputs), "--out", str(out), *ARGS, *extra],
-                          capture_output=True, text=True, timeout=900)
+    return scaled_run([sys.executable, "-m", "warpose", "infer", *map(str, inputs), "--out", str(out), *ARGS, *extra],
+                      capture_output=True, text=True, timeout=900)
 
 
 def _leftovers(folder: Path) -> list[str]:
@@ -55,16 +56,19 @@ def test_killed_batch_leaves_no_partial_file_and_rerun_completes_it(tmp_path):
     assert done.returncode == 0, done.stderr
     # the same batch, killed once the first result exists
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "warpose", "infer", *map(str, inputs), "--out", str(out), *ARGS],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 600
-    while time.time() < deadline and not (out.exists() and any(out.glob("*_result.json"))):
-        if proc.poll() is not None:
-            break
-        time.sleep(0.05)
-    killed = proc.poll() is None
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    proc = start([sys.executable, "-m", "warpose", "infer", *map(str, inputs), "--out", str(out), *ARGS],
+                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + timeout_s(600)
+        while time.monotonic() < deadline and not (out.exists() and any(out.glob("*_result.json"))):
+            if proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        killed = proc.poll() is None
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finally:
+        stop(proc, signal.SIGKILL)
     assert killed, "the batch finished before it could be killed"
     finished = sorted(p.name for p in out.glob("*_result.json"))
     assert 1 <= len(finished) < len(inputs)

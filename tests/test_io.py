@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 from warpose import io as wio
 from warpose.camera import INTRINSICS_PRESETS, Intrinsics, camera_to_world
@@ -403,6 +403,6 @@ def test_import_warpose_io_and_clean_needs_only_numpy():
     )
     root = Path(__file__).resolve().parents[1]
     env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root, timeout=60)
+    out = scaled_run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "(2, 3)" in out.stdout

@@ -22,7 +22,8 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from faultkit import API_FAST, FAST, SMALL, api_refuses, files_under, one_line_error, spider_scene, warpose_cli  # noqa: E402
+from faultkit import (API_FAST, FAST, SMALL, api_refuses, files_under, first_line, one_line_error, spider_scene,  # noqa: E402
+                      start, stop, timeout_s, warpose_cli)
 
 from warpose import io as wio  # noqa: E402
 from warpose.device import resolve_device  # noqa: E402
@@ -82,23 +83,33 @@ class Holder:
     """Another process holding the lock of a folder (``output_lock``) until closed or killed."""
 
     def __init__(self, folder: Path):
-        self.proc = subprocess.Popen([sys.executable, "-c", _HOLD, str(folder)], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, text=True, env=_env())
-        assert self.proc.stdout.readline().strip() == "held"
+        self.proc = start([sys.executable, "-c", _HOLD, str(folder)], stdin=subprocess.PIPE,
+                          stdout=subprocess.PIPE, text=True, env=_env())
+        try:
+            assert first_line(self.proc, 60).strip() == "held"
+        except BaseException:
+            stop(self.proc, signal.SIGKILL)
+            raise
         self.pid = self.proc.pid
 
     def release(self):
-        self.proc.stdin.close()
-        assert self.proc.wait(timeout=30) == 0
+        try:
+            self.proc.stdin.close()
+            assert self.proc.wait(timeout=timeout_s(30)) == 0
+        finally:
+            stop(self.proc, signal.SIGKILL)
 
     def kill(self):
         self.proc.send_signal(signal.SIGKILL)
-        self.proc.wait(timeout=30)
+        stop(self.proc, signal.SIGKILL)
 
 
 def _dead_pid() -> int:
-    p = subprocess.Popen([sys.executable, "-c", "pass"])
-    p.wait()
+    p = start([sys.executable, "-c", "pass"])
+    try:
+        p.wait(timeout=timeout_s(60))
+    finally:
+        stop(p, signal.SIGKILL)
     return p.pid
 
 
@@ -119,7 +130,7 @@ def progress(label, done, total):  # hold the run inside its search until the te
     if not ready.exists():
         ready.write_text("searching")
         t = time.time()
-        while not go.exists() and time.time() - t < 120:
+        while not go.exists() and time.time() - t < float(sys.argv[5]):
             time.sleep(0.05)
 
 for jr in run_inputs([Input.file(src)], skel, cfg, out, device=dev, load=load, outputs=outputs,
@@ -130,13 +141,13 @@ for jr in run_inputs([Input.file(src)], skel, cfg, out, device=dev, load=load, o
 
 def test_a_second_run_into_a_folder_a_running_one_holds_is_refused_and_writes_nothing(tmp_path, cloud):
     out, ready, go = tmp_path / "out", tmp_path / "ready", tmp_path / "go"
-    first = subprocess.Popen([sys.executable, "-c", _RUN_SEED_1, str(cloud), str(out), str(ready), str(go)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    first = start([sys.executable, "-c", _RUN_SEED_1, str(cloud), str(out), str(ready), str(go), str(timeout_s(120))],
+                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
     try:
-        t = time.time()
+        t = time.monotonic()
         while not ready.exists():
             assert first.poll() is None, first.communicate()
-            assert time.time() - t < 240, "the first run never reached its search"
+            assert time.monotonic() - t < timeout_s(240), "the first run never reached its search"
             time.sleep(0.05)
         assert (out / LOCK_FILE).is_file()
         holder = json.loads((out / LOCK_FILE).read_text())
@@ -152,7 +163,10 @@ def test_a_second_run_into_a_folder_a_running_one_holds_is_refused_and_writes_no
         assert _contents(out) == before
     finally:
         go.write_text("go")
-        stdout, stderr = first.communicate(timeout=240)
+        try:
+            stdout, stderr = first.communicate(timeout=timeout_s(240))
+        finally:
+            stop(first, signal.SIGKILL)
     assert first.returncode == 0, stderr
     assert stdout.split() == ["done"]
     # every result is the first run's, as its record says; the lock is gone with it
@@ -208,14 +222,17 @@ def test_without_flock_a_live_pid_holds_the_folder_and_a_dead_one_is_stale(tmp_p
     monkeypatch.setattr(lockmod.fcntl, "flock", no_flock)
     out = tmp_path / "out"
     out.mkdir()
-    live = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE)
+    live = start([sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE)
     try:
         (out / LOCK_FILE).write_text(json.dumps({"pid": live.pid, "host": socket.gethostname()}))
         api_refuses(FolderInUseError, _api_run, [Input.file(cloud)], out, names=[str(out), f"pid {live.pid}"])
         assert files_under(out) == [LOCK_FILE]
     finally:
         live.stdin.close()
-        live.wait(timeout=30)
+        try:
+            live.wait(timeout=timeout_s(30))
+        finally:
+            stop(live, signal.SIGKILL)
     (out / LOCK_FILE).write_text(json.dumps({"pid": _dead_pid(), "host": socket.gethostname()}))
     assert [j.status for j in _api_run([Input.file(cloud)], out)] == ["done"]
     assert not (out / LOCK_FILE).exists()

@@ -31,11 +31,11 @@ import ast
 import importlib
 import os
 import re
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "warpose"
@@ -351,8 +351,8 @@ def test_every_module_imports(module):
 def test_the_modules_below_warp_run_without_it():
     code = ("import sys; import " + ", ".join(WARP_FREE) + "\n"
             "print(sorted(m for m in sys.modules if m == 'warp' or m.startswith('warp.')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                         env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=ROOT)
+    out = scaled_run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                     env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip() == "[]", out.stdout
 
@@ -360,8 +360,8 @@ def test_the_modules_below_warp_run_without_it():
 def test_the_kernels_are_an_ordinary_package_of_the_source_tree():
     code = ("import warpose, warpose.kernels, warpose.kernels.fitness as f\n"
             "print(len(warpose.__path__), warpose.kernels.__name__, f.__name__, warpose.kernels.__file__)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                         env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=ROOT / "tests")
+    out = scaled_run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                     env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=ROOT / "tests")
     assert out.returncode == 0, out.stderr[-3000:]
     n, name, fname, path = out.stdout.split()
     assert (n, name, fname) == ("1", "warpose.kernels", "warpose.kernels.fitness")

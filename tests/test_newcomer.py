@@ -7,12 +7,12 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), "MPLBACKEND": "Agg"}
@@ -20,8 +20,8 @@ FAST = ("--budget", "1e6", "--population", "32", "--no-usd", "--no-picture")
 
 
 def warpose(*args, cwd=None, timeout=600):
-    return subprocess.run([sys.executable, "-m", "warpose", *map(str, args)], capture_output=True, text=True, env=ENV,
-                          cwd=cwd, timeout=timeout)
+    return scaled_run([sys.executable, "-m", "warpose", *map(str, args)], capture_output=True, text=True, env=ENV,
+                      cwd=cwd, timeout=timeout)
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from faultkit import (  # noqa: E402
     API_FAST, FAST, api_refuses, cloud_file, enospc, files_under, fill, has, one_line_error, readonly_dir,  # noqa: F401
-    small_disk, spider_scene, warpose_cli)
+    small_disk, spider_scene, timeout_s, warpose_cli)
 
 import warpose  # noqa: E402
 from warpose import io as wio  # noqa: E402
@@ -50,7 +50,7 @@ def _infer_refused(tmp_path, scene, out, names):
     t0 = time.perf_counter()
     proc = warpose_cli("infer", src, *FAST, "--budget", "1e9", "--out", out)  # a search of minutes, were it run
     line = one_line_error(proc, names)
-    assert time.perf_counter() - t0 < 60, "the search ran before the output folder was checked"
+    assert time.perf_counter() - t0 < timeout_s(60), "the search ran before the output folder was checked"
     assert "fitness" not in proc.stdout
     return line
 

@@ -24,7 +24,7 @@ import pytest
 ray = pytest.importorskip("ray", reason="the ray extra is not installed")
 pytest.importorskip("ray.data", reason="Ray Data is not installed (pip install 'ray[data]')")
 
-from faultkit import API_FAST, FAST, api_refuses, files_under, lock_holder, one_line_error, spider_scene, warpose_cli  # noqa: E402,F401
+from faultkit import API_FAST, FAST, api_refuses, files_under, lock_holder, one_line_error, spider_scene, timeout_s, warpose_cli  # noqa: E402,F401
 from warpose.camera import Intrinsics  # noqa: E402
 from warpose.distributed import infer_dataset  # noqa: E402
 from warpose.distributed.cluster import LOCAL_HOST, connect, parse_address, probe_address  # noqa: E402
@@ -38,7 +38,7 @@ from warpose.search import SearchConfig  # noqa: E402
 CFG = SearchConfig(budget=API_FAST["budget"], population=API_FAST["population"], seed=3)
 NO_FILES = Outputs(picture=False, usd=False)
 #: A command-line refusal of an address comes well within this (Ray's own retries: minutes).
-QUICK = 30.0
+QUICK = timeout_s(30.0)  # a refusal, not a hang: scaled (the process's start-up counts)
 
 
 # ------------------------------------------------------------------ LISTEN sockets from /proc
@@ -127,9 +127,11 @@ def warpose_ray():
     mine_before = _sockets_of(os.getpid(), _listening())
     notes: list = []
     conn = connect(None, num_cpus=2, log=notes.append)
-    assert conn.started
-    yield {"conn": conn, "notes": notes, "driver_before": mine_before}
-    conn.close()
+    try:
+        assert conn.started
+        yield {"conn": conn, "notes": notes, "driver_before": mine_before}
+    finally:
+        conn.close()  # the Ray instance it started stops, however the tests ended
 
 
 @pytest.fixture(scope="module")
@@ -399,5 +401,5 @@ def test_infer_over_ray_into_a_folder_another_run_holds_is_refused_before_ray_st
     t = time.time()
     api_refuses(FolderInUseError, infer_dataset, [str(cloud)], "spider", config=SearchConfig(budget=3e5, population=16),
                 out=out, device="cpu", names=[str(out), f"pid {holder.pid}"])
-    assert time.time() - t < 20
+    assert time.time() - t < timeout_s(20)
     assert files_under(out) == before

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 from warpose.camera import Intrinsics, load_intrinsics
 from warpose.errors import InputError
@@ -271,8 +271,8 @@ def test_the_data_sets_ply_is_read_without_open3d(tmp_path, rng):
             f"got = read_point_cloud({str(tmp_path / 'c.ply')!r})\n"
             f"assert np.array_equal(got, np.load({str(tmp_path / 'want.npy')!r})), got[:2]\n"
             "print('ok')")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                         env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    out = scaled_run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                     env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
     (tmp_path / "bad.ply").write_bytes(b"ply\nformat ascii 1.0\nend_header\n")
     with pytest.raises(InputError):

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from faultkit import start, stop, timeout_s  # waits scaled by WARPOSE_TEST_TIMEOUT_SCALE
 from warpose.camera import Intrinsics
 from warpose.errors import InputError, OptionError
 from warpose.metrics import joint_error, joint_error_sym, recovery
@@ -453,11 +454,11 @@ def test_a_rerun_of_a_finished_track_changes_nothing_and_other_settings_are_refu
 
 def _kill_after(args, jsonl: Path, lines: int, timeout=240.0):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.Popen([sys.executable, "-m", "warpose", *args], env=env, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL)
-    t0 = time.time()
+    p = start([sys.executable, "-m", "warpose", *args], env=env, stdout=subprocess.DEVNULL,
+              stderr=subprocess.DEVNULL)
+    t0 = time.monotonic()
     try:
-        while time.time() - t0 < timeout:
+        while time.monotonic() - t0 < timeout_s(timeout):
             if jsonl.exists() and jsonl.read_text().count("\n") >= lines:
                 os.kill(p.pid, signal.SIGKILL)
                 p.wait()
@@ -467,9 +468,7 @@ def _kill_after(args, jsonl: Path, lines: int, timeout=240.0):
             time.sleep(0.02)
         pytest.fail("warpose track did not write its lines in time")
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+        stop(p, signal.SIGKILL)  # its process group, however the wait ended
 
 
 def test_the_jsonl_resumes_after_a_kill_and_ends_equal_to_an_uninterrupted_run(job, tmp_path):

@@ -21,6 +21,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from faultkit import FAST, SMALL  # noqa: E402
+from faultkit import run as scaled_run  # noqa: E402  (waits scaled by WARPOSE_TEST_TIMEOUT_SCALE)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,8 +29,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def _cli_umask(umask: int, *args, cwd=None) -> subprocess.CompletedProcess:
     """``python -m warpose ARGS`` in a child whose umask is ``umask`` (set before exec)."""
     env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-m", "warpose", *map(str, args)], env=env, cwd=cwd, capture_output=True,
-                          text=True, timeout=600, preexec_fn=lambda: os.umask(umask))
+    return scaled_run([sys.executable, "-m", "warpose", *map(str, args)], env=env, cwd=cwd, capture_output=True,
+                      text=True, timeout=600, preexec_fn=lambda: os.umask(umask))
 
 
 def _modes(folder: Path) -> dict:
