@@ -388,18 +388,22 @@ def test_a_word_after_ray_that_names_an_input_is_still_an_input(tmp_path):
         assert a.ray == word
 
 
-def test_infer_over_ray_into_a_folder_another_run_holds_is_refused_before_ray_starts(tmp_path, lock_holder):
+def test_infer_over_ray_into_a_folder_another_run_holds_is_refused_before_ray_starts(tmp_path, lock_holder,
+                                                                                       monkeypatch):
     """The driver of infer_dataset takes the local output folder's lock (jobs.lock) before it
-    starts or joins Ray: a second writer is refused naming the holder, and nothing is written."""
+    starts or joins Ray: a second writer is refused naming the holder, and nothing is written
+    (ray.init is never called: the refusal does no Ray work, whatever the time it takes)."""
     from warpose.jobs import FolderInUseError
+
+    def no_ray(*a, **k):
+        raise AssertionError("Ray was started or joined before the folder's lock was taken")
 
     out = tmp_path / "out"
     cloud = tmp_path / "c.npy"
     np.save(cloud, spider_scene().points)
     holder = lock_holder(out)
     before = files_under(out)
-    t = time.time()
+    monkeypatch.setattr(ray, "init", no_ray)
     api_refuses(FolderInUseError, infer_dataset, [str(cloud)], "spider", config=SearchConfig(budget=3e5, population=16),
                 out=out, device="cpu", names=[str(out), f"pid {holder.pid}"])
-    assert time.time() - t < timeout_s(20)
     assert files_under(out) == before
