@@ -17,6 +17,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -131,6 +132,17 @@ def _left_right_pixels(png: bytes) -> tuple[int, int, int]:
     return nonwhite, blue, red
 
 
+def _scene_pixels(page, timeout: float = 30.0) -> tuple[int, int, int]:
+    """_left_right_pixels of the scene (not the panels), screenshot again until both sides show
+    or ``timeout`` seconds (scaled) pass: software WebGL on a loaded machine draws late."""
+    end = time.monotonic() + timeout_s(timeout)
+    while True:
+        counts = _left_right_pixels(page.screenshot(clip={"x": 330, "y": 120, "width": 600, "height": 600}))
+        if (counts[1] > 200 and counts[2] > 200) or time.monotonic() > end:
+            return counts
+        page.wait_for_timeout(500)
+
+
 def test_view_of_a_sequence_folder_shows_capsules_cloud_names_and_the_slider_moves_the_pose(results, browser):
     v = Viewer(results["fits"])
     try:
@@ -143,8 +155,7 @@ def test_view_of_a_sequence_folder_shows_capsules_cloud_names_and_the_slider_mov
         assert s0["hypotheses"] == 0  # these results hold none
         assert page.get_by_text("frame 1 of 2").count() == 1
         assert page.get_by_text("runner-up hypotheses (none in these results)").count() == 1
-        shot = page.screenshot(clip={"x": 330, "y": 120, "width": 600, "height": 600})  # the scene, not the panels
-        nonwhite, blue, red = _left_right_pixels(shot)
+        nonwhite, blue, red = _scene_pixels(page)
         assert nonwhite > 0.02 * 600 * 600, nonwhite  # something was drawn
         assert blue > 200 and red > 200, (blue, red)  # left limbs blue, right limbs red
 
