@@ -18,13 +18,16 @@ import importlib.util
 import os
 from pathlib import Path
 
-from ..errors import SkeletonError
+import numpy as np
+
+from ..errors import OptionError, SkeletonError
 from .mjcf import read_mjcf
+from .surface import GAIN, MAX_CAPSULES
 from .tree import BuildOptions, build_skeleton
 from .urdf import read_urdf
 from .usdskel import read_usdskel
 
-__all__ = ["from_urdf", "from_mjcf", "from_usdskel", "import_model", "model_kind", "MODEL_SUFFIXES"]
+__all__ = ["from_urdf", "from_mjcf", "from_usdskel", "import_model", "model_kind", "MODEL_SUFFIXES", "FITS"]
 
 MODEL_SUFFIXES = {".urdf": "urdf", ".xml": "mjcf", ".mjcf": "mjcf", ".usd": "usdskel", ".usda": "usdskel",
                   ".usdc": "usdskel", ".usdz": "usdskel"}
@@ -45,14 +48,26 @@ def _require(kind: str, path) -> None:
                                 f"{pkg}: pip install 'warpose[{extra}]'")
 
 
-def _options(widen_length=0.0, widen_radius=0.0, max_ratio=1.5, split=True, ball_range=179.0):
+FITS = ("surface", "cover")
+
+
+def _options(widen_length=0.0, widen_radius=0.0, max_ratio=1.5, split=True, ball_range=179.0, fit="surface",
+             max_capsules=MAX_CAPSULES, gain=GAIN):
+    if fit not in FITS:
+        raise OptionError(f"fit must be one of {', '.join(FITS)}, got {fit!r}")
+    if isinstance(max_capsules, bool) or not isinstance(max_capsules, (int, np.integer)) or not 1 <= max_capsules <= 8:
+        raise OptionError(f"max_capsules must be an integer in 1..8, got {max_capsules!r}")
+    if not (isinstance(gain, (int, float)) and not isinstance(gain, bool) and 0.0 <= gain < 1.0):
+        raise OptionError(f"gain must be a fraction in [0, 1), got {gain!r}")
     return BuildOptions(widen_length=float(widen_length), widen_radius=float(widen_radius), max_ratio=float(max_ratio),
-                        split=bool(split), ball_range=float(ball_range))
+                        split=bool(split), ball_range=float(ball_range), fit=str(fit), max_capsules=int(max_capsules),
+                        gain=float(gain))
 
 
 def import_model(path, *, kind: str | None = None, widen_length: float = 0.0, widen_radius: float = 0.0,
                  max_ratio: float = 1.5, split: bool = True, ball_range: float = 179.0, up: str | None = None,
-                 root: str | None = None, geometry: str = "visual", groups=(0, 1, 2), joint_range: float = 90.0):
+                 root: str | None = None, geometry: str = "visual", groups=(0, 1, 2), joint_range: float = 90.0,
+                 fit: str = "surface", max_capsules: int = MAX_CAPSULES, gain: float = GAIN):
     """Read a model file and build its skeleton: a :class:`~warpose.models.tree.ModelMap`.
 
     Args:
@@ -60,7 +75,12 @@ def import_model(path, *, kind: str | None = None, widen_length: float = 0.0, wi
         kind: 'urdf', 'mjcf' or 'usdskel' (default: from the extension).
         widen_length, widen_radius: widen every link's length and capsule radius bounds by this
             fraction (for a robot that differs from its file).
-        max_ratio, split: split a link whose capsule is more than max_ratio times its hull.
+        fit: ``"surface"`` (default): up to ``max_capsules`` capsules per link fitted to its
+            mesh's surface, a further one kept when it lowers the mean surface distance by at
+            least ``gain`` (:mod:`warpose.models.surface`); ``"cover"``: the least-volume
+            capsule covering the mesh (:mod:`warpose.models.fit`), split in two where it is
+            more than ``max_ratio`` times the hull's volume.
+        max_ratio, split: ``split=False``: one capsule per link, either fit.
         ball_range: [deg] range of each DOF of an unlimited ball joint.
         up: the model's up axis ('z', 'y', 'x'); default the file's convention (URDF and MJCF:
             z; USD: the stage's upAxis).
@@ -70,6 +90,7 @@ def import_model(path, *, kind: str | None = None, widen_length: float = 0.0, wi
 
     Raises:
         SkeletonError: one line naming the file and element at fault, or the missing package.
+        OptionError: ``fit``, ``max_capsules`` or ``gain`` out of range.
     """
     p = Path(str(path))
     kind = kind or model_kind(p)
@@ -78,7 +99,7 @@ def import_model(path, *, kind: str | None = None, widen_length: float = 0.0, wi
     if not p.is_file():
         raise SkeletonError(f"{p}: model file not found")
     _require(kind, p)
-    opts = _options(widen_length, widen_radius, max_ratio, split, ball_range)
+    opts = _options(widen_length, widen_radius, max_ratio, split, ball_range, fit, max_capsules, gain)
     key = (str(p.resolve()), os.stat(p).st_mtime_ns, kind, opts, up, root, geometry, tuple(groups), joint_range)
     if key in _CACHE:
         return _CACHE[key]

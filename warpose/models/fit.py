@@ -18,7 +18,7 @@ Everything is float64, meters, in the frame the points are given in.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -77,12 +77,23 @@ class LinkFit:
         hull_volume: the convex hull's volume [m^3] (0 for flat geometry).
         single_ratio: the single capsule's volume over the hull's.
         exact: the geometry was a capsule (or cylinder) given as it is, not fitted.
+        method: ``"cover"`` (the least-volume covering capsules of this module) or
+            ``"surface"`` (fitted to the surface, :mod:`.surface`).
+        mean_distance, worst_distance: [m] the area-weighted mean and the largest distance from
+            the mesh's surface to the capsules' (None: not measured).
+        worst_point: (3,) where the largest distance is, in the frame of the fitted points.
+        means: [m] a surface fit's mean distance with 1, 2, ... capsules, as tried.
     """
 
     capsules: tuple[CapsuleFit, ...]
     hull_volume: float
     single_ratio: float
     exact: bool = False
+    method: str = "cover"
+    mean_distance: float | None = None
+    worst_distance: float | None = None
+    worst_point: np.ndarray | None = None
+    means: tuple = ()
 
     @property
     def volume(self) -> float:
@@ -96,6 +107,11 @@ class LinkFit:
     @property
     def split(self) -> bool:
         return len(self.capsules) > 1
+
+    def measured(self, mean: float, worst: float, point: np.ndarray, **changes) -> "LinkFit":
+        """This fit with its surface distances (and any other field) set."""
+        return replace(self, mean_distance=float(mean), worst_distance=float(worst),
+                       worst_point=np.asarray(point, dtype=np.float64), **changes)
 
 
 def capsule_volume(core_length: float, radius: float) -> float:

@@ -44,7 +44,8 @@ from ..geometry64 import collision_pairs_hit
 from ..quat import quat_conj, quat_mul, quat_rotate, rotation_between
 from ..skel.format import MAX_LINKS, skeleton_from_dict
 from ..skel.model import Skeleton
-from .fit import CapsuleFit, LinkFit, fit_link
+from .fit import CapsuleFit, LinkFit, fit_link, hull_of
+from .surface import GAIN, MAX_CAPSULES, fit_surface, surface_samples, surface_stats
 
 __all__ = ["Joint", "Geometry", "Body", "KinematicModel", "ModelMap", "BuildOptions", "build_skeleton",
            "quat_from_matrix", "matrix_from_quat"]
@@ -207,10 +208,16 @@ class BuildOptions:
     Attributes:
         widen_length: widen every link length's bounds by this fraction (0.1: [0.9 l, 1.1 l]).
         widen_radius: widen every capsule radius's bounds by this fraction.
-        max_ratio: split a link whose capsule is more than this many times its hull's volume.
-        split: allow splitting.
+        max_ratio: (``fit="cover"``) split a link whose capsule is more than this many times
+            its hull's volume.
+        split: allow more than one capsule per link (either fit).
         ball_range: [deg] each DOF of an unlimited ball joint turns within +-this (the middle
             one within +-min(this, 90)).
+        fit: ``"surface"``: capsules fitted to the mesh's surface (:mod:`.surface`, the
+            default); ``"cover"``: the least-volume capsule around it (:mod:`.fit`).
+        max_capsules: (``fit="surface"``) capsules per link at most.
+        gain: (``fit="surface"``) a further capsule must lower the mean surface distance by
+            this fraction.
     """
 
     widen_length: float = 0.0
@@ -218,6 +225,9 @@ class BuildOptions:
     max_ratio: float = 1.5
     split: bool = True
     ball_range: float = 179.0
+    fit: str = "surface"
+    max_capsules: int = MAX_CAPSULES
+    gain: float = GAIN
 
 
 @dataclass
@@ -248,6 +258,11 @@ class LinkReport:
             "capsule_volume": None if f is None else f.volume,
             "ratio": finite(f.ratio) if f is not None else None,
             "single_ratio": finite(f.single_ratio) if f is not None else None,
+            "fit": None if f is None else f.method,
+            "mean_surface_distance": None if f is None or f.mean_distance is None else float(f.mean_distance),
+            "worst_surface_distance": None if f is None or f.worst_distance is None else float(f.worst_distance),
+            "worst_point": None if f is None or f.worst_point is None else [float(x) for x in f.worst_point],
+            "means_by_capsules": [] if f is None else [float(x) for x in f.means],
         }
 
 
@@ -391,6 +406,21 @@ class _Builder:
         l = float(np.linalg.norm(v))
         j = self.add(self.unique(name), k, p, v / l, l, length_bounds=_widen(l, widen))
         return j, target
+
+
+def _fit_geometry(geo: Geometry, verts: np.ndarray, opts: BuildOptions) -> LinkFit:
+    """The capsules of a body's meshes (``opts.fit``: to the surface, or covering), with the
+    distances from the mesh's surface to them measured."""
+    samples = surface_samples(geo.meshes)
+    if opts.fit == "cover":
+        f = fit_link(verts, max_ratio=opts.max_ratio, split=opts.split)
+        return f.measured(*surface_stats(samples, f.capsules))
+    caps, means = fit_surface(samples, max_capsules=opts.max_capsules if opts.split else 1, gain=opts.gain, hull=verts)
+    hull_vol = hull_of(verts)[1]
+    vol = sum(c.volume for c in caps)
+    single = vol / hull_vol if hull_vol > 0 and len(caps) == 1 else math.nan
+    return LinkFit(tuple(caps), hull_vol, single, method="surface", means=tuple(means)).measured(
+        *surface_stats(samples, caps))
 
 
 def _widen(l: float, w: float) -> tuple[float, float]:
@@ -581,13 +611,12 @@ def build_skeleton(model: KinematicModel, options: BuildOptions | None = None) -
         fits: list[LinkFit] = [LinkFit((c,), 0.0, math.inf, exact=True) for c in geo.capsules]
         verts = geo.vertices()
         if len(verts):
-            fits.append(fit_link(verts, max_ratio=opts.max_ratio, split=opts.split))
+            fits.append(_fit_geometry(geo, verts, opts))
         names = []
         for fit in fits:
             prev = None
-            caps = list(fit.capsules)
-            if len(caps) == 2 and _pole_distance(caps[1], cur[1]) < _pole_distance(caps[0], cur[1]):
-                caps.reverse()  # the piece nearer the joint first
+            # the piece nearer the joint first (a stable sort: equal distances keep the fit's order)
+            caps = sorted(fit.capsules, key=lambda c: _pole_distance(c, cur[1]))
             for ci, c in enumerate(caps):
                 here = cur[1] if prev is None else prev[1]
                 if np.linalg.norm(c.b + c.radius * c.axis - here) < np.linalg.norm(c.a - c.radius * c.axis - here):
@@ -599,7 +628,7 @@ def build_skeleton(model: KinematicModel, options: BuildOptions | None = None) -
                 rb = (min(1.0, max(0.0, f * (1 - opts.widen_radius))), min(1.0, f * (1 + opts.widen_radius)))
                 nominal_radius[bld.unique_peek(body.name if b else f"{body.name}.capsule")] = \
                     0.5 if rb[1] <= rb[0] else (f - rb[0]) / (rb[1] - rb[0])
-                if prev is not None:  # the second capsule of a split link: a fixed child of the first
+                if prev is not None:  # a further capsule of a link: a fixed child of the one before
                     at = bld.move(prev, pole, f"{body.name}.split", opts.widen_length)
                 else:
                     at = bld.move(cur, pole, f"{body.name}.offset", opts.widen_length)
