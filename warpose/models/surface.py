@@ -21,7 +21,11 @@ link, each rigid in the link's frame.
   capsule is its two core ends and its radius.
 * One capsule, then one more at a time (started from where the fit is worst, and from cutting
   the link in slabs along its principal direction); a capsule is added only when it lowers
-  the mean surface distance by at least ``gain`` (25 %) of the fewer capsules' figure.
+  the mean surface distance by at least ``gain`` (25 %) of the fewer capsules' figure, and
+  none is added to a fit already within 1 mm of the surface on average (a sphere stays one).
+  The covering capsule is the first capsule where the fitted one does not beat it by ``gain``
+  either, or it is itself within 1 mm on average (a sphere, a cylinder): exact there, and
+  mirrored to the last digit for a mirrored mesh, which a least-squares fit is not.
 
 Everything is float64, meters, in the frame the mesh is given in.
 """
@@ -37,11 +41,12 @@ from ..geometry64 import point_segment_distance
 from .fit import CapsuleFit, _canonical, fit_capsule, hull_of
 
 __all__ = ["SurfaceSamples", "surface_samples", "surface_distance", "surface_stats", "fit_surface", "MAX_CAPSULES",
-           "GAIN", "MAX_POINTS"]
+           "GAIN", "MAX_POINTS", "GOOD_ENOUGH"]
 
 MAX_CAPSULES = 3  # capsules per link at most (default)
 GAIN = 0.25  # a further capsule must lower the mean surface distance by this fraction
 MAX_POINTS = 900  # surface points a fit works on (about)
+GOOD_ENOUGH = 1e-3  # [m] a fit this close to the surface on average gets no further capsule
 _DELTA = 2e-3  # pseudo-Huber scale, a fraction of the link's size
 
 
@@ -253,7 +258,7 @@ def _slabs(p: np.ndarray, w: np.ndarray, k: int) -> list[CapsuleFit]:
 
 
 def fit_surface(samples: SurfaceSamples, *, max_capsules: int = MAX_CAPSULES, gain: float = GAIN,
-                hull: np.ndarray | None = None) -> tuple[list[CapsuleFit], list[float]]:
+                hull: np.ndarray | None = None, good_enough: float = GOOD_ENOUGH) -> tuple[list[CapsuleFit], list[float]]:
     """Capsules fitted to a mesh's surface (see the module docstring).
 
     Args:
@@ -261,6 +266,7 @@ def fit_surface(samples: SurfaceSamples, *, max_capsules: int = MAX_CAPSULES, ga
         max_capsules: at most this many capsules.
         gain: a further capsule is kept only when the mean surface distance falls by at least
             this fraction of the fewer capsules' mean.
+        good_enough: [m] no capsule is added to a fit whose mean is at most this.
         hull: the points the canonical frame is taken from (default: the mesh's vertices).
 
     Returns:
@@ -282,16 +288,34 @@ def fit_surface(samples: SurfaceSamples, *, max_capsules: int = MAX_CAPSULES, ga
     def unit(cap: CapsuleFit) -> CapsuleFit:  # canonical meters -> canonical units
         return CapsuleFit(cap.a / scale, cap.b / scale, cap.radius / scale)
 
-    # one capsule: from the principal line and from the covering capsule, shrunk
-    cover = unit(fit_capsule(pts_h @ A.T - c @ A.T, refine=False))
+    # the covering capsule where it is already close (a sphere, a cylinder): it is exact there,
+    # and the same for a mirrored mesh to the last digit, which a least-squares fit is not
+    cover_m = fit_capsule(pts_h)
+    cover_mean = surface_stats(samples, [cover_m])[0]
+    if cover_mean <= good_enough:
+        return [cover_m], []
+    cover = unit(CapsuleFit((cover_m.a - c) @ A.T, (cover_m.b - c) @ A.T, cover_m.radius))
     shrunk = CapsuleFit(cover.a, cover.b, float(np.median(np.abs(_distances(pu, [CapsuleFit(cover.a, cover.b, 0.0)])))))
     best = None
     for start in (_pca_capsule(pu, w), shrunk):
         m, caps = _optimise(pu, w, [start], scale)
         if best is None or m < best[0]:
             best = (m, caps)
+    one = best[1][0]
+    if np.linalg.norm(one.b - one.a) < 0.1 * one.radius:
+        # a ball: centred on the surface's centroid, so a mesh symmetric about a plane (a torso's
+        # sphere) gets a ball centred on that plane to the last digit (its principal axes are
+        # no frame to fit in: they are all alike)
+        centre = np.average(pu, axis=0, weights=w)
+        rad = np.linalg.norm(pu - centre, axis=1)
+        ball = CapsuleFit(centre, centre.copy(), float(np.sum(rad * w) / np.sum(w)))
+        best = (float(np.sum(np.abs(rad - ball.radius) * w) / np.sum(w)), [ball])
+    if best[0] * scale > (1.0 - gain) * cover_mean:  # no gain over the covering capsule: keep it
+        best = (cover_mean / scale, [cover])
     means = [best[0] * scale]
     for k in range(2, int(max_capsules) + 1):
+        if best[0] * scale <= good_enough:
+            break
         tries = []
         d = np.abs(_distances(pu, best[1])).min(axis=1)
         worst = d >= np.quantile(d, 0.75)
