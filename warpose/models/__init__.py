@@ -27,7 +27,8 @@ from .tree import BuildOptions, build_skeleton
 from .urdf import read_urdf
 from .usdskel import read_usdskel
 
-__all__ = ["from_urdf", "from_mjcf", "from_usdskel", "import_model", "model_kind", "MODEL_SUFFIXES", "FITS"]
+__all__ = ["from_urdf", "from_mjcf", "from_usdskel", "import_model", "model_kind", "MODEL_SUFFIXES", "FITS",
+           "surface_warnings", "SURFACE_LIMIT"]
 
 MODEL_SUFFIXES = {".urdf": "urdf", ".xml": "mjcf", ".mjcf": "mjcf", ".usd": "usdskel", ".usda": "usdskel",
                   ".usdc": "usdskel", ".usdz": "usdskel"}
@@ -49,6 +50,7 @@ def _require(kind: str, path) -> None:
 
 
 FITS = ("surface", "cover")
+SURFACE_LIMIT = 0.01  # [m] a body whose mesh lies farther than this from its capsules on average is warned of
 
 
 def _options(widen_length=0.0, widen_radius=0.0, max_ratio=1.5, split=True, ball_range=179.0, fit="surface",
@@ -129,3 +131,21 @@ def from_mjcf(path, **options):
 def from_usdskel(path, **options):
     """The warpose skeleton of a UsdSkel character (options: see :func:`import_model`)."""
     return import_model(path, kind="usdskel", **options).skeleton
+
+
+def surface_warnings(mm, limit: float = SURFACE_LIMIT) -> list[str]:
+    """One line per body of an imported model (a :class:`~warpose.models.tree.ModelMap`) whose
+    mesh's surface lies more than ``limit`` [m] from its capsules' on average: its mean and
+    worst distance and where the worst point is (the model's rest frame, the root body's
+    origin at 0)."""
+    src = mm.model.source or mm.model.name
+    out = []
+    for r in mm.fit_table():
+        m = r.get("mean_surface_distance")
+        if m is None or not m > limit:
+            continue
+        p = ", ".join(f"{x:.3f}" for x in r["worst_point"])
+        out.append(f"{src}: body {r['body']!r}: its mesh lies {1000 * m:.1f} mm from its {r['fitted_capsules']} "
+                   f"capsule(s) on average (worst {1000 * r['worst_surface_distance']:.1f} mm at ({p}) m), above "
+                   f"{1000 * limit:g} mm: the capsule model is off there (try --max-capsules, or --fit)")
+    return out
