@@ -181,9 +181,9 @@ def test_urdf_body_frames_follow_any_genome(urdf_file, rng):
 
 
 def test_urdf_capsules_cover_their_meshes(urdf_file):
-    """The cylinder is used as it is (a capsule of its radius through its axis); the fitted
-    capsules cover every vertex of their link's geometry."""
-    mm = import_model(urdf_file)
+    """The cylinder is used as it is (a capsule of its radius through its axis); with
+    ``fit="cover"`` the fitted capsules cover every vertex of their link's geometry."""
+    mm = import_model(urdf_file, fit="cover")
     s = mm.skeleton
     pose = s.pose(mm.rest)
     a, b = pose.segments()

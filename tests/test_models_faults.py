@@ -274,6 +274,7 @@ def test_more_links_than_the_limit_stop_the_build_before_fitting(tmp_path, monke
 
     calls = []
     monkeypatch.setattr(tree, "fit_link", lambda *a, **k: calls.append(1) / 0)
+    monkeypatch.setattr(tree, "fit_surface", lambda *a, **k: calls.append(1) / 0)
     p = _write(tmp_path, "r.urdf", chain(600, BOX))
     api_refuses(SkeletonError, import_model, p, names=["600 bodies", "at least", "1000", "before fitting"])
     assert calls == []

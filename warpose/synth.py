@@ -49,6 +49,7 @@ from .models import import_model
 from .models.render import concat_parts, render_mesh_depth
 from .record import PoseRecord
 from .render import render_depth
+from .skel.sampling import SAMPLERS, FreePoses
 from .skeleton import Pose, Skeleton, load_skeleton
 
 __all__ = [
@@ -76,6 +77,7 @@ __all__ = [
     "check_dataset",
     "DATASET_FORMAT",
     "claim_dataset_folder",
+    "SAMPLERS",
 ]
 
 KINECT_NOISE = 1.425e-3  # sigma(z) = KINECT_NOISE * z^2 [m], z in m
@@ -192,6 +194,9 @@ class Scene:
         link: (H, W) int32 index of the link each pixel sees, -1 = no hit.
         noise: whether depth noise was added.
         tries: poses drawn until one was accepted.
+        rejected: the poses refused before it, by reason (``collision``: intersecting itself;
+            ``frame``: leaving the image; ``points``: too small), and ``link_draws``: one
+            link's draws refused while drawing link by link (:mod:`warpose.skel.sampling`).
         distance: camera-to-root distance [m].
         skeleton: the skeleton's name.
     """
@@ -207,6 +212,7 @@ class Scene:
     distance: float = 0.0
     skeleton: str = ""
     pixels: tuple = field(default=None, repr=False)
+    rejected: dict = field(default_factory=dict)
 
 
 def surface_points(pose: Pose, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -258,7 +264,7 @@ RENDERS = ("capsules", "mesh")
 
 def random_scene(skel, rng: np.random.Generator, *, intrinsics="paper", device=None, noise: bool = False,
                  max_tries: int = 1000, distance: float | None = None, margin: float = 1.0,
-                 render: str = "capsules", model=None) -> Scene:
+                 render: str = "capsules", model=None, sampler: str = "auto") -> Scene:
     """Draw a random pose in front of the camera and ray-trace its depth image.
 
     The pose follows the initialisation protocol of Section 3.3 (normalised Gaussian root
@@ -266,7 +272,8 @@ def random_scene(skel, rng: np.random.Generator, *, intrinsics="paper", device=N
     ``distance`` (default :func:`scene_distance`). A pose is drawn again when two links of a
     collision pair intersect (float64 segment distance < r_i + r_j), when a capsule leaves
     the image (see :func:`in_frame`; also any hit on the border pixels) or when fewer than
-    64 pixels see it.
+    64 pixels see it. Only the skeleton's collision pairs count as intersecting: an imported
+    model's pairs that touch at its rest pose are not among them (``exclude_pairs``).
 
     Args:
         skel: a :class:`~warpose.skeleton.Skeleton` or anything ``load_skeleton`` takes.
@@ -282,6 +289,9 @@ def random_scene(skel, rng: np.random.Generator, *, intrinsics="paper", device=N
             indices). The pose and its rejection tests are the same for both.
         model: the :class:`~warpose.models.tree.ModelMap` of ``render="mesh"`` (or a model
             file); ``skel`` is then its skeleton.
+        sampler: ``"pose"`` (whole poses), ``"links"`` (drawn link by link) or ``"auto"``
+            (whole poses, link by link once 64 intersected: the laikago, the dog); see
+            :class:`warpose.skel.sampling.FreePoses`. The refused are in :attr:`Scene.rejected`.
 
     Raises:
         InputError: no acceptable pose within ``max_tries`` draws.
@@ -302,14 +312,13 @@ def random_scene(skel, rng: np.random.Generator, *, intrinsics="paper", device=N
     if not (math.isfinite(dist) and dist > 0):
         raise OptionError(f"distance must be a positive number of meters, got {distance!r}")
     root = np.array([0.0, dist, 0.0])  # world: on the optical axis (+Y)
-    reasons = {"collision": 0, "frame": 0, "points": 0}
+    poses = FreePoses(skel, sampler)
+    reasons = poses.rejected
     for tries in range(1, int(max_tries) + 1):
-        g = skel.random_genomes(rng, 1)[0]
-        g[0:3] = root
-        pose = skel.pose(g)
-        if collision_pairs_hit(skel, pose).any():
-            reasons["collision"] += 1
+        g = poses.draw(rng, root)
+        if g is None:
             continue
+        pose = skel.pose(g)
         if not in_frame(skel, pose, intr, margin=margin):
             reasons["frame"] += 1
             continue
@@ -329,11 +338,12 @@ def random_scene(skel, rng: np.random.Generator, *, intrinsics="paper", device=N
 
         points, pixels = depth_to_points(depth, intr, return_pixels=True, source=f"synthetic {skel.name}")
         return Scene(genome=g, pose=pose, depth=depth, points=points, intrinsics=intr, link=link, noise=bool(noise),
-                     tries=tries, distance=dist, skeleton=skel.name, pixels=pixels)
+                     tries=tries, distance=dist, skeleton=skel.name, pixels=pixels, rejected=dict(reasons))
     raise InputError(
         f"random_scene: no acceptable {skel.name!r} pose in {max_tries} draws at {dist:.3g} m "
         f"(rejected: {reasons['collision']} intersecting, {reasons['frame']} leaving the image, "
-        f"{reasons['points']} too small); raise max_tries or the distance"
+        f"{reasons['points']} too small" + (f"; {reasons['link_draws']} link draws intersecting" if poses.by_links else "")
+        + "); raise max_tries or the distance"
     )
 
 
@@ -359,7 +369,8 @@ def scene_truth(skel: Skeleton, scene: Scene, *, seed: int = 0, index: int = 0, 
 
 def write_dataset(skel, n: int = 128, out_dir="synthetic", *, seed: int = 0, intrinsics="paper", noise: bool = False,
                   device=None, progress=None, skip_existing: bool = False, max_tries: int = 1000,
-                  render: str = "capsules", model=None, force: bool = False) -> list[Path]:
+                  render: str = "capsules", model=None, force: bool = False, sampler: str = "auto",
+                  stats: dict | None = None) -> list[Path]:
     """Write ``n`` synthetic images of ``skel`` to ``out_dir`` (see the module docstring).
 
     Image ``i`` is :func:`random_scene` with ``np.random.default_rng([seed, i, DATA_STREAM])``. Every file
@@ -379,6 +390,10 @@ def write_dataset(skel, n: int = 128, out_dir="synthetic", *, seed: int = 0, int
             ``model``'s meshes, ``skel`` is its skeleton and may be None).
         force: write into a folder that holds another data set (or other files): the old
             data set's files are removed first (see :func:`claim_dataset_folder`).
+        sampler: see :func:`random_scene`.
+        stats: a dict that gets the counts of the images drawn here (reused ones are not):
+            ``images``, ``poses`` drawn, and the rejected ones by reason (``collision``,
+            ``frame``, ``points``, ``link_draws``; see :attr:`Scene.rejected`).
 
     Returns:
         The ``n`` truth-file paths, in image order.
@@ -414,7 +429,7 @@ def write_dataset(skel, n: int = 128, out_dir="synthetic", *, seed: int = 0, int
         write_atomic(out / "intrinsics.json", to_json(intr.to_dict(), source=str(out / "intrinsics.json")))
         try:
             paths = _write_images(skel, int(n), out, seed, intr, noise, device, progress, skip_existing, max_tries,
-                                  render=render, model=model)
+                                  render=render, model=model, sampler=sampler, stats=stats)
         except InputError as e:
             done = sum(1 for i in range(int(n)) if (out / image_names(i)[2]).is_file())
             raise InputError(f"{out}: data set incomplete, {done} of {int(n)} images on disk ({e}); "
@@ -499,8 +514,11 @@ def claim_dataset_folder(out: Path, manifest: dict, *, force: bool = False, keep
 
 
 def _write_images(skel, n, out, seed, intr, noise, device, progress, skip_existing, max_tries, render="capsules",
-                  model=None) -> list[Path]:
+                  model=None, sampler="auto", stats=None) -> list[Path]:
     paths = []
+    if stats is not None:
+        for k in ("images", "poses", "collision", "frame", "points", "link_draws"):
+            stats.setdefault(k, 0)
     for i in range(int(n)):
         dname, cname, tname = image_names(i)
         tpath = out / tname
@@ -511,7 +529,12 @@ def _write_images(skel, n, out, seed, intr, noise, device, progress, skip_existi
             continue
         rng = np.random.default_rng([int(seed), i, DATA_STREAM])
         scene = random_scene(skel, rng, intrinsics=intr, device=device, noise=noise, max_tries=max_tries,
-                             render=render, model=model)
+                             render=render, model=model, sampler=sampler)
+        if stats is not None:
+            stats["images"] += 1
+            stats["poses"] += scene.tries
+            for k, v in scene.rejected.items():
+                stats[k] = stats.get(k, 0) + int(v)
         write_depth_png(out / dname, scene.depth, depth_scale=DEPTH_SCALE)
         write_point_cloud(out / cname, scene.points)
         truth = scene_truth(skel, scene, seed=seed, index=i, depth_file=dname, cloud_file=cname)

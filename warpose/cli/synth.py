@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..errors import OptionError
 from ..models import import_model, model_kind
+from ..skel.sampling import SAMPLERS
 from ..synth import write_dataset
 from ..synth_sequence import SequenceSpec, cut_frames, write_sequence
 from .common import (EXIT_OK, Reporter, add_common, json_text, load_skeleton_arg, nonneg_int, positive_float, positive_int,
@@ -28,6 +29,8 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                    "its skeleton, and its meshes for --render mesh")
     s.add_argument("--render", choices=("capsules", "mesh"), default="capsules",
                    help="ray-trace the skeleton's capsules, or the model's link meshes themselves (needs --model)")
+    s.add_argument("--sampler", choices=SAMPLERS, default="auto", help="poses free of self-intersection: whole poses "
+                   "drawn (pose), drawn link by link (links), or whole poses until 64 intersected, then link by link (auto)")
     s.add_argument("--intrinsics", default=None, help="the virtual camera: a preset (paper, kinect, tum) or a JSON file "
                    "(default: paper, 640 x 480 over 57 x 48 degrees)")
     sq = s.add_argument_group("recording (--sequence): smooth random motion, one image per frame, for warpose track")
@@ -62,12 +65,18 @@ def run(args, rep: Reporter) -> int:
         return _sequence(args, rep, skel, dev, intr, model)
     if args.cut:
         raise OptionError("--cut needs --sequence T (cuts are jumps inside a recording)")
+    stats: dict = {}
     paths = write_dataset(skel, args.images, args.out, seed=args.seed, noise=args.noise, device=str(dev),
                                 progress=lambda i, n: rep.bar("synth", i, n), render=args.render, model=model,
-                                intrinsics=intr, force=args.force)
+                                intrinsics=intr, force=args.force, sampler=args.sampler, stats=stats)
     rep.end_bar()
+    if stats.get("images"):
+        rep.info(f"synth: {stats['poses']} poses drawn for {stats['images']} images; rejected {stats['collision']} "
+                 f"intersecting themselves" + (f" ({stats['link_draws']} draws of one link while drawing link by link)"
+                                               if stats["link_draws"] else "")
+                 + f", {stats['frame']} leaving the image, {stats['points']} too small")
     if args.json:
-        print(json_text({"images": len(paths), "out": str(args.out)}, indent=None))
+        print(json_text({"images": len(paths), "out": str(args.out), "drawn": stats}, indent=None))
     else:
         rep.out(f"wrote {len(paths)} synthetic {skel.name} images to {args.out}")
     return EXIT_OK

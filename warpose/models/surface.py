@@ -18,7 +18,9 @@ link, each rigid in the link's frame.
 * The objective is the weighted mean of a pseudo-Huber form of the distance
   (``sqrt(d^2 + delta^2) - delta``, delta 0.2 % of the link's size: the mean distance
   smoothed below a fraction of a millimetre), minimised by SciPy's ``least_squares``; each
-  capsule is its two core ends and its radius.
+  capsule is its two core ends and its radius, kept (by a penalty) inside the ball about the
+  centroid that holds the surface: the distance from the surface alone is one-sided, and the
+  side of a huge capsule would fit a flat patch.
 * One capsule, then one more at a time (started from where the fit is worst, and from cutting
   the link in slabs along its principal direction); a capsule is added only when it lowers
   the mean surface distance by at least ``gain`` (25 %) of the fewer capsules' figure, and
@@ -48,6 +50,7 @@ GAIN = 0.25  # a further capsule must lower the mean surface distance by this fr
 MAX_POINTS = 900  # surface points a fit works on (about)
 GOOD_ENOUGH = 1e-3  # [m] a fit this close to the surface on average gets no further capsule
 _DELTA = 2e-3  # pseudo-Huber scale, a fraction of the link's size
+_PENALTY = 10.0  # weight of a capsule's reach past the ball that holds the surface
 
 
 @dataclass(frozen=True)
@@ -197,9 +200,21 @@ def _optimise(p: np.ndarray, w: np.ndarray, caps: list[CapsuleFit], scale: float
         k = np.argmin(np.abs(s), axis=1)
         return s[rows, k], k, t[rows, k], e[rows, k], dist[rows, k]
 
+    # every capsule stays inside the ball about the centroid that holds the surface (5 % more):
+    # one-sided, the distance from the surface alone would let a flat patch be fitted by the
+    # side of a huge capsule
+    rho = 1.05 * float(np.max(np.linalg.norm(p, axis=1)))
+
+    def excess(x):
+        x = x.reshape(K, 7)
+        ends = np.stack([x[:, 0:3], x[:, 3:6]], axis=1)  # (K, 2, 3)
+        norm = np.linalg.norm(ends, axis=2)
+        return norm, ends, np.maximum(norm + np.abs(x[:, 6])[:, None] - rho, 0.0)  # (K, 2)
+
     def resid(x):
         sk = parts(x)[0]
-        return sw * np.sign(sk) * np.sqrt(np.sqrt(sk * sk + delta * delta) - delta)
+        return np.concatenate([sw * np.sign(sk) * np.sqrt(np.sqrt(sk * sk + delta * delta) - delta),
+                               _PENALTY * excess(x)[2].ravel()])
 
     def jac(x):
         sk, k, t, e, dist = parts(x)
@@ -212,13 +227,22 @@ def _optimise(p: np.ndarray, w: np.ndarray, caps: list[CapsuleFit], scale: float
         J[rows, k, 0:3] = (ds * (1.0 - t))[:, None] * n
         J[rows, k, 3:6] = (ds * t)[:, None] * n
         J[rows, k, 6] = -ds
-        return J.reshape(len(p), 7 * K)
+        norm, ends, ex = excess(x)
+        P = np.zeros((K, 2, K, 7))
+        for i in range(K):
+            for j in range(2):
+                if ex[i, j] > 0:
+                    P[i, j, i, 3 * j:3 * j + 3] = _PENALTY * ends[i, j] / max(norm[i, j], 1e-15)
+                    P[i, j, i, 6] = _PENALTY * np.sign(x[7 * i + 6])
+        return np.vstack([J.reshape(len(p), 7 * K), P.reshape(2 * K, 7 * K)])
 
     x0 = _pack(caps)
     # MINPACK's Levenberg-Marquardt (QR based; the radius needs no bound: a negative one only
     # moves the surface away from every point)
     res = least_squares(resid, x0, jac=jac, method="lm", x_scale=1.0, max_nfev=40 * (1 + K), ftol=1e-7, xtol=1e-7)
     res.x[6::7] = np.abs(res.x[6::7])
+    if not np.all(np.isfinite(res.x)) or float(excess(res.x)[2].max()) > 0.05 * rho:
+        return math.inf, caps  # diverged: never chosen over a fit that did not
     out = _unpack(res.x)
     d = np.abs(_distances(p, out)).min(axis=1)
     return float(np.sum(d * w) / np.sum(w)), out
