@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import OptionError
 from ..geometry64 import collision_hits, collision_pairs_hit
+from ..quat import quat_from_axis_angle, quat_mul, quat_normalize, quat_rotate
 
 __all__ = ["LinkDraws", "draw_free_genome", "link_steps", "FreePoses", "SAMPLERS", "WHOLE_POSE_TRIES"]
 
@@ -86,7 +87,8 @@ def draw_free_genome(skel, rng: np.random.Generator, *, root_pos=None, candidate
 
     Where none of a link's ``candidates`` draws is free, its nearest ancestor with free
     parameters is drawn again (and everything drawn after it), up to ``backtracks`` times
-    for that link; then the whole pose is begun again.
+    for that link; then the whole pose is begun again. Only the links a draw moves are placed
+    again (float64, as :meth:`~warpose.skel.model.Skeleton.pose`).
 
     Args:
         skel: a :class:`~warpose.skel.model.Skeleton`.
@@ -102,6 +104,9 @@ def draw_free_genome(skel, rng: np.random.Generator, *, root_pos=None, candidate
     """
     steps = link_steps(skel) if steps is None else steps
     up = _ancestor_steps(skel, steps)
+    t = skel.table
+    ends = [int(t.subtree_end[k]) if k >= 0 else 0 for k, _, _ in steps]
+    nxt = [steps[i + 1][0] if i + 1 < len(steps) else skel.n_links for i in range(len(steps))]
     counts = LinkDraws()
     root = np.zeros(3) if root_pos is None else np.asarray(root_pos, dtype=np.float64)
     M = max(1, int(candidates))
@@ -109,18 +114,25 @@ def draw_free_genome(skel, rng: np.random.Generator, *, root_pos=None, candidate
     for _ in range(int(max_restarts) + 1):
         g = skel.random_genomes(rng, 1)[0]
         g[0:3] = root
-        if len(pairs0) and _hits(skel, g[None], pairs0)[0]:
+        pose = skel.pose(g)
+        cache = [pose.origin, pose.rotation, pose.length, pose.radius]
+        if len(pairs0) and _pairs_hit(cache, pairs0)[0]:
             return None, counts  # links without free parameters meet: no draw can help
         fails = [0] * len(steps)
         i = 1
         while 0 < i < len(steps):
-            _, slots, pairs = steps[i]
+            k, slots, pairs = steps[i]
             cand = np.repeat(g[None], M, axis=0)
             cand[:, slots] = rng.uniform(0.0, 1.0, size=(M, len(slots)))
-            free = np.flatnonzero(~_hits(skel, cand, pairs)) if len(pairs) else np.zeros(1, dtype=np.int64)
+            if len(pairs):
+                placed = _place(skel, cand, cache, k, min(nxt[i], ends[i]))
+                free = np.flatnonzero(~_pairs_hit(placed, pairs))
+            else:
+                free = np.zeros(1, dtype=np.int64)
             if len(free):
                 counts.rejected_draws += int(free[0])
                 g = cand[free[0]]
+                cache = [x[0] for x in _place(skel, g[None], cache, k, ends[i])]  # the subtree it moved
                 i += 1
                 continue
             counts.rejected_draws += M
@@ -130,11 +142,46 @@ def draw_free_genome(skel, rng: np.random.Generator, *, root_pos=None, candidate
             return g, counts
         counts.restarts += 1
     return None, counts
-def _hits(skel, genomes: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """(M,) whether any of ``pairs`` intersects in each genome (M, G)."""
-    pose = skel.pose(genomes)
-    a, b = pose.segments()
-    return collision_hits(a, b, pose.radius, pairs).any(axis=-1)
+
+
+def _place(skel, g: np.ndarray, cache: list, lo: int, hi: int) -> list:
+    """[origin (M, L, 3), rotation (M, L, 4), length (M, L), radius (M, L)] of genomes (M, G):
+    links ``lo:hi`` placed again from ``g`` (the forward kinematics of
+    :meth:`~warpose.skel.model.Skeleton.pose`), the others as in ``cache`` (one pose's arrays)."""
+    t = skel.table
+    M = len(g)
+    origin, rot, length, radius = (np.repeat(x[None], M, axis=0) for x in cache)
+    z = np.array([0.0, 0.0, 1.0])
+
+    def param(slot):
+        return g[:, slot] if slot >= 0 else np.zeros(M)
+
+    for k in range(lo, hi):
+        lk = t.len_lo[k] + (t.len_hi[k] - t.len_lo[k]) * param(t.len_slot[k])
+        fk = t.rad_lo[k] + (t.rad_hi[k] - t.rad_lo[k]) * param(t.rad_slot[k])
+        length[:, k] = lk
+        radius[:, k] = fk * 0.5 * lk
+        local = np.broadcast_to(np.array([0.0, 0.0, 0.0, 1.0]), (M, 4))
+        for e in range(t.rot_start[k], t.rot_start[k + 1]):
+            qe = quat_mul(t.rot_q_lo[e], quat_from_axis_angle(t.rot_axis[e], t.rot_angle[e] * param(t.rot_slot[e])))
+            local = quat_mul(local, qe)
+        p = t.parent[k]
+        if p < 0:
+            origin[:, k] = g[:, 0:3]
+            rot[:, k] = quat_mul(quat_normalize(g[:, 3:7]), local)
+        else:
+            origin[:, k] = origin[:, p] + quat_rotate(rot[:, p], z) * (t.attach[k] * length[:, p])[:, None]
+            rot[:, k] = quat_mul(rot[:, p], local)
+    return [origin, rot, length, radius]
+
+
+def _pairs_hit(arrays: list, pairs: np.ndarray) -> np.ndarray:
+    """(M,) whether any of ``pairs`` intersects, from [origin, rotation, length, radius] arrays."""
+    origin, rot, length, radius = arrays
+    zax = quat_rotate(rot, np.array([0.0, 0.0, 1.0]))
+    a = origin + zax * radius[..., None]
+    b = origin + zax * (length - radius)[..., None]
+    return np.atleast_1d(collision_hits(a, b, radius, pairs).any(axis=-1))
 
 
 class FreePoses:
