@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import OptionError
-from ..models import import_model, model_kind
+from ..models import FITS, import_model, model_kind
 from ..skel.sampling import SAMPLERS
 from ..synth import write_dataset
 from ..synth_sequence import SequenceSpec, cut_frames, write_sequence
@@ -27,6 +27,8 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     s.add_argument("--noise", action="store_true", help="add sensor noise (depth-dependent Gaussian, 1 mm quantisation)")
     s.add_argument("--model", default=None, help="a robot or character model (.urdf, MJCF .xml, .usd/.usda/.usdc/.usdz): "
                    "its skeleton, and its meshes for --render mesh")
+    s.add_argument("--fit", choices=FITS, default="surface", help="with --model: its capsules fitted to the link "
+                   "meshes' surface, or covering them (see 'warpose skeleton import --fit')")
     s.add_argument("--render", choices=("capsules", "mesh"), default="capsules",
                    help="ray-trace the skeleton's capsules, or the model's link meshes themselves (needs --model)")
     s.add_argument("--sampler", choices=SAMPLERS, default="auto", help="poses free of self-intersection: whole poses "
@@ -55,7 +57,7 @@ def run(args, rep: Reporter) -> int:
     if args.model is not None:
         if model_kind(args.model) is None:
             raise OptionError(f"--model: {args.model} is not a model file (.urdf, MJCF .xml, .usd/.usda/.usdc/.usdz)")
-        model = import_model(args.model)
+        model = import_model(args.model, fit=args.fit)
         skel = model.skeleton
     else:
         skel = load_skeleton_arg(args.skeleton)
