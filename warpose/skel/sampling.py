@@ -86,8 +86,9 @@ def draw_free_genome(skel, rng: np.random.Generator, *, root_pos=None, candidate
     """One genome free of self-intersection, drawn link by link (see the module docstring).
 
     Where none of a link's ``candidates`` draws is free, its nearest ancestor with free
-    parameters is drawn again (and everything drawn after it), up to ``backtracks`` times
-    for that link; then the whole pose is begun again. Only the links a draw moves are placed
+    parameters is drawn again (and everything drawn after it); after ``backtracks`` such
+    failures of that link, the ancestor's ancestor, and so on; past the root, the whole pose
+    is begun again. Only the links a draw moves are placed
     again (float64, as :meth:`~warpose.skel.model.Skeleton.pose`).
 
     Args:
@@ -95,7 +96,7 @@ def draw_free_genome(skel, rng: np.random.Generator, *, root_pos=None, candidate
         rng: the generator everything is drawn from.
         root_pos: (3,) the root's position [m] (default the origin).
         candidates: draws of one link's parameters tried at a time.
-        backtracks: times a link sends its ancestor back before the pose is begun again.
+        backtracks: failures of a link before it sends back one ancestor further.
         max_restarts: whole poses begun again at most.
         steps: :func:`link_steps` of ``skel`` (computed when not given).
 
@@ -137,7 +138,10 @@ def draw_free_genome(skel, rng: np.random.Generator, *, root_pos=None, candidate
                 continue
             counts.rejected_draws += M
             fails[i] += 1
-            i = up[i] if fails[i] <= backtracks and up[i] > 0 else 0
+            j = i
+            for _ in range(1 + (fails[i] - 1) // max(1, int(backtracks))):  # further up as it fails again
+                j = up[j] if j > 0 else 0
+            i = max(j, 0)
         if i == len(steps):
             return g, counts
         counts.restarts += 1
