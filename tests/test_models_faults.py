@@ -296,7 +296,8 @@ def test_prismatic_lower_equal_upper_is_a_fixed_joint(tmp_path, rng, lo, hi):
         g[0:3], g[3:7] = 0.0, [0, 0, 0, 1]
         q = lo if lo == hi else lo + (hi - lo) * g[slots[0][0]]
         pos, rot = mm.body_poses(g)
-        np.testing.assert_allclose(pos[1], [0, 0, 0.2 + q], atol=1e-9)
+        # 1e-8 m: the frame is reached through the fitted capsules' fixed offsets (float rounding)
+        np.testing.assert_allclose(pos[1], [0, 0, 0.2 + q], atol=1e-8)
         np.testing.assert_allclose(rot[1], np.eye(3), atol=1e-9)
 
 
