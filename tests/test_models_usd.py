@@ -69,10 +69,11 @@ def make_stage(path, *, up="Y", mpu=0.01):
 
 def test_usdskel_joints_rest_pose_and_fitted_capsules(tmp_path):
     """Three joints: the root is warpose's root, the other two ball joints of 3 DOFs within the
-    joint range; positions in meters, Z up; each joint's capsules cover its skinned points."""
+    joint range; positions in meters, Z up; with ``fit="cover"`` each joint's capsules cover its
+    skinned points."""
     p = tmp_path / "char.usda"
     pts, parts = make_stage(p)
-    mm = import_model(p, joint_range=60.0)
+    mm = import_model(p, joint_range=60.0, fit="cover")
     s = mm.skeleton
     assert [b.name for b in mm.model.bodies] == ["hips", "spine", "leg"]
     assert s.dof_count == 6 + 3 + 3
