@@ -83,6 +83,13 @@ def test_surface_samples_weigh_area_and_do_not_depend_on_the_mesh_order(rng):
     s2 = surface_samples([(m.vertices, f2)])
     key = lambda p: p[np.lexsort(np.round(p, 9).T[::-1])]  # noqa: E731
     np.testing.assert_allclose(key(s.points), key(s2.points), atol=1e-12)
+    # two meshes of one link in either order: the same capsules, bit for bit (so every process
+    # importing a model gets the same skeleton, and synth the same poses)
+    b = _box([0.1, 0.2, 0.07])
+    b.apply_translation([0.1, 0.1, 0.0])
+    one = fit_surface(surface_samples([(m.vertices, m.faces), (b.vertices, b.faces)], max_points=300))[0]
+    two = fit_surface(surface_samples([(b.vertices, b.faces[::-1]), (m.vertices, f2)], max_points=300))[0]
+    assert [(c.a.tolist(), c.b.tolist(), c.radius) for c in one] == [(c.a.tolist(), c.b.tolist(), c.radius) for c in two]
 
 
 def test_a_cylinder_keeps_its_covering_capsule_and_one_capsule_is_kept_without_gain():

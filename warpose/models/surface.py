@@ -101,6 +101,8 @@ def surface_samples(meshes, max_points: int = MAX_POINTS) -> SurfaceSamples:
         pts.append(np.einsum("pc,fcx->fpx", bary, t[sel]).reshape(-1, 3))
         wts.append(np.repeat(area[sel] / (k * k), k * k))
     p, w = np.vstack(pts), np.concatenate(wts)
+    order = np.lexsort(p.T[::-1])  # one order whatever the meshes' order: the same sums, bit for bit
+    p, w = p[order], w[order]
     if len(p) > max_points:
         p, w = _pool(p, w, max_points)
     return SurfaceSamples(p, w, vertices)
