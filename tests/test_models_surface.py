@@ -88,7 +88,7 @@ def test_surface_samples_weigh_area_and_do_not_depend_on_the_mesh_order(rng):
     b = _box([0.1, 0.2, 0.07])
     b.apply_translation([0.1, 0.1, 0.0])
     one = fit_surface(surface_samples([(m.vertices, m.faces), (b.vertices, b.faces)], max_points=300))[0]
-    two = fit_surface(surface_samples([(b.vertices, b.faces[::-1]), (m.vertices, f2)], max_points=300))[0]
+    two = fit_surface(surface_samples([(b.vertices, b.faces[::-1]), (m.vertices, m.faces[perm])], max_points=300))[0]
     assert [(c.a.tolist(), c.b.tolist(), c.radius) for c in one] == [(c.a.tolist(), c.b.tolist(), c.radius) for c in two]
 
 
