@@ -18,8 +18,8 @@ root body's origin):
 * a slide (prismatic) joint is a link along its axis whose length range is the joint's range
   (radius 0), the rest of the body attached at its end;
 * each capsule of a body is a link from its pole along its axis (length pole to pole, radius
-  as a fraction of half of it, both fixed unless widened); a second capsule of a split link is
-  a fixed child of the first;
+  as a fraction of half of it, both fixed unless widened); each further capsule of a link (up
+  to three with the surface fit, two with the covering one) is a fixed child of the one before;
 * where a link must start at a point that is not on its parent's axis (a capsule's pole away
   from the joint, a child's joint off the body's capsule), a fixed straight link of radius 0
   (an "offset", invisible to the ray tracer) joins the two points. A child body's chain hangs
@@ -28,7 +28,7 @@ root body's origin):
 * capsules of one body, of a body and its parent, of two children of one body, and any that
   overlap at the file's rest pose are never tested as a colliding pair (``exclude_pairs``).
 
-One cohesive thing, and so one file (about 600 lines): the body tree, the mapping above that
+One cohesive thing, and so one file (about 730 lines): the body tree, the mapping above that
 builds the skeleton from it, and the :class:`ModelMap` that undoes the mapping for a genome.
 """
 
