@@ -277,6 +277,7 @@ def test_more_links_than_the_limit_stop_the_build_before_fitting(tmp_path, monke
 
     calls = []
     monkeypatch.setattr(tree, "fit_link", lambda *a, **k: calls.append(1) / 0)
+    monkeypatch.setattr(tree, "fit_surface", lambda *a, **k: calls.append(1) / 0)
     p = _write(tmp_path, "r.urdf", chain(600, BOX))
     api_refuses(SkeletonError, import_model, p, names=["600 bodies", "at least", "1000", "before fitting"])
     assert calls == []
@@ -298,7 +299,8 @@ def test_prismatic_lower_equal_upper_is_a_fixed_joint(tmp_path, rng, lo, hi):
         g[0:3], g[3:7] = 0.0, [0, 0, 0, 1]
         q = lo if lo == hi else lo + (hi - lo) * g[slots[0][0]]
         pos, rot = mm.body_poses(g)
-        np.testing.assert_allclose(pos[1], [0, 0, 0.2 + q], atol=1e-9)
+        # 1e-8 m: the frame is reached through the fitted capsules' fixed offsets (float rounding)
+        np.testing.assert_allclose(pos[1], [0, 0, 0.2 + q], atol=1e-8)
         np.testing.assert_allclose(rot[1], np.eye(3), atol=1e-9)
 
 
