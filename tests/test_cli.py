@@ -405,10 +405,10 @@ def test_demo_refuses_a_budget_too_small_before_the_wait_for_the_searchs_kernels
     assert len(lines) == 1 and lines[0].startswith("warpose: error: budget 1e+05 evaluations is below the"), lines
     assert "any search of humanoid" in lines[0]
     assert compiled() == []  # nothing compiled, nothing ray-traced
-    p = demo("--budget", "1e6")
+    p = demo("--budget", "4e5")  # above what any search takes (about 2.7e5), below the demo's cloud's (about 6.2e5)
     assert p.returncode == 2 and p.stdout == "", p.stderr
     err = p.stderr.strip().splitlines()
-    assert err[-1].startswith("warpose: error: budget 1e+06 evaluations is below the") and " points " in err[-1], err
+    assert err[-1].startswith("warpose: error: budget 4e+05 evaluations is below the") and " points " in err[-1], err
     assert any("compiling the ray tracer's kernels (first run only)" in line for line in err), err
     assert any(line.startswith("rendering") for line in err), err
     assert not any("compiling kernels" in line for line in err), err  # the search's kernels were never waited for
