@@ -452,7 +452,8 @@ def test_budget_zero_negative_or_not_a_number(tmp_path, good, scene, value):
 def test_budget_too_small_for_one_generation(tmp_path, good, scene):
     api_refuses(OptionError, warpose.infer, scene.points, "spider", budget=100, population=16, device="cpu",
                 names=["budget", "below"])
-    infer_refuses(tmp_path, good / "cloud.ply", "--budget", "100", names=["cloud.ply", "budget", "below"])
+    # refused before any input is read: no cloud takes a budget this small
+    infer_refuses(tmp_path, good / "cloud.ply", "--budget", "100", names=["budget", "below", "any search"])
 
 
 def test_population_under_2(tmp_path, good, scene):

@@ -85,7 +85,9 @@ def test_finished_inputs_are_skipped_first_and_force_redoes_them(tmp_path):
 def test_an_image_too_large_for_the_device_fails_alone(monkeypatch):
     small, big = _cloud(0, 300)[0], _cloud(1, 4000)[0]
     need = memory.search_bytes(SKEL, CFG, 300, None)
-    monkeypatch.setattr(wjobs.run, "available_bytes", lambda device: int(1.5 * need / memory.FRACTION))
+    need_big = memory.search_bytes(SKEL, CFG, 4000, None)
+    assert need_big > need
+    monkeypatch.setattr(wjobs.run, "available_bytes", lambda device: int(0.5 * (need + need_big) / memory.FRACTION))
     got = _run([Input.cloud("small", small), Input.cloud("big", big), Input.cloud("small2", small)], batch_size=3)
     assert [(j.input.name, j.status) for j in got] == [("big", "failed"), ("small", "done"), ("small2", "done")]
     assert "big: 4000 points need" in got[0].error and "MiB of device memory" in got[0].error
