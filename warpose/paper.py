@@ -254,7 +254,7 @@ def run_paper(out_dir, *, budget: float = PAPER_BUDGET, n_images: int = PAPER_IM
         seed: seed of the data sets, the initial populations and the searches.
         progress: optional callable(done, total, label) after every (skeleton, variant,
             image) pair, run or skipped; nothing is printed otherwise.
-        population: individuals per population (default the SearchConfig's, 256).
+        population: individuals per population (default the SearchConfig's: 64, or 256 with ``--faithful``).
         intrinsics: camera of the synthetic images (the paper: 640 x 480 over 57 x 48 deg).
         noise: add Kinect-like depth noise to the synthetic images.
         batch_size: images of one variant searched together along the kernels' batch axis
