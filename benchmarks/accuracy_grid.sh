@@ -7,17 +7,9 @@
 #   tests  the CUDA tests of the search (kernel tests on cuda:0 only)
 set -uo pipefail
 out=${1:-grid-out}; phases=${2:-h8}
-has() { [[ ",$phases," == *",$1,"* ]]; }
-mkdir -p "$out"
-export PYTHONUNBUFFERED=1
-quiet() { grep -v "^Warp \|^Module \|^   " ; }
-n=${GRID_IMAGES:-32}
-run() {  # skeleton budget tag rows...
-  local sk=$1 b=$2 tag=$3; shift 3
-  local rows=(); for r in "$@"; do rows+=(--row "$r"); done
-  timeout 280 python3 benchmarks/ablation.py --skeleton "$sk" --budget "$b" --images "$n" --batch "$n" --device cuda:0 \
-    "${rows[@]}" --json "$out/grid-$tag.json" 2>&1 | quiet | tee "$out/grid-$tag.txt"
-}
+GRID_PREFIX=grid
+# shellcheck source=benchmarks/grid_common.sh
+source "$(dirname "$0")/grid_common.sh"
 has tests && WARPOSE_TEST_DEVICES=cuda:0 timeout 250 python3 -m pytest -q -p no:cacheprovider tests/test_arbitrate.py \
   tests/test_search.py tests/test_gpu.py 2>&1 | tail -n 15 | tee "$out/pytest.txt"
 has h8 && run humanoid 1e8 humanoid-1e8 default arbitrate=0 arbitrate_inject=0 cloud_starts=0.5 \

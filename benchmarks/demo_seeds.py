@@ -45,9 +45,13 @@ def main(argv=None):
     ap.add_argument("--budget", default=None)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
+    try:
+        seeds = seeds_of(args.seeds)
+    except ValueError:
+        ap.error(f"--seeds must be like 0-9 or 1,4,7, got {args.seeds!r}")
     rows = []
     print(f"{'seed':>4} {'joint [m]':>10} {'fitness':>9} {'search s':>9} {'wall s':>7}")
-    for s in seeds_of(args.seeds):
+    for s in seeds:
         r = run_demo(s, args.device, args.budget)
         rows.append(r)
         print(f"{s:>4} {r['joint_error_m']:10.3f} {r['fitness']:9.4f} {r['seconds']:9.1f} {r['wall_s']:7.1f}", flush=True)

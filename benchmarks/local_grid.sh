@@ -7,17 +7,9 @@
 #   s8  spider at 1e8      rows come from LOCAL_ROWS_H7 / _H8 / _H9 / _S8 (space-separated) when set
 set -uo pipefail
 out=${1:-local-out}; phases=${2:-tests,h8}
-has() { [[ ",$phases," == *",$1,"* ]]; }
-mkdir -p "$out"
-export PYTHONUNBUFFERED=1
-quiet() { grep -v "^Warp \|^Module \|^   " ; }
-n=${GRID_IMAGES:-32}
-run() {  # skeleton budget tag rows...
-  local sk=$1 b=$2 tag=$3; shift 3
-  local rows=(); for r in "$@"; do rows+=(--row "$r"); done
-  timeout ${GRID_TIMEOUT:-280} python3 benchmarks/ablation.py --skeleton "$sk" --budget "$b" --images "$n" --batch "$n" \
-    --device cuda:0 "${rows[@]}" --json "$out/local-$tag.json" 2>&1 | quiet | tee "$out/local-$tag.txt"
-}
+GRID_PREFIX=local
+# shellcheck source=benchmarks/grid_common.sh
+source "$(dirname "$0")/grid_common.sh"
 has tests && WARPOSE_TEST_DEVICES=cuda:0 timeout 250 python3 -m pytest -q -p no:cacheprovider tests/test_gauss_newton.py \
   2>&1 | tail -n 8 | tee "$out/pytest-local.txt"
 H7=${LOCAL_ROWS_H7:-"default population=64 local_steps=1 local_steps=1,population=64 local_steps=1,population=64,local_points=64 local_steps=2,population=64,hill_climb_steps=4"}
