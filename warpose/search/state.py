@@ -187,10 +187,6 @@ def local_scratch(B: int, R: int, L: int, E: int, G: int, device) -> kgn.GaussNe
     return s
 
 
-def local_scratch_bytes(R: int, L: int, E: int, G: int) -> int:
-    """Bytes per image of :func:`local_scratch`."""
-    D = G - 1
-    return int(R * (2 * L * (12 + 16 + 4 + 4 + 12 + 12) + 12 * max(1, E) + 4 * G + 4 * D * (D + 1) // 2 + 12 * D))
 def as_int32(values, what: str) -> np.ndarray:
     """``values`` as the int32 array a device counter holds (generations, steps per 1000
     generations), refused rather than wrapped round when one does not fit.
