@@ -10,6 +10,7 @@
 #   track   benchmarks/track_bench.py (issues 15 and 28), 2 seeds
 #   bench   warpose bench --size quick
 #   probe   benchmarks/hill_climb_probe.py, one image and 64 (issue 24)
+# Rows: H8_ROWS, H9_ROWS, S8_ROWS (space-separated) replace a phase's; H8_T etc. its timeout.
 # Everything lands in /tmp/lease/NAME and is packed into OUT/lease.tgz after every phase, so
 # that a phase cut off by the call's limit still returns what the others wrote (the device tool
 # returns at most 8 files).
@@ -34,10 +35,9 @@ if has tests; then stamp tests
   WARPOSE_TEST_DEVICES=cuda:0 timeout 240 python3 -m pytest -q -p no:cacheprovider --maxfail=30 tests/test_gauss_newton.py \
     tests/test_arbitrate.py tests/test_gpu.py tests/test_operators.py tests/test_fitness.py tests/test_kinematics.py \
     tests/test_geometry.py tests/test_batch.py tests/test_search.py 2>&1 | tail -n 40 | tee "$r/pytest.txt"; pack; fi
-if has h8; then stamp h8; rows humanoid 1e8 humanoid-1e8 ${H8_T:-270} default faithful "$OLD" local_steps=0 \
-  local_steps=2 population=128; pack; fi
-if has h9; then stamp h9; rows humanoid 1e9 humanoid-1e9 ${H9_T:-300} default faithful "$OLD"; pack; fi
-if has s8; then stamp s8; rows spider 1e8 spider-1e8 ${S8_T:-120} default faithful "$OLD"; pack; fi
+if has h8; then stamp h8; rows humanoid 1e8 humanoid-1e8 ${H8_T:-270} ${H8_ROWS:-default faithful "$OLD" local_steps=0 local_steps=2 population=128}; pack; fi
+if has h9; then stamp h9; rows humanoid 1e9 humanoid-1e9 ${H9_T:-300} ${H9_ROWS:-faithful "$OLD" default}; pack; fi
+if has s8; then stamp s8; rows spider 1e8 spider-1e8 ${S8_T:-120} ${S8_ROWS:-default faithful "$OLD" local_steps=2}; pack; fi
 if has demo; then stamp demo
   timeout "${DEMO_T:-200}" python3 benchmarks/demo_seeds.py --device cuda:0 --seeds 0-9 --json "$r/demo-seeds.json" 2>&1 \
     | quiet | tee "$r/demo-seeds.txt"; pack; fi

@@ -21,7 +21,7 @@ from warpose.metrics import recovery
 from warpose.search.model import arbitration_images, symmetric_images
 from warpose.skeleton import load_skeleton
 from warpose.track import TrackConfig, read_track, track
-from warpose.track_loss import MAD_SCALE, fresh_population, loss_threshold, probe_beats, reinit_population
+from warpose.track_loss import MAD_SCALE, fresh_population, loss_threshold, probe_beats, probe_loses, reinit_population
 
 CUT = 10
 HARD = (4, 15)  # noise bursts: one frame each, before and after the cut
@@ -45,11 +45,7 @@ def test_one_cut_among_hard_frames_re_initialises_once_at_the_cut_and_recovers_w
     Joint* back within 1.5x of its level before the cut within 5 frames. The plain ratio rule
     on the same frames re-initialises at a hard frame too (so they are hard)."""
     seq, pts = _hard_recording(seed)
-    # the search the loss test was tuned with (2026-12-20, before the local search and the
-    # arbitration became the defaults): with them seed 2 re-initialises two frames after each
-    # hard frame too; tracking with today's defaults is for benchmarks/track_bench.py on a GPU
-    cfg = replace(CFG, search=replace(CFG.search, local_steps=0, arbitrate=0))
-    out = list(track(pts, "spider", config=cfg, device="cpu"))
+    out = list(track(pts, "spider", config=CFG, device="cpu"))
     reinit = [r.frame for r in out if r.mode == "reinit"]
     assert len(reinit) == 1 and reinit[0] in (CUT, CUT + 1), [(r.frame, r.mode, r.reinit_reason) for r in out]
     r = out[reinit[0]]
@@ -87,6 +83,33 @@ def test_the_loss_threshold_is_the_median_less_the_larger_of_the_mad_and_the_rel
     assert not loss_threshold(w, -9.0, factor=float("inf"), mad_k=4.0).suspect
     assert loss_threshold(w, float("nan"), factor=1.5, mad_k=4.0).suspect
     assert probe_beats(-0.06, -0.1, 1.5) and not probe_beats(-0.07, -0.1, 1.5)  # 1.5x better: -0.0667
+    assert probe_loses(-0.11, -0.1) and probe_loses(-0.1, -0.1) and not probe_loses(-0.09, -0.1)
+    assert probe_loses(float("nan"), -0.1) and not probe_loses(-0.1, float("nan"))
+
+
+def test_a_near_perfect_track_is_not_suspect_at_every_small_dip():
+    """The H200 track of 2026-12-20 (benchmarks/results/h200-2026-12-20/track.txt): fitness
+    about -4e-5 with a MAD of 0, and frames at -8e-5 were suspect, probed (the probe from scratch
+    far worse) and re-initialised after three in a row. The floor keeps such a dip below the
+    test; a real loss (a hundredfold drop) is still suspect."""
+    w = [-3.9e-5, -3.87e-5, -3.87e-5, -3.9e-5, -3.87e-5]
+    assert loss_threshold(w, -7.9e-5, factor=1.5, mad_k=4.0, floor=0.0).suspect  # without the floor: suspect
+    c = loss_threshold(w, -7.9e-5, factor=1.5, mad_k=4.0, floor=1e-3)
+    assert not c.suspect and c.threshold == pytest.approx(-3.87e-5 - 1e-3)
+    assert loss_threshold(w, -4e-3, factor=1.5, mad_k=4.0, floor=1e-3).suspect
+    assert probe_loses(-2.15e-4, -7.9e-5)  # and its probe would have cleared it
+
+
+def test_a_suspect_frame_whose_probe_the_track_beats_clearly_is_a_good_frame():
+    """A hard frame whose probe does no better than the track joins the window and resets the
+    count: on recording 2 with the old rule (no floor, no clearing) the frames two after each
+    hard frame (6 and 17) re-initialised after three suspect frames; now only the cut does."""
+    seq, pts = _hard_recording(2)
+    out = list(track(pts, "spider", config=CFG, device="cpu"))
+    for t in HARD:
+        assert out[t].suspect and out[t].probe_fitness is not None and out[t].evidence == 0, out[t]
+        assert probe_loses(out[t].probe_fitness, out[t].tracked_fitness)
+    assert [r.frame for r in out if r.mode == "reinit"] == [CUT], [(r.frame, r.mode, r.evidence) for r in out]
 
 
 def test_a_re_initialisation_starts_from_the_last_good_pose_its_images_and_cloud_starts():

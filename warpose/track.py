@@ -19,11 +19,11 @@ the search of :mod:`warpose.search` once per frame:
   worse on its cloud than the previous one;
 * **track loss** (:mod:`warpose.track_loss`, which holds the rules): a tracked frame whose
   fitness is below the recent good frames' level by more than their own spread (median and
-  MAD over ``loss_window`` frames, or ``loss_factor`` x the median) is *suspect*; it gets a
+  MAD over ``loss_window`` frames, or ``loss_factor`` x the median, at least ``loss_floor``) is *suspect*; it gets a
   short search from scratch (``probe_budget``, stream ``PROBE_STREAM + t``). The frame gets a
   full search again when that probe does ``loss_factor`` times better than the track, or after
-  ``loss_frames`` suspect frames in a row; a hard frame (suspect once, the probe no better)
-  keeps its tracked pose. The full search is seeded from the track (the last good pose, its
+  ``loss_frames`` suspect frames in a row; a hard frame (the probe no better than the
+  track, or suspect once) keeps its tracked pose. The full search is seeded from the track (the last good pose, its
   symmetric and inverted images, the tracked and the probe's best, cloud-read starts) and the
   better of it and the track is the frame's; the window starts again from it. Each
   re-initialisation's reason is written into its line (``reinit_reason``). No manual step;
@@ -92,7 +92,7 @@ from .search.model import cloud_sigma
 from .search.score import Scorer
 from .sequence import Recording, open_recording, recording_name
 from .skeleton import Skeleton, load_skeleton
-from .track_loss import fresh_population, loss_threshold, probe_beats, reason_text, reinit_population
+from .track_loss import fresh_population, loss_threshold, probe_beats, probe_loses, reason_text, reinit_population
 from .usd import export_usd
 from .video import write_track_video
 
@@ -156,10 +156,13 @@ class TrackConfig:
         loss_window: good frames since the last full search whose fitness median and MAD are the
             loss test's level (:mod:`warpose.track_loss`).
         loss_mad: the loss test's robust margin in scaled MADs: a frame is suspect below
-            ``median - max(loss_mad x 1.4826 x MAD, (loss_factor - 1) x |median|)`` (4).
+            ``median - max(loss_mad x 1.4826 x MAD, (loss_factor - 1) x |median|, loss_floor)`` (4).
+        loss_floor: the loss test's least margin in Eq. 1's units (1e-3): a track near the
+            cloud's noise floor (fitness -1e-4) is not suspect at every small dip.
         loss_frames: consecutive suspect frames that re-initialise without a probe's verdict (3:
             a hard frame, and the frames its disturbed population takes to come back, do not);
-            a probe that beats the track re-initialises at once.
+            a probe that beats the track re-initialises at once, and one no better than the track
+            clears the frame (a hard frame: it joins the window, the count resets).
         probe_budget: evaluations of the short search from scratch that a suspect frame gets
             (its fitness ``loss_factor`` times better than the track's: the track is lost);
             None: ``PROBE_BUDGETS`` (5) x ``budget``, at most ``full_budget``; 0: no probe (only
@@ -182,6 +185,7 @@ class TrackConfig:
     loss_window: int = 10
     loss_mad: float = 4.0
     loss_frames: int = 3
+    loss_floor: float = 1e-3
     probe_budget: float | None = None
     reinit_cloud_starts: float = 0.25
     temporal_weight: float = 0.0
@@ -215,6 +219,8 @@ class TrackConfig:
             (number(self.loss_mad) and math.isfinite(self.loss_mad) and self.loss_mad >= 0,
              f"loss MAD factor must be a number >= 0, got {self.loss_mad!r}"),
             (integer(self.loss_frames, 1), f"loss frames must be an integer >= 1 frame, got {self.loss_frames!r}"),
+            (number(self.loss_floor) and math.isfinite(self.loss_floor) and self.loss_floor >= 0,
+             f"loss floor must be a number >= 0 (Eq. 1's units), got {self.loss_floor!r}"),
             (number(self.reinit_cloud_starts) and 0.0 <= self.reinit_cloud_starts <= 1.0,
              f"re-initialisation cloud starts must be a share in [0, 1], got {self.reinit_cloud_starts!r}"),
             (number(self.temporal_weight) and math.isfinite(self.temporal_weight) and self.temporal_weight >= 0,
@@ -527,7 +533,7 @@ class Tracker:
                 runs[i] = o
                 tracked_fit[i] = o.fitness
                 checks[i] = loss_threshold(self.states[idx[i]].window, o.fitness, factor=cfg.loss_factor,
-                                           mad_k=cfg.loss_mad)
+                                           mad_k=cfg.loss_mad, floor=cfg.loss_floor)
             suspects = [i for i in carry if checks[i].suspect]
             if suspects and cfg.probe_budget:  # step 2: a short search from scratch on each suspect frame
                 P = cfg.search.population
@@ -537,7 +543,8 @@ class Tracker:
                                                        [PROBE_STREAM + frames[i] for i in suspects], initial=init)):
                     probe[i] = o
             for i in carry:  # step 3: a full search again on a probe that beats the track, or a persistent loss
-                evidence[i] = self.states[idx[i]].evidence + 1 if checks[i].suspect else 0
+                cleared = probe[i] is not None and probe_loses(probe[i].fitness, runs[i].fitness)
+                evidence[i] = self.states[idx[i]].evidence + 1 if checks[i].suspect and not cleared else 0
                 beaten = probe[i] is not None and probe_beats(probe[i].fitness, runs[i].fitness, cfg.loss_factor)
                 if beaten or evidence[i] >= cfg.loss_frames:
                     lost[i] = True

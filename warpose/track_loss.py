@@ -8,8 +8,10 @@ apart in three steps, each recorded in ``track.jsonl``:
 1. **suspect** (:func:`loss_threshold`): the tracked fitness F is below the recent level by
    more than the frames' own spread: ``F < median - max(loss_mad x 1.4826 x MAD, (loss_factor
    - 1) x |median|)``, median and MAD (median absolute deviation) over the fitness of the last
-   ``loss_window`` good frames since the last full search. A window of frames that vary a lot
-   widens the margin; the relative term keeps a steady window from flagging a 1 % dip.
+   ``loss_window`` good frames since the last full search, and never less than ``loss_floor``
+   (1e-3 of Eq. 1: a mean distance 0.001 sigma further). A window of frames that vary a lot
+   widens the margin; the relative term keeps a steady window from flagging a 1 % dip, and the
+   floor a near-perfect track (fitness -1e-4, MAD 0, on a GPU at 1e7 a frame) from flagging noise.
 2. **the probe**: a suspect frame gets a short search from scratch on its own cloud
    (``probe_budget`` evaluations, a population of random and cloud-read starts,
    :func:`fresh_population`). When the probe's fitness is ``loss_factor`` times better than the
@@ -17,9 +19,9 @@ apart in three steps, each recorded in ``track.jsonl``:
    population: the track is not on the body, and the frame is re-initialised at once. A probe that does not beat the track leaves the frame suspect.
 3. **persistence**: ``loss_frames`` consecutive suspect frames (3) re-initialise too (the
    evidence held: a cut the short probe could not see, or a level that moved for good, which
-   the full search's fitness then resets). A single hard frame does neither: it is suspect
-   once, never joins the window (the level stays that of the good frames), and the next
-   good frame resets the count.
+   the full search's fitness then resets). A single hard frame does neither: its probe clears
+   it, or it is suspect once and the next good frame resets the count; a suspect frame that no
+   probe cleared never joins the window (the level stays that of the good frames).
 
 The re-initialisation's full search reuses the track (:func:`reinit_population`): its initial
 population holds the last good pose (moved with the cloud's centroid), that pose's symmetric
@@ -42,7 +44,7 @@ from .search.model import arbitration_images, symmetric_images
 from .search.starts import cloud_starts
 from .skeleton import Skeleton
 
-__all__ = ["MAD_SCALE", "LossCheck", "loss_threshold", "probe_beats", "fresh_population", "reinit_population", "reason_text"]
+__all__ = ["MAD_SCALE", "LossCheck", "loss_threshold", "probe_beats", "probe_loses", "fresh_population", "reinit_population", "reason_text"]
 
 #: 1.4826 x MAD estimates the standard deviation of normally distributed values.
 MAD_SCALE = 1.4826
@@ -64,7 +66,7 @@ class LossCheck:
     suspect: bool
 
 
-def loss_threshold(window, fitness: float, *, factor: float, mad_k: float) -> LossCheck:
+def loss_threshold(window, fitness: float, *, factor: float, mad_k: float, floor: float = 0.0) -> LossCheck:
     """Step 1 of the module docstring: is ``fitness`` (<= 0) suspect against ``window``?
 
     Args:
@@ -72,6 +74,7 @@ def loss_threshold(window, fitness: float, *, factor: float, mad_k: float) -> Lo
         fitness: the tracked search's fitness of this frame.
         factor: the relative margin's factor (``loss_factor``, > 1; ``math.inf``: never).
         mad_k: the robust margin in scaled MADs (``loss_mad``, >= 0).
+        floor: the least margin, in Eq. 1's units (``loss_floor``, >= 0).
     """
     w = np.asarray(list(window), dtype=np.float64)
     w = w[np.isfinite(w)]
@@ -79,7 +82,7 @@ def loss_threshold(window, fitness: float, *, factor: float, mad_k: float) -> Lo
         return LossCheck(None, None, None, False)
     med = float(np.median(w))
     mad = float(np.median(np.abs(w - med)))
-    margin = max(float(mad_k) * MAD_SCALE * mad, (float(factor) - 1.0) * abs(med), 1e-9)
+    margin = max(float(mad_k) * MAD_SCALE * mad, (float(factor) - 1.0) * abs(med), float(floor), 1e-9)
     thr = med - margin
     return LossCheck(med, mad, thr, bool(not math.isfinite(fitness) or fitness < thr))
 
@@ -89,6 +92,13 @@ def probe_beats(probe: float, tracked: float, factor: float) -> bool:
     tracked / factor``): a fresh start at a fraction of a full search's budget does clearly better
     than the carried population, so the track is not on the body."""
     return bool(math.isfinite(probe) and (not math.isfinite(tracked) or probe > tracked / float(factor)))
+
+
+def probe_loses(probe: float, tracked: float) -> bool:
+    """The probe, a fresh start, did no better than the carried population (``probe <=
+    tracked``, fitness <= 0): the tracked pose is the best there is, so the suspect frame is a
+    hard frame (noise, an occlusion), not a loss."""
+    return bool(math.isfinite(tracked) and (not math.isfinite(probe) or probe <= tracked))
 
 
 def fresh_population(skel: Skeleton, points: np.ndarray, n: int, rng: np.random.Generator,

@@ -63,12 +63,14 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     tg.add_argument("--loss-window", type=positive_int(1), default=TRACK.loss_window, help="recent good frames of the "
                     "loss test's median and MAD")
     tg.add_argument("--loss-mad", type=float, default=TRACK.loss_mad, help="a frame is suspect below the median less "
-                    "the larger of this many scaled MADs and (loss factor - 1) x |median|")
+                    "the larger of this many scaled MADs, (loss factor - 1) x |median| and --loss-floor")
+    tg.add_argument("--loss-floor", type=float, default=TRACK.loss_floor, help="the suspect test's least margin in "
+                    "Eq. 1's units: a near-perfect track is not suspect at every small dip")
     tg.add_argument("--loss-frames", type=positive_int(1), default=TRACK.loss_frames, help="consecutive suspect "
                     "frames that re-initialise without the probe's verdict")
     tg.add_argument("--probe-budget", type=float, default=TRACK.probe_budget, help="evaluations of a suspect frame's "
                     "short search from scratch (default: 5 x --budget, at most --full-budget; 0: none): clearly better than the track "
-                    "(loss factor times), it re-initialises at once")
+                    "(loss factor times), it re-initialises at once; no better, the frame is a hard frame and counts as good")
     tg.add_argument("--temporal-weight", type=float, default=TRACK.temporal_weight, help="temporal term: choose among the frame's best "
                     "hypotheses by fitness - W x mean joint move [m] / sigma (0: off, the paper's fitness alone)")
     tg.add_argument("--frames", type=positive_int(1), default=None, help="track only the first N frames")
@@ -111,7 +113,7 @@ def run(args, rep: Reporter) -> int:
         search = replace(search, budget=args.budget)  # (the search's own budget is not used: a record of it)
     cfg = TrackConfig(search=search, budget=args.budget, full_budget=args.full_budget,
                       fresh_fraction=args.fresh, loss_factor=args.loss_factor, loss_window=args.loss_window,
-                      loss_mad=args.loss_mad, loss_frames=args.loss_frames, probe_budget=args.probe_budget,
+                      loss_mad=args.loss_mad, loss_floor=args.loss_floor, loss_frames=args.loss_frames, probe_budget=args.probe_budget,
                       temporal_weight=args.temporal_weight, track_steps=args.track_steps).validate()
     clean_cfg = clean_config(args) if args.clean == "on" else None
     if args.ray is not None:
