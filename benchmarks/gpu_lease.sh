@@ -10,6 +10,9 @@
 #   track   benchmarks/track_bench.py (issues 15 and 28), 2 seeds
 #   bench   warpose bench --size quick
 #   probe   benchmarks/hill_climb_probe.py, one image and 64 (issue 24)
+#   paper8  warpose paper --variants CEV --images 32 --budget 1e8 (the default; run.json, metrics.json)
+#   one9    benchmarks/end_to_end.py: one humanoid image at 1e9 (the single image's time)
+#   local   benchmarks/local_step_bench.py on cuda:0 (the local search's kernel per call)
 # Rows: H8_ROWS, H9_ROWS, S8_ROWS (space-separated) replace a phase's; H8_T etc. its timeout.
 # Everything lands in /tmp/lease/NAME and is packed into OUT/lease.tgz after every phase, so
 # that a phase cut off by the call's limit still returns what the others wrote (the device tool
@@ -50,4 +53,14 @@ if has bench; then stamp bench
 if has probe; then stamp probe
   timeout 90 python3 benchmarks/hill_climb_probe.py --images 1 --images 64 --block 32 --block 64 --steps 16 2>&1 | quiet \
     | tee "$r/probe.txt"; pack; fi
+if has paper8; then stamp paper8
+  timeout "${PAPER_T:-150}" python3 -m warpose paper --out /tmp/paper8 --images 32 --budget 1e8 --variants CEV \
+    --device cuda:0 --quiet 2>&1 | quiet | tail -n 12 | tee "$r/paper8.txt"
+  mkdir -p "$r/paper-default-1e8"; cp /tmp/paper8/table2.md /tmp/paper8/run.json /tmp/paper8/metrics.json \
+    "$r/paper-default-1e8/" 2>/dev/null; pack; fi
+if has one9; then stamp one9
+  timeout "${ONE9_T:-90}" python3 benchmarks/end_to_end.py --device cuda:0 --images 1 --budget 1e9 \
+    --json "$r/one9.json" 2>&1 | quiet | tee "$r/one9.txt"; pack; fi
+if has local; then stamp local
+  timeout 60 python3 benchmarks/local_step_bench.py --device cuda:0 2>&1 | quiet | tee "$r/local-step.txt"; pack; fi
 stamp end; pack

@@ -11,7 +11,10 @@ predictor's K points and ``n_extra`` points drawn uniformly from the cloud. Each
    the search's degrees of freedom (:func:`point_jacobian`), and adds ``w J^T J`` and
    ``w d J`` to the normal equations, ``w`` = rho'(|d|) / |d| the IRLS weight of
    rho(|d|) = ln(1 + |d| / sigma) (|d| floored at ``FLOOR_SHARE * sigma``);
-3. solves (H + lambda diag(H) + mu I) delta = -g by Cholesky and applies delta (root rotation
+3. solves (H + lambda diag(H) + mu I) delta = -g by an L^T D L factorization along the tree
+   of degrees of freedom (``model.dof_parent``: H couples a dof only with its ancestors, so
+   nothing fills in; for the humanoid 11,441 multiply-adds instead of a dense Cholesky's
+   79,092) and applies delta (root rotation
    through the exponential map, link parameters clamped to [0, 1]);
 4. scores the trial on the same sample with Eq. 1 (self-collisions included) and keeps it
    only when it is fitter (lambda falls by 3 after a kept step and grows by 10 after a
@@ -37,7 +40,7 @@ from .kinematics import SkeletonModel
 from .random import below, key_of
 
 __all__ = ["GaussNewtonScratch", "FLOOR_SHARE", "pose_with_axes", "nearest_capsule", "point_jacobian",
-           "gauss_newton", "jacobian_rows", "tri"]
+           "gauss_newton", "jacobian_rows", "tree_factor", "tree_solve", "tree_solve_rows", "tri"]
 
 FLOOR_SHARE = wp.constant(0.02)  # IRLS floor of |d| as a share of sigma (about 1 cm on a person)
 
@@ -76,6 +79,49 @@ class GaussNewtonScratch:
 def tri(r: int, c: int) -> int:
     """Index of (r, c), r >= c, in a packed lower triangle."""
     return r * (r + 1) // 2 + c
+
+
+@wp.func
+def tree_factor(dof_parent: wp.array[wp.int32], D: int, a: wp.array3d[float], b: int, i: int):
+    """Row (b, i) of ``a`` (a packed lower triangle, D dofs), zero except between a dof and its
+    ancestors in ``dof_parent``, factored in place as L^T diag L with L unit lower triangular
+    (the diagonal keeps diag, the rest L): MuJoCo's mj_factorM, with no fill-in on a tree."""
+    for kr in range(D):
+        k = D - 1 - kr
+        dk = wp.max(a[b, i, tri(k, k)], 1.0e-30)
+        a[b, i, tri(k, k)] = dk
+        p = dof_parent[k]
+        while p >= 0:
+            t_kp = tri(k, p)
+            tmp = a[b, i, t_kp] / dk
+            c = p
+            while c >= 0:
+                t_pc = tri(p, c)
+                a[b, i, t_pc] = a[b, i, t_pc] - tmp * a[b, i, tri(k, c)]
+                c = dof_parent[c]
+            a[b, i, t_kp] = tmp
+            p = dof_parent[p]
+
+
+@wp.func
+def tree_solve(dof_parent: wp.array[wp.int32], D: int, f: wp.array3d[float], x: wp.array3d[float], b: int, i: int):
+    """x[b, i, 0:D] <- A^-1 x[b, i, 0:D] for A = L^T diag L as :func:`tree_factor` left it in ``f``."""
+    for kr in range(D):  # L^T y = x
+        k = D - 1 - kr
+        v = x[b, i, k]
+        p = dof_parent[k]
+        while p >= 0:
+            x[b, i, p] = x[b, i, p] - f[b, i, tri(k, p)] * v
+            p = dof_parent[p]
+    for k in range(D):  # diag z = y
+        x[b, i, k] = x[b, i, k] / f[b, i, tri(k, k)]
+    for k in range(D):  # L x = z
+        v = x[b, i, k]
+        p = dof_parent[k]
+        while p >= 0:
+            v -= f[b, i, tri(k, p)] * x[b, i, p]
+            p = dof_parent[p]
+        x[b, i, k] = v
 
 
 @wp.func
@@ -313,10 +359,12 @@ def gauss_newton(
     s = scratch
     for it in range(iterations):
         pose_with_axes(model, genome, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
-        for x in range(D * (D + 1) // 2):
-            s.normal[b, i, x] = 0.0
-        for x in range(D):
+        for x in range(D):  # only a dof's entries with its ancestors are ever nonzero
             s.rhs[b, i, x] = 0.0
+            a = x
+            while a >= 0:
+                s.normal[b, i, tri(x, a)] = 0.0
+                a = model.dof_parent[a]
         root_p = wp.vec3(genome[b, i, 0], genome[b, i, 1], genome[b, i, 2])
         acc = float(0.0)
         for m in range(n_sample):
@@ -339,7 +387,9 @@ def gauss_newton(
                         s.normal[b, i, t] = s.normal[b, i, t] + wx * s.jrow[b, i, y]
         hits = collision_count(model, s.seg_a, s.seg_b, s.radius, s.length, b, i)
         f_cur = -(1.0 + model.epsilon * float(hits)) * acc / float(n_sample)
-        # damped Cholesky in place: A = H + lam diag(H) + mu I
+        # damped A = H + lam diag(H) + mu I, factored in place as L^T D L along the dof tree
+        # (model.dof_parent: H is nonzero only between a dof and its ancestors, so the
+        # factorization makes no fill-in; MuJoCo's mj_factorM), then A delta = -g into jrow
         big = float(0.0)
         for x in range(D):
             big = wp.max(big, s.normal[b, i, tri(x, x)])
@@ -347,33 +397,10 @@ def gauss_newton(
         for x in range(D):
             t = tri(x, x)
             s.normal[b, i, t] = s.normal[b, i, t] * (1.0 + lam) + mu
-        for c in range(D):  # row c of the packed triangle starts at c (c + 1) / 2
-            base_c = c * (c + 1) // 2
-            acc_c = s.normal[b, i, base_c + c]
-            for kk in range(c):
-                lv = s.normal[b, i, base_c + kk]
-                acc_c -= lv * lv
-            lcc = wp.sqrt(wp.max(acc_c, 1.0e-30))
-            s.normal[b, i, base_c + c] = lcc
-            for rr in range(c + 1, D):
-                base_r = rr * (rr + 1) // 2
-                v = s.normal[b, i, base_r + c]
-                for kk in range(c):
-                    v -= s.normal[b, i, base_r + kk] * s.normal[b, i, base_c + kk]
-                s.normal[b, i, base_r + c] = v / lcc
-        # L y = -g (into rhs), then L^T delta = y (into jrow)
+        tree_factor(model.dof_parent, D, s.normal, b, i)
         for x in range(D):
-            base_x = x * (x + 1) // 2
-            v = -s.rhs[b, i, x]
-            for kk in range(x):
-                v -= s.normal[b, i, base_x + kk] * s.rhs[b, i, kk]
-            s.rhs[b, i, x] = v / s.normal[b, i, base_x + x]
-        for xr in range(D):
-            xb = D - 1 - xr
-            v = s.rhs[b, i, xb]
-            for kk in range(xb + 1, D):
-                v -= s.normal[b, i, tri(kk, xb)] * s.jrow[b, i, kk]
-            s.jrow[b, i, xb] = v / s.normal[b, i, tri(xb, xb)]
+            s.jrow[b, i, x] = -s.rhs[b, i, x]
+        tree_solve(model.dof_parent, D, s.normal, s.jrow, b, i)
         # the trial genome
         for x in range(3):
             s.trial[b, i, x] = genome[b, i, x] + s.jrow[b, i, x]
@@ -398,6 +425,20 @@ def gauss_newton(
         else:
             lam = lam * 10.0
     wp.atomic_add(evals_out, b, wp.int64(2 * iterations * n_sample))
+
+
+@wp.kernel
+def tree_solve_rows(
+    dof_parent: wp.array[wp.int32],  # (D,)
+    # Data in/out:
+    a: wp.array3d[float],  # (B, R, D (D + 1) / 2) packed matrices, left factored
+    x: wp.array3d[float],  # (B, R, D) right-hand sides, left solved
+):
+    """:func:`tree_factor` then :func:`tree_solve` of every row (a test kernel)."""
+    b, i = wp.tid()
+    D = x.shape[2]
+    tree_factor(dof_parent, D, a, b, i)
+    tree_solve(dof_parent, D, a, x, b, i)
 
 
 @wp.kernel

@@ -38,6 +38,7 @@ class SkeletonModel:
     link_depth: wp.array[wp.int32]  # (L,) depth of each link (0: under the root)
     subtree_end: wp.array[wp.int32]  # (L,) the subtree of link k is links k..subtree_end[k]-1
     subtree_depth: wp.array[wp.int32]  # (L,) deepest depth within link k's subtree
+    dof_parent: wp.array[wp.int32]  # (G - 1,) previous degree of freedom on the chain from the root (-1: none)
     n_pairs: int
     pair_i: wp.array[wp.int32]  # (C,) links tested for self-collision
     pair_j: wp.array[wp.int32]

@@ -201,3 +201,56 @@ def test_a_search_with_local_steps_counts_what_its_schedule_says(device):
         out = run_search(skel, [cloud], cfg, device)
         np.testing.assert_array_equal(out.evals, out.planned_evals)
         assert np.all(out.evals <= budget) and np.all(out.evals > 0.5 * budget)
+
+
+@pytest.mark.parametrize("name", ["humanoid", "spider"])
+def test_the_tree_factorization_solves_as_float64_numpy_does(device, name):
+    """The normal equations' L^T D L along the dof tree (kernels/gauss_newton.tree_factor and
+    tree_solve) against numpy.linalg.solve in float64: random matrices J^T J + damping built
+    from Jacobian-shaped rows (each row nonzero on one root-to-link chain of dof_parents), so
+    the matrix has exactly the structure the local search makes; and the structure itself: an
+    entry between two dofs neither of which is the other's ancestor is never nonzero in such a
+    matrix, which is what lets the factorization skip it."""
+    from warpose.search.model import dof_parents
+
+    skel = load_skeleton(name)
+    par = dof_parents(skel.table)
+    D = len(par)
+    assert np.all(par < np.arange(D)) and par[0] == -1
+    chains = []
+    for x in range(D):  # the chain of every dof: itself and its ancestors
+        c, a = [], x
+        while a >= 0:
+            c.append(a)
+            a = par[a]
+        chains.append(np.array(c))
+    rng = np.random.default_rng(11)
+    R = 6
+    mats, rhs = [], []
+    for _ in range(R):
+        H = np.zeros((D, D))
+        for _ in range(4 * D):
+            c = chains[rng.integers(D)]
+            j = np.zeros(D)
+            j[c] = rng.normal(size=len(c))
+            H += rng.uniform(0.1, 2.0) * np.outer(j, j)
+        H += np.diag(0.05 * np.diag(H) + 1e-3)
+        mats.append(H)
+        rhs.append(rng.normal(size=D))
+    anc = np.zeros((D, D), dtype=bool)
+    for x in range(D):
+        anc[x, chains[x]] = True
+    related = anc | anc.T
+    assert np.all(np.abs(np.array(mats))[:, ~related] == 0.0)
+    r_idx, c_idx = np.tril_indices(D)
+    order = np.argsort(r_idx * (r_idx + 1) // 2 + c_idx)
+    packed = np.stack([m[r_idx[order], c_idx[order]] for m in mats])[None].astype(np.float32)
+    a = wp.array(packed, dtype=float, device=device)
+    x = wp.array(np.stack(rhs)[None].astype(np.float32), dtype=float, device=device)
+    wp.launch(kgn.tree_solve_rows, dim=(1, R), inputs=[wp.array(par, dtype=wp.int32, device=device)],
+              outputs=[a, x], device=device)
+    got = x.numpy()[0].astype(np.float64)
+    for k in range(R):
+        want = np.linalg.solve(mats[k], rhs[k])
+        rel = np.linalg.norm(got[k] - want) / np.linalg.norm(want)
+        assert rel < 1e-3, (k, rel)

@@ -90,9 +90,11 @@ class SearchConfig:
         local_steps: Levenberg-Marquardt steps of the gradient local search per individual and
             generation (:mod:`kernels.gauss_newton`), taken before the random steps on the
             current predictor's points and ``local_points`` points drawn from the cloud, each
-            costing 2 x (predictor size + local_points) evaluations (1; 0: off; not in the paper:
-            on 8 humanoid images at 1e8 on the CPU it took Joint from 0.35 to 0.18 m).
-        local_points: points drawn from the cloud for each individual's local search.
+            costing 2 x (predictor size + local_points) evaluations (2; 0: off; not in the paper:
+            on 32 humanoid images at 1e8 on an H200 it took Joint from 0.38 m (off) to 0.20 m
+            with one step of 192 points and 0.12 m with two of 64, the same evaluations; at 1e9
+            one step of 192 reached 0.014 m, docs/paper.md).
+        local_points: points drawn from the cloud for each individual's local search (64).
         local_damping: the Levenberg-Marquardt damping of a call's first step (relative to
             the normal equations' diagonal).
         n_predictors, predictor_size, n_trainers: 8, 64, 8.
@@ -144,8 +146,8 @@ class SearchConfig:
     exchange: float = 0.05
     half_turn: float = 0.05
     hill_climb_steps: int = 16
-    local_steps: int = 1
-    local_points: int = 192
+    local_steps: int = 2
+    local_points: int = 64
     local_damping: float = 0.01
     n_predictors: int = 8
     predictor_size: int = 64

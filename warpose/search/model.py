@@ -123,6 +123,28 @@ def symmetric_images(skel: Skeleton, bases: np.ndarray, maps: np.ndarray, turns:
     return out
 
 
+def dof_parents(t) -> np.ndarray:
+    """(G - 1,) int32: for each degree of freedom of the local search (the root's translation
+    0-2 and rotation 3-5, then genome slot s >= 7 as dof s - 1) the previous one on the chain
+    from the root to its link (-1: dof 0). A link's dofs follow one another, its first follows
+    its nearest ancestor link's last (the root's 5 under the root); a point on a link moves
+    only with the dofs of that chain, so the normal equations couple a dof only with its
+    ancestors. Links come before their children, so every parent is a lower index."""
+    D = int(t.n_genome) - 1
+    par = np.full(D, -1, dtype=np.int32)
+    par[1:6] = np.arange(5)
+    last = np.full(t.n_links, 5, dtype=np.int32)
+    for k in range(t.n_links):
+        prev = 5 if t.parent[k] < 0 else int(last[t.parent[k]])
+        for slot in range(int(t.node_start[k + 1]), int(t.node_start[k + 2])):
+            par[slot - 1] = prev
+            prev = slot - 1
+        last[k] = prev
+    if not np.all(par < np.arange(D)):
+        raise ValueError("dof_parents: a link's genome slots come before its parent's")
+    return par
+
+
 def skeleton_model(skel: Skeleton, device) -> kkin.SkeletonModel:
     """The skeleton's DofTable as a :class:`kernels.kinematics.SkeletonModel` on ``device``."""
     t = skel.table
@@ -158,6 +180,7 @@ def skeleton_model(skel: Skeleton, device) -> kkin.SkeletonModel:
     m.link_depth = a(depth, wp.int32)
     m.subtree_end = a(t.subtree_end.astype(np.int32), wp.int32)
     m.subtree_depth = a(deepest, wp.int32)
+    m.dof_parent = a(dof_parents(t), wp.int32)
     pairs = t.pairs if len(t.pairs) else np.zeros((1, 2), np.int32)
     m.n_pairs = int(len(t.pairs))
     m.pair_i = a(pairs[:, 0].astype(np.int32), wp.int32)
