@@ -134,4 +134,6 @@ def plot(out: dict, path: Path) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from warpose.errors import run_script
+
+    run_script(main)

@@ -41,4 +41,6 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from warpose.errors import run_script
+
+    run_script(main)

@@ -51,4 +51,6 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    from warpose.errors import run_script
+
+    run_script(main)

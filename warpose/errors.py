@@ -1,6 +1,9 @@
 """Errors raised by warpose: one base type so callers can catch everything warpose refuses."""
 
-__all__ = ["WarposeError", "SkeletonError", "InputError", "DeviceError", "OptionError", "WarposeWarning"]
+import sys
+from pathlib import Path
+
+__all__ = ["WarposeError", "SkeletonError", "InputError", "DeviceError", "OptionError", "WarposeWarning", "run_script"]
 
 
 class WarposeError(Exception):
@@ -26,3 +29,16 @@ class OptionError(WarposeError):
 class WarposeWarning(UserWarning):
     """Something warpose went on with but the user should know (the command line prints it as
     one line, ``warpose: warning: ...``); e.g. a model's mesh file outside the model's folder."""
+
+
+def run_script(main, argv=None) -> None:
+    """Run a script's ``main(argv)`` (the benchmarks'): what warpose refuses (a
+    :class:`WarposeError`: an unknown skeleton, a bad option) becomes one line on stderr,
+    ``NAME: error: message``, and exit status 2, as argparse does for a bad argument, instead of
+    a traceback; ``main``'s own return value is the exit status."""
+    try:
+        rc = main() if argv is None else main(argv)
+    except WarposeError as e:
+        print(f"{Path(sys.argv[0]).name}: error: {e}", file=sys.stderr)
+        sys.exit(2)
+    sys.exit(rc if isinstance(rc, int) else 0)

@@ -1,0 +1,42 @@
+"""The benchmark scripts refuse bad input the way the CLI does: one line naming what was wrong,
+exit status 2, no traceback (warpose.errors.run_script)."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+from faultkit import run
+
+from warpose.errors import OptionError, run_script
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = ["ablation", "accuracy_curve", "cloud_starts_check", "local_step_bench", "track_bench", "tune"]
+
+
+@pytest.mark.parametrize("name", SCRIPTS)
+def test_a_benchmark_given_an_unknown_skeleton_says_so_in_one_line(name):
+    env = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    p = run([sys.executable, str(ROOT / "benchmarks" / f"{name}.py"), "--skeleton", "no-such-skeleton", "--device", "cpu"],
+            timeout=120, capture_output=True, text=True, env=env, cwd=str(ROOT))
+    assert p.returncode == 2, (p.returncode, p.stderr[-2000:])
+    assert "Traceback" not in p.stderr, p.stderr[-2000:]
+    assert f"{name}.py: error: unknown skeleton 'no-such-skeleton'" in p.stderr, p.stderr[-2000:]
+
+
+def test_run_script_passes_the_exit_status_through_and_turns_a_refusal_into_status_2(capsys):
+    with pytest.raises(SystemExit) as e:
+        run_script(lambda argv: 3, [])
+    assert e.value.code == 3
+    with pytest.raises(SystemExit) as e:
+        run_script(lambda: None)
+    assert e.value.code == 0
+
+    def refuses(argv):
+        raise OptionError("budget must be positive, got -1")
+
+    with pytest.raises(SystemExit) as e:
+        run_script(refuses, [])
+    assert e.value.code == 2 and "error: budget must be positive, got -1" in capsys.readouterr().err
