@@ -131,7 +131,9 @@ class SearchConfig:
             its hill-climbing (on the current predictor and ``local_points`` cloud points).
         cloud_starts: share of the initial population whose root is read from the cloud (its
             centroid and principal axes, :mod:`search.starts`) instead of drawn as in the
-            paper (0: none).
+            paper (0: none). 0.5 helps at small budgets: on 16 humanoid images at 1e7 on the CPU
+            Joint 0.62 -> 0.38 m; at 1e8 it did not (8 images: Joint 0.171 -> 0.185 m; the demo's
+            seeds 0-9: 6 within 0.15 m instead of 7), so it stays off.
         arbitrate_inject: images put into the population at an arbitration.
         history_per_decade: checkpoints of the best full-cloud fitness per decade of evaluations.
         seed: the seed of everything random, 0 to 2**32 - 1.
