@@ -254,3 +254,27 @@ def test_the_tree_factorization_solves_as_float64_numpy_does(device, name):
         want = np.linalg.solve(mats[k], rhs[k])
         rel = np.linalg.norm(got[k] - want) / np.linalg.norm(want)
         assert rel < 1e-3, (k, rel)
+
+
+def test_the_scratch_stored_rows_fastest_gives_the_same_steps(device):
+    """local_scratch(rows_fastest=True), the layout a CUDA device gets (entries strided by the
+    row, so a warp's threads read consecutive addresses), is a transposed view the same
+    kernel reads: the local search's steps are bit for bit those of the row-major layout."""
+    skel, truth, cloud = humanoid_cloud(seed=7, n=1500)
+    rng = np.random.default_rng(8)
+    M = 10
+    g = np.repeat(truth[None], M, axis=0)
+    g[:, 7:] = np.clip(g[:, 7:] + rng.normal(0, 0.08, size=g[:, 7:].shape), 0, 1)
+    g[:, 0:3] += rng.normal(0, 0.03, size=(M, 3))
+    subset = rng.choice(len(cloud), size=64, replace=False)
+    out = []
+    for fast in (False, True):
+        skel, cfg, model, state = _local_setup(device, g, cloud, subset, 3, extra=32)
+        ref = state.local
+        B, R, L = ref.origin.shape
+        state.local = local_scratch(B, R, L, ref.axis.shape[2], ref.trial.shape[2], device, rows_fastest=fast)
+        assert state.local.normal.is_contiguous != fast
+        sstep.local_search(model, state, LaunchPolicy(device), cfg)
+        out.append(state.genome.numpy().copy())
+    assert not np.array_equal(out[0][0, :M], g.astype(np.float32))  # the steps moved the rows
+    np.testing.assert_array_equal(out[0], out[1])

@@ -165,11 +165,26 @@ class SearchState:
         return getattr(self, name).numpy()
 
 
-def local_scratch(B: int, R: int, L: int, E: int, G: int, device) -> kgn.GaussNewtonScratch:
+def local_scratch(B: int, R: int, L: int, E: int, G: int, device, *, rows_fastest: bool | None = None
+                  ) -> kgn.GaussNewtonScratch:
     """Scratch of the gradient local search for R rows per image (L links, E rotation
-    entries, G genome slots): :class:`kernels.gauss_newton.GaussNewtonScratch`."""
+    entries, G genome slots): :class:`kernels.gauss_newton.GaussNewtonScratch`.
+
+    Every array is indexed (image, row, entry). With ``rows_fastest`` (the default on a CUDA
+    device) it is stored (image, entry, row) and handed over as a transposed view, so that the
+    threads of a warp (consecutive rows) touch consecutive addresses whenever they read the
+    same entry: the factorization, the solve, the poses and the trial genome. On the CPU, where
+    one thread runs a row's whole loop, each row's entries stay together. The kernel is the
+    same either way (Warp arrays carry their strides) and so are its results."""
     D = G - 1
-    z = lambda shape, dtype: wp.zeros(shape, dtype=dtype, device=device)  # noqa: E731
+    dev = wp.get_device(device)
+    fast = dev.is_cuda if rows_fastest is None else bool(rows_fastest)
+
+    def z(shape, dtype):
+        if not fast:
+            return wp.zeros(shape, dtype=dtype, device=dev)
+        return wp.zeros((shape[0], shape[2], shape[1]), dtype=dtype, device=dev).transpose((0, 2, 1))
+
     s = kgn.GaussNewtonScratch()
     for pre in ("", "t_"):
         setattr(s, pre + "origin", z((B, R, L), wp.vec3))
