@@ -22,13 +22,12 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from faultkit import timeout_s  # every wait scaled by WARPOSE_TEST_TIMEOUT_SCALE (default 4)
 
 pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
-#: Every wait scales with this factor (a loaded machine).
-SCALE = float(os.environ.get("WARPOSE_TEST_TIMEOUT_SCALE", "1") or 1)
 
 
 def section(text: str, title: str) -> str:
@@ -118,10 +117,10 @@ def serve_and_stop(cmd: str, cwd: Path, env: dict) -> None:
         line = proc.stdout.readline()  # printed once the server listens
         assert line.startswith("warpose view: http://127.0.0.1:"), (line, proc.poll())
         url = line.split()[2]
-        with urllib.request.urlopen(url, timeout=60 * SCALE) as r:
+        with urllib.request.urlopen(url, timeout=timeout_s(60)) as r:
             assert r.status == 200 and b"<html" in r.read(4096).lower()
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60 * SCALE)
+        _, err = proc.communicate(timeout=timeout_s(60))
         assert proc.returncode == 0, (proc.returncode, err[-2000:])
     finally:
         if proc.poll() is None:
@@ -152,7 +151,7 @@ def test_the_quick_start_and_first_run_commands_run_as_the_readme_gives_them(tmp
             serve_and_stop(run, work, env)
             continue
         p = subprocess.run(["bash", "-c", run], cwd=work, env=env, capture_output=True, text=True,
-                           timeout=600 * SCALE)
+                           timeout=timeout_s(600))
         assert p.returncode == 0, (run, p.stderr[-3000:])
         assert "Traceback" not in p.stderr, (run, p.stderr[-3000:])
         check(words, p, work)

@@ -83,13 +83,18 @@ def test_a_20_frame_recording_tracks_with_joint_star_under_the_bound(seq20, trac
 
 def test_every_tracked_frame_spends_the_per_frame_budget(tracked20):
     """Tracked frames stay within the per-frame budget (plus the previous pose's scoring on the
-    new cloud); full searches within the full budget."""
+    new cloud, and a suspect frame's probe when it had one); full searches within the full
+    budget."""
+    probe = CFG.for_device("cpu").probe_budget
     for r in tracked20:
         if r.mode == "track":
-            assert r.result.evals <= CFG.budget + len(r.points), (r.frame, r.result.evals)
+            extra = probe if r.probe_fitness is not None else 0
+            assert r.result.evals <= CFG.budget + len(r.points) + extra, (r.frame, r.result.evals, r.probe_fitness)
         else:
             assert r.result.evals <= CFG.full_budget + CFG.budget + len(r.points)
-    assert sum(r.result.evals for r in tracked20 if r.mode == "track") < CFG.full_budget * 2
+    probed = [r for r in tracked20 if r.mode == "track" and r.probe_fitness is not None]
+    spent = sum(r.result.evals for r in tracked20 if r.mode == "track") - probe * len(probed)
+    assert spent < CFG.full_budget * 2, (spent, len(probed))  # the tracked searches alone: under two full ones
 
 
 def test_a_cut_is_recovered_from_without_a_manual_step():
