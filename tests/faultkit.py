@@ -59,9 +59,20 @@ def timeout_s(seconds: float) -> float:
 LIVE: set = set()
 
 
+def default_signals() -> None:
+    """In a child before it runs: Ctrl-C (SIGINT) and SIGQUIT back to their defaults. A shell
+    that starts a command in the background (``cmd &``, ``nohup``) ignores them for it, and an
+    ignored SIGINT stays ignored in every process it starts: Python then never raises
+    KeyboardInterrupt, and a test that stops a server with Ctrl-C would wait in vain."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGQUIT, signal.SIG_DFL)
+
+
 def start(cmd, **kwargs) -> subprocess.Popen:
     """``subprocess.Popen(cmd, ...)`` in a process group of its own (so :func:`stop` ends the
-    children it spawns too), remembered in :data:`LIVE` until stopped."""
+    children it spawns too), remembered in :data:`LIVE` until stopped; Ctrl-C reaches it
+    however pytest itself was started (:func:`default_signals`)."""
+    kwargs.setdefault("preexec_fn", default_signals)
     p = subprocess.Popen([str(c) for c in cmd], start_new_session=True, **kwargs)
     LIVE.add(p)
     return p

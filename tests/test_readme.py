@@ -22,7 +22,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-from faultkit import timeout_s  # every wait scaled by WARPOSE_TEST_TIMEOUT_SCALE (default 4)
+from faultkit import default_signals, timeout_s  # waits scaled by WARPOSE_TEST_TIMEOUT_SCALE (default 4)
 
 pytestmark = pytest.mark.slow
 
@@ -112,7 +112,7 @@ def check(words: list[str], p: subprocess.CompletedProcess, cwd: Path) -> None:
 def serve_and_stop(cmd: str, cwd: Path, env: dict) -> None:
     """``warpose view``: it prints its address, the page answers, Ctrl-C stops it with exit 0."""
     proc = subprocess.Popen(["bash", "-c", f"exec {cmd}"], cwd=cwd, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=default_signals)
     try:
         line = proc.stdout.readline()  # printed once the server listens
         assert line.startswith("warpose view: http://127.0.0.1:"), (line, proc.poll())

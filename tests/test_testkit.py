@@ -88,3 +88,23 @@ def test_a_server_that_ignores_ctrl_c_is_killed_and_the_test_fails():
 def test_a_test_marked_in_subprocess_runs_in_a_child_pytest():
     assert os.environ.get("WARPOSE_TEST_IN_SUBPROCESS") == "1"
     sys.setrecursionlimit(10**6)  # whatever it does to its interpreter stays in the child
+
+
+def test_a_child_gets_ctrl_c_even_when_pytest_was_started_ignoring_it():
+    """A shell starts a background command (``cmd &``, ``nohup``) with SIGINT ignored, and that
+    is inherited: a ``warpose view`` started from such a pytest ignored Ctrl-C and every test
+    that stops a server that way timed out (seen on 2026-12-20). faultkit.start gives the child
+    the default back, so Python raises KeyboardInterrupt in it."""
+    import signal
+
+    probe = "import signal, sys; sys.exit(0 if signal.getsignal(signal.SIGINT) is signal.default_int_handler else 3)"
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        plain = subprocess.run([sys.executable, "-c", probe], timeout=timeout_s(60))
+        p = start([sys.executable, "-c", probe])
+        rc = p.wait(timeout=timeout_s(60))
+    finally:
+        signal.signal(signal.SIGINT, old)
+        stop(p)
+    assert plain.returncode == 3  # inherited: the child of a plain Popen ignores Ctrl-C
+    assert rc == 0
