@@ -135,6 +135,15 @@ from warpose.search.model import make_model  # noqa: E402
 from warpose.search.state import make_state  # noqa: E402
 
 
+def _perturbed_rows(truth, M, rng, joint_sd, root_sd):
+    """(M, G) copies of ``truth`` with every link parameter moved by N(0, joint_sd) (clamped to
+    [0, 1]) and the root by N(0, root_sd) [m]."""
+    g = np.repeat(truth[None], M, axis=0)
+    g[:, 7:] = np.clip(g[:, 7:] + rng.normal(0, joint_sd, size=g[:, 7:].shape), 0, 1)
+    g[:, 0:3] += rng.normal(0, root_sd, size=(M, 3))
+    return g
+
+
 def _local_setup(device, genomes, cloud, subset, steps, extra=0):
     """A model and state of one image whose rows are ``genomes`` (M, G) and whose current
     predictor is ``subset`` (K,), with the clock letting one generation run."""
@@ -158,9 +167,7 @@ def test_local_steps_never_lower_the_sample_fitness_and_mostly_raise_it(device):
     skel, truth, cloud = humanoid_cloud(seed=7, n=1200)
     rng = np.random.default_rng(4)
     M, K, steps = 12, 96, 4
-    g = np.repeat(truth[None], M, axis=0)
-    g[:, 7:] = np.clip(g[:, 7:] + rng.normal(0, 0.08, size=g[:, 7:].shape), 0, 1)
-    g[:, 0:3] += rng.normal(0, 0.03, size=(M, 3))
+    g = _perturbed_rows(truth, M, rng, 0.08, 0.03)
     g = g.astype(np.float32).astype(np.float64)
     subset = rng.choice(len(cloud), size=K, replace=False)
     skel, cfg, model, state = _local_setup(device, g, cloud, subset, steps)
@@ -182,9 +189,7 @@ def test_local_steps_pull_a_perturbed_pose_back_toward_the_truth(device):
     skel, truth, cloud = humanoid_cloud(seed=9, n=3000)
     rng = np.random.default_rng(5)
     M = 8
-    g = np.repeat(truth[None], M, axis=0)
-    g[:, 7:] = np.clip(g[:, 7:] + rng.normal(0, 0.1, size=g[:, 7:].shape), 0, 1)
-    g[:, 0:3] += rng.normal(0, 0.05, size=(M, 3))
+    g = _perturbed_rows(truth, M, rng, 0.1, 0.05)
     start = np.array([joint_error(skel, x, truth) for x in g])
     subset = rng.choice(len(cloud), size=64, replace=False)
     skel, cfg, model, state = _local_setup(device, g, cloud, subset, 20, extra=200)
@@ -263,9 +268,7 @@ def test_the_scratch_stored_rows_fastest_gives_the_same_steps(device):
     skel, truth, cloud = humanoid_cloud(seed=7, n=1500)
     rng = np.random.default_rng(8)
     M = 10
-    g = np.repeat(truth[None], M, axis=0)
-    g[:, 7:] = np.clip(g[:, 7:] + rng.normal(0, 0.08, size=g[:, 7:].shape), 0, 1)
-    g[:, 0:3] += rng.normal(0, 0.03, size=(M, 3))
+    g = _perturbed_rows(truth, M, rng, 0.08, 0.03)
     subset = rng.choice(len(cloud), size=64, replace=False)
     out = []
     for fast in (False, True):
