@@ -2,21 +2,26 @@
 every individual on a sample of its image's points, with iteratively reweighted least
 squares for Eq. 1's heavy-tailed loss.
 
-One thread per individual. A call takes ``iterations`` steps on one sample: the current
-predictor's K points and ``n_extra`` points drawn uniformly from the cloud. Each step
+A call takes a number of steps of each row on one sample: the current predictor's K points
+and ``n_extra`` points drawn uniformly from the cloud (n = K + n_extra). A step is six
+launches, each as wide as its work (:func:`warpose.search.step.local_search` runs them):
 
-1. poses the individual (forward kinematics, with the world axis of every rotation entry);
-2. for every sample point finds its nearest capsule surface (Eq. 2-3), the signed distance
-   ``d`` = |p - c| - r to it and the row of the articulated Jacobian of ``d`` with respect to
-   the search's degrees of freedom (:func:`point_jacobian`), and adds ``w J^T J`` and
-   ``w d J`` to the normal equations, ``w`` = rho'(|d|) / |d| the IRLS weight of
-   rho(|d|) = ln(1 + |d| / sigma) (|d| floored at ``FLOOR_SHARE * sigma``);
-3. solves (H + lambda diag(H) + mu I) delta = -g by an L^T D L factorization along the tree
+1. ``gn_begin``, a thread a row: poses the individual (forward kinematics, with the world
+   axis of every rotation entry);
+2. ``gn_points``, a thread a (row, point): the point's nearest capsule surface (Eq. 2-3), its
+   signed distance ``d`` = |p - c| - r, its term of Eq. 1, the IRLS weight
+   ``w`` = rho'(|d|) / |d| of rho(|d|) = ln(1 + |d| / sigma) (|d| floored at
+   ``FLOOR_SHARE * sigma``) and the row of the articulated Jacobian of ``d`` with respect to
+   the search's degrees of freedom (:func:`point_jacobian`);
+   ``gn_normal``, a thread a (row, dof): that dof's row of ``w J^T J`` and entry of ``w d J``,
+   summed over the points in their order (bit for bit what one thread per row would sum);
+3. ``gn_solve``, a thread a row: solves (H + lambda diag(H) + mu I) delta = -g by an L^T D L factorization along the tree
    of degrees of freedom (``model.dof_parent``: H couples a dof only with its ancestors, so
    nothing fills in; for the humanoid 11,441 multiply-adds instead of a dense Cholesky's
    79,092) and applies delta (root rotation
-   through the exponential map, link parameters clamped to [0, 1]);
-4. scores the trial on the same sample with Eq. 1 (self-collisions included) and keeps it
+   through the exponential map, link parameters clamped to [0, 1]) and poses the trial;
+4. ``gn_trial_points`` (a thread a (row, point)) and ``gn_accept`` (a thread a row): scores
+   the trial on the same sample with Eq. 1 (self-collisions included) and keeps it
    only when it is fitter (lambda falls by 3 after a kept step and grows by 10 after a
    rejected one).
 
@@ -40,20 +45,25 @@ from .kinematics import SkeletonModel
 from .random import below, key_of
 
 __all__ = ["GaussNewtonScratch", "FLOOR_SHARE", "pose_with_axes", "nearest_capsule", "point_jacobian",
-           "gauss_newton", "jacobian_rows", "tree_factor", "tree_solve", "tree_solve_rows", "tri"]
+           "gn_begin", "gn_points", "gn_normal", "gn_solve", "gn_trial_points", "gn_accept", "jacobian_rows", "tree_factor", "tree_solve", "tree_solve_rows", "tri"]
 
 FLOOR_SHARE = wp.constant(0.02)  # IRLS floor of |d| as a share of sigma (about 1 cm on a person)
 
 
 @wp.struct
 class GaussNewtonScratch:
-    """Per-row scratch of the local search (R rows, L links, E rotation entries, D dofs).
+    """Scratch of the local search (R rows, L links, E rotation entries, D dofs, n sample
+    points a row).
 
     The current pose: origin, rot, length, radius (B, R, L) and seg_a, seg_b (B, R, L) the
     capsule core [m]; axis (B, R, E) the world axis of each rotation entry. The trial pose:
-    t_origin .. t_radius, trial (B, R, G) its genome. The normal equations: normal
-    (B, R, D (D + 1) / 2) packed lower triangle, rhs (B, R, D); one Jacobian row: jrow
-    (B, R, D) values at the dofs listed in jidx (B, R, D)."""
+    t_origin .. t_radius, trial (B, R, G) its genome. Per sample point: jac (B, R, n, D) its
+    Jacobian row (its chain's dofs; stale elsewhere), link (B, R, n) int32 the link whose
+    surface it is nearest (-1: none, or no row), weight (B, R, n) its IRLS weight [1/m^2], dist (B, R, n)
+    its signed distance d [m], loss and t_loss (B, R, n) its term ln(1 + |d| / sigma) under the
+    current and the trial pose. The normal equations: normal (B, R, D (D + 1) / 2) packed lower
+    triangle, rhs (B, R, D) g, delta (B, R, D) the step. Per row: lam (B, R) the damping,
+    f_cur (B, R) the current pose's Eq. 1 on the sample."""
 
     origin: wp.array3d[wp.vec3]
     rot: wp.array3d[wp.quat]
@@ -71,8 +81,15 @@ class GaussNewtonScratch:
     trial: wp.array3d[float]
     normal: wp.array3d[float]
     rhs: wp.array3d[float]
-    jrow: wp.array3d[float]
-    jidx: wp.array3d[wp.int32]
+    delta: wp.array3d[float]
+    jac: wp.array4d[float]
+    link: wp.array3d[wp.int32]
+    weight: wp.array3d[float]
+    dist: wp.array3d[float]
+    loss: wp.array3d[float]
+    t_loss: wp.array3d[float]
+    lam: wp.array2d[float]
+    f_cur: wp.array2d[float]
 
 
 @wp.func
@@ -226,10 +243,14 @@ def point_jacobian(
     s: GaussNewtonScratch,
     b: int,
     i: int,
+    jac: wp.array4d[float],
+    m: int,
 ) -> int:
     """The Jacobian row of the signed distance from ``pt`` to link j's surface (nearest core
-    parameter ``u``) into ``s.jrow[b, i]`` at the dofs listed in ``s.jidx[b, i, 0:n]``; returns n
-    (0 when p sits on the core, where the normal is undefined)."""
+    parameter ``u``) into ``jac[b, i, m]``: only the dofs of the chain from the root to link j
+    are written (:func:`warpose.search.model.jacobian_order`); returns how many (0 when p sits on the core,
+    where the normal is undefined). The order they are written in is the order
+    :func:`warpose.search.model.dof_pairs` reads for each pair's products."""
     z = wp.vec3(0.0, 0.0, 1.0)
     a = s.seg_a[b, i, j]
     c = a + u * (s.seg_b[b, i, j] - a)
@@ -241,13 +262,11 @@ def point_jacobian(
     n = int(0)
     # the root: translation, then rotation about the root in the world frame
     for x in range(3):
-        s.jidx[b, i, n] = x
-        s.jrow[b, i, n] = -nrm[x]
+        jac[b, i, m, x] = -nrm[x]
         n += 1
     vxn = wp.cross(c - root_p, nrm)
     for x in range(3):
-        s.jidx[b, i, n] = 3 + x
-        s.jrow[b, i, n] = -vxn[x]
+        jac[b, i, m, 3 + x] = -vxn[x]
         n += 1
     k = j
     child = int(-1)
@@ -258,8 +277,7 @@ def point_jacobian(
         for en in range(model.rot_start[k], model.rot_start[k + 1]):
             slot = model.rot_slot[en]
             if slot >= 0:
-                s.jidx[b, i, n] = slot - 1
-                s.jrow[b, i, n] = -model.rot_angle[en] * wp.dot(s.axis[b, i, en], cxn)
+                jac[b, i, m, slot - 1] = -model.rot_angle[en] * wp.dot(s.axis[b, i, en], cxn)
                 n += 1
         ls = model.len_slot[k]
         if ls >= 0:
@@ -273,14 +291,12 @@ def point_jacobian(
                 v = -wp.dot(nrm, axk) * (0.5 * fk * (1.0 - 2.0 * u) + u) - 0.5 * fk
             else:  # a descendant's: the child's joint slides along this link
                 v = -wp.dot(nrm, axk) * model.attach[child]
-            s.jidx[b, i, n] = ls - 1
-            s.jrow[b, i, n] = dl * v
+            jac[b, i, m, ls - 1] = dl * v
             n += 1
         rs = model.rad_slot[k]
         if rs >= 0 and child < 0:
             dr = (model.rad_hi[k] - model.rad_lo[k]) * 0.5 * s.length[b, i, k]
-            s.jidx[b, i, n] = rs - 1
-            s.jrow[b, i, n] = dr * (-wp.dot(nrm, axk) * (1.0 - 2.0 * u) - 1.0)
+            jac[b, i, m, rs - 1] = dr * (-wp.dot(nrm, axk) * (1.0 - 2.0 * u) - 1.0)
             n += 1
         child = k
         k = model.parent[k]
@@ -299,33 +315,37 @@ def _sample_point(images: Images, subsets: wp.array3d[wp.int32], q: int, key: wp
 
 
 @wp.func
-def _sample_loss(
-    model: SkeletonModel,
-    images: Images,
-    subsets: wp.array3d[wp.int32],
-    q: int,
-    key: wp.uint32,
-    n_sample: int,
-    seg_a: wp.array3d[wp.vec3],
-    seg_b: wp.array3d[wp.vec3],
-    radius: wp.array3d[float],
-    length: wp.array3d[float],
-    b: int,
-    i: int,
-) -> float:
-    """Eq. 1 of row (b, i)'s pose on the sample (its collisions included)."""
-    inv_s = images.inv_sigma[b]
-    acc = float(0.0)
-    for m in range(n_sample):
-        pt = _sample_point(images, subsets, q, key, b, m)
-        near = nearest_capsule(model, pt, seg_a, seg_b, radius, length, b, i)
-        acc += wp.log(1.0 + wp.abs(near[2]) * inv_s)
-    hits = collision_count(model, seg_a, seg_b, radius, length, b, i)
-    return -(1.0 + model.epsilon * float(hits)) * acc / float(n_sample)
+def _row_key(images: Images, clock: Clock, purpose: int, b: int, i: int) -> wp.uint32:
+    return key_of(key_of(key_of(images.key[b], purpose), clock.generation[b]), i)
 
 
 @wp.kernel
-def gauss_newton(
+def gn_begin(
+    # Model:
+    model: SkeletonModel,
+    clock: Clock,
+    # Data in:
+    genome: wp.array3d[float],  # (B, M, G)
+    first: int,  # 1: the first step of a call (lambda starts at ``damping``)
+    damping: float,  # lambda of the first step (relative to diag(H))
+    row0: int,  # first row of this launch
+    # Data out:
+    scratch: GaussNewtonScratch,  # the current pose and the world axes; lam at the first step
+):
+    """A step's start, one thread a row: the row's pose (forward kinematics with the world axis
+    of every rotation entry)."""
+    b, r = wp.tid()
+    i = r + row0
+    if not active(clock, b):
+        return
+    s = scratch
+    if first != 0:
+        s.lam[b, i] = damping
+    pose_with_axes(model, genome, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
+
+
+@wp.kernel
+def gn_points(
     # Model:
     model: SkeletonModel,
     images: Images,
@@ -333,98 +353,214 @@ def gauss_newton(
     # Data in:
     subsets: wp.array3d[wp.int32],  # (B, Q, K) point indices of the predictors
     predictor: wp.array[wp.int32],  # (B,) the current predictor
-    n_extra: int,  # points drawn from the cloud beside the predictor's
-    iterations: int,  # Levenberg-Marquardt steps per row
-    damping: float,  # lambda of the first step (relative to diag(H))
-    purpose: int,  # stream purpose of the extra points
-    row0: int,  # first row of this launch
-    # Data in/out:
     genome: wp.array3d[float],  # (B, M, G)
-    scratch: GaussNewtonScratch,
-    evals_out: wp.array[wp.int64],  # (B,) += pose-point evaluations done
+    purpose: int,  # stream purpose of the extra points
+    row0: int,
+    # Data in/out:
+    scratch: GaussNewtonScratch,  # in: the current pose; out: jac, link, weight, dist, loss of each point
 ):
+    """One thread a (row, sample point) pair: the point's nearest capsule surface, its signed
+    distance d, its term ln(1 + |d| / sigma) of Eq. 1, its IRLS weight and its Jacobian row."""
+    b, r, m = wp.tid()
+    i = r + row0
+    if not active(clock, b):
+        return
+    s = scratch
+    pt = _sample_point(images, subsets, predictor[b], _row_key(images, clock, purpose, b, i), b, m)
+    near = nearest_capsule(model, pt, s.seg_a, s.seg_b, s.radius, s.length, b, i)
+    j = int(near[0])
+    lt = float(0.0)
+    w = float(0.0)
+    d = float(0.0)
+    row = int(-1)
+    if j >= 0:
+        sigma = 1.0 / images.inv_sigma[b]
+        d = near[2]
+        ad = wp.abs(d)
+        lt = wp.log(1.0 + ad / sigma)
+        w = 1.0 / ((wp.max(ad, FLOOR_SHARE * sigma)) * (sigma + ad))
+        root_p = wp.vec3(genome[b, i, 0], genome[b, i, 1], genome[b, i, 2])
+        if point_jacobian(model, pt, j, near[1], root_p, s, b, i, s.jac, m) > 0:
+            row = j
+    s.link[b, i, m] = row
+    s.loss[b, i, m] = lt
+    s.weight[b, i, m] = w
+    s.dist[b, i, m] = d
+
+
+@wp.kernel
+def gn_normal(
+    # Model:
+    model: SkeletonModel,
+    clock: Clock,
+    row0: int,
+    # Data in/out:
+    scratch: GaussNewtonScratch,  # in: jac, link, weight, dist; out: normal (row x), rhs[x]
+):
+    """One thread a (row, dof x) pair: row x of the normal equations, H[x, a] = sum over the
+    sample of w J[x] J[a] for x and each of its ancestors a, and g[x] = sum of w J[x] d, over
+    the points whose Jacobian row holds x (those on a link of x's link's subtree; a radius:
+    on its own link; ``jac`` holds stale values elsewhere). The points are summed in their
+    order and each product is formed as a single thread forming the whole matrix would (the
+    earlier of the two dofs of a point's row times w first, ``model.pair_first``), so the sums
+    are those of a serial accumulation, bit for bit."""
+    b, r, x = wp.tid()
+    i = r + row0
+    if not active(clock, b):
+        return
+    s = scratch
+    n = s.loss.shape[2]
+    p0 = model.pair_start[x]
+    lx = model.dof_link[x]
+    a = x
+    while a >= 0:
+        s.normal[b, i, tri(x, a)] = 0.0
+        a = model.dof_parent[a]
+    g = float(0.0)
+    for m in range(n):
+        j = s.link[b, i, m]
+        if j < 0:
+            continue
+        if lx >= 0:  # a link's dof: on the point's chain, and a radius only on its own link
+            if j < lx or j >= model.subtree_end[lx]:
+                continue
+            if model.dof_radius[x] != 0 and j != lx:
+                continue
+        jx = s.jac[b, i, m, x]
+        w = s.weight[b, i, m]
+        wx = w * jx
+        g += wx * s.dist[b, i, m]
+        a = x
+        k = p0
+        while a >= 0:
+            if model.dof_radius[a] == 0 or model.dof_link[a] == j:
+                t = tri(x, a)
+                ja = s.jac[b, i, m, a]
+                if model.pair_first[k] != 0:
+                    s.normal[b, i, t] = s.normal[b, i, t] + wx * ja
+                else:
+                    s.normal[b, i, t] = s.normal[b, i, t] + (w * ja) * jx
+            a = model.dof_parent[a]
+            k += 1
+    s.rhs[b, i, x] = g
+
+
+@wp.kernel
+def gn_solve(
+    # Model:
+    model: SkeletonModel,
+    clock: Clock,
+    # Data in:
+    genome: wp.array3d[float],  # (B, M, G)
+    row0: int,
+    # Data in/out:
+    scratch: GaussNewtonScratch,  # in: normal, rhs, loss, the current pose, lam; out: f_cur, delta, trial, t_* pose
+):
+    """One thread a row: the current pose's Eq. 1 on the sample (collisions included), then
+    (H + lambda diag(H) + mu I) delta = -g by L^T D L along the dof tree, and the trial pose."""
     b, r = wp.tid()
     i = r + row0
     if not active(clock, b):
         return
+    s = scratch
     G = genome.shape[2]
     D = G - 1
-    K = subsets.shape[2]
-    n_sample = K + n_extra
-    q = predictor[b]
-    key = key_of(key_of(key_of(images.key[b], purpose), clock.generation[b]), i)
-    sigma = 1.0 / images.inv_sigma[b]
-    floor = FLOOR_SHARE * sigma
-    lam = damping
+    n = s.loss.shape[2]
+    acc = float(0.0)
+    for m in range(n):
+        acc += s.loss[b, i, m]
+    hits = collision_count(model, s.seg_a, s.seg_b, s.radius, s.length, b, i)
+    s.f_cur[b, i] = -(1.0 + model.epsilon * float(hits)) * acc / float(n)
+    # damped A = H + lam diag(H) + mu I, factored in place as L^T D L along the dof tree
+    # (model.dof_parent: H is nonzero only between a dof and its ancestors, so the
+    # factorization makes no fill-in; MuJoCo's mj_factorM), then A delta = -g
+    lam = s.lam[b, i]
+    big = float(0.0)
+    for x in range(D):
+        big = wp.max(big, s.normal[b, i, tri(x, x)])
+    mu = 1.0e-6 * big + 1.0e-12
+    for x in range(D):
+        t = tri(x, x)
+        s.normal[b, i, t] = s.normal[b, i, t] * (1.0 + lam) + mu
+    tree_factor(model.dof_parent, D, s.normal, b, i)
+    for x in range(D):
+        s.delta[b, i, x] = -s.rhs[b, i, x]
+    tree_solve(model.dof_parent, D, s.normal, s.delta, b, i)
+    # the trial genome
+    for x in range(3):
+        s.trial[b, i, x] = genome[b, i, x] + s.delta[b, i, x]
+    wv = wp.vec3(s.delta[b, i, 3], s.delta[b, i, 4], s.delta[b, i, 5])
+    ang = wp.length(wv)
+    q0 = wp.normalize(wp.quat(genome[b, i, 3], genome[b, i, 4], genome[b, i, 5], genome[b, i, 6]))
+    q1 = q0
+    if ang > 1.0e-12:
+        q1 = wp.normalize(wp.quat_from_axis_angle(wv / ang, ang) * q0)
+    for x in range(4):
+        s.trial[b, i, 3 + x] = q1[x]
+    for x in range(7, G):
+        s.trial[b, i, x] = wp.clamp(genome[b, i, x] + s.delta[b, i, x - 1], 0.0, 1.0)
+    pose_with_axes(model, s.trial, b, i, 0, s.t_origin, s.t_rot, s.t_length, s.t_radius, s.t_seg_a, s.t_seg_b,
+                   s.axis)
+
+
+@wp.kernel
+def gn_trial_points(
+    # Model:
+    model: SkeletonModel,
+    images: Images,
+    clock: Clock,
+    # Data in:
+    subsets: wp.array3d[wp.int32],  # (B, Q, K)
+    predictor: wp.array[wp.int32],  # (B,)
+    purpose: int,
+    row0: int,
+    # Data in/out:
+    scratch: GaussNewtonScratch,  # in: the trial pose; out: t_loss of each point
+):
+    """One thread a (row, sample point) pair: the point's term of Eq. 1 under the trial pose."""
+    b, r, m = wp.tid()
+    i = r + row0
+    if not active(clock, b):
+        return
     s = scratch
-    for it in range(iterations):
-        pose_with_axes(model, genome, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
-        for x in range(D):  # only a dof's entries with its ancestors are ever nonzero
-            s.rhs[b, i, x] = 0.0
-            a = x
-            while a >= 0:
-                s.normal[b, i, tri(x, a)] = 0.0
-                a = model.dof_parent[a]
-        root_p = wp.vec3(genome[b, i, 0], genome[b, i, 1], genome[b, i, 2])
-        acc = float(0.0)
-        for m in range(n_sample):
-            pt = _sample_point(images, subsets, q, key, b, m)
-            near = nearest_capsule(model, pt, s.seg_a, s.seg_b, s.radius, s.length, b, i)
-            j = int(near[0])
-            if j >= 0:
-                d = near[2]
-                ad = wp.abs(d)
-                acc += wp.log(1.0 + ad / sigma)
-                w = 1.0 / ((wp.max(ad, floor)) * (sigma + ad))
-                nz = point_jacobian(model, pt, j, near[1], root_p, s, b, i)
-                for x in range(nz):  # each unordered pair of the row's dofs once
-                    rx = s.jidx[b, i, x]
-                    wx = w * s.jrow[b, i, x]
-                    s.rhs[b, i, rx] = s.rhs[b, i, rx] + wx * d
-                    for y in range(x, nz):
-                        ry = s.jidx[b, i, y]
-                        t = tri(wp.max(rx, ry), wp.min(rx, ry))
-                        s.normal[b, i, t] = s.normal[b, i, t] + wx * s.jrow[b, i, y]
-        hits = collision_count(model, s.seg_a, s.seg_b, s.radius, s.length, b, i)
-        f_cur = -(1.0 + model.epsilon * float(hits)) * acc / float(n_sample)
-        # damped A = H + lam diag(H) + mu I, factored in place as L^T D L along the dof tree
-        # (model.dof_parent: H is nonzero only between a dof and its ancestors, so the
-        # factorization makes no fill-in; MuJoCo's mj_factorM), then A delta = -g into jrow
-        big = float(0.0)
-        for x in range(D):
-            big = wp.max(big, s.normal[b, i, tri(x, x)])
-        mu = 1.0e-6 * big + 1.0e-12
-        for x in range(D):
-            t = tri(x, x)
-            s.normal[b, i, t] = s.normal[b, i, t] * (1.0 + lam) + mu
-        tree_factor(model.dof_parent, D, s.normal, b, i)
-        for x in range(D):
-            s.jrow[b, i, x] = -s.rhs[b, i, x]
-        tree_solve(model.dof_parent, D, s.normal, s.jrow, b, i)
-        # the trial genome
-        for x in range(3):
-            s.trial[b, i, x] = genome[b, i, x] + s.jrow[b, i, x]
-        wv = wp.vec3(s.jrow[b, i, 3], s.jrow[b, i, 4], s.jrow[b, i, 5])
-        ang = wp.length(wv)
-        q0 = wp.normalize(wp.quat(genome[b, i, 3], genome[b, i, 4], genome[b, i, 5], genome[b, i, 6]))
-        q1 = q0
-        if ang > 1.0e-12:
-            q1 = wp.normalize(wp.quat_from_axis_angle(wv / ang, ang) * q0)
-        for x in range(4):
-            s.trial[b, i, 3 + x] = q1[x]
-        for x in range(7, G):
-            s.trial[b, i, x] = wp.clamp(genome[b, i, x] + s.jrow[b, i, x - 1], 0.0, 1.0)
-        pose_with_axes(model, s.trial, b, i, 0, s.t_origin, s.t_rot, s.t_length, s.t_radius, s.t_seg_a, s.t_seg_b,
-                       s.axis)
-        f_try = _sample_loss(model, images, subsets, q, key, n_sample, s.t_seg_a, s.t_seg_b, s.t_radius, s.t_length,
-                             b, i)
-        if f_try > f_cur:
-            for x in range(G):
-                genome[b, i, x] = s.trial[b, i, x]
-            lam = lam * 0.3
-        else:
-            lam = lam * 10.0
-    wp.atomic_add(evals_out, b, wp.int64(2 * iterations * n_sample))
+    pt = _sample_point(images, subsets, predictor[b], _row_key(images, clock, purpose, b, i), b, m)
+    near = nearest_capsule(model, pt, s.t_seg_a, s.t_seg_b, s.t_radius, s.t_length, b, i)
+    s.t_loss[b, i, m] = wp.log(1.0 + wp.abs(near[2]) * images.inv_sigma[b])
+
+
+@wp.kernel
+def gn_accept(
+    # Model:
+    model: SkeletonModel,
+    clock: Clock,
+    row0: int,
+    # Data in:
+    scratch: GaussNewtonScratch,  # in: f_cur, t_loss, trial, the trial pose; out: lam
+    # Data in/out:
+    genome: wp.array3d[float],  # (B, M, G) the trial where it is fitter
+    evals_out: wp.array[wp.int64],  # (B,) += pose-point evaluations done
+):
+    """One thread a row: the trial's Eq. 1 on the sample (collisions included); kept when
+    fitter (lambda / 3.33), else lambda x 10. A step costs 2 n evaluations."""
+    b, r = wp.tid()
+    i = r + row0
+    if not active(clock, b):
+        return
+    s = scratch
+    G = genome.shape[2]
+    n = s.t_loss.shape[2]
+    acc = float(0.0)
+    for m in range(n):
+        acc += s.t_loss[b, i, m]
+    hits = collision_count(model, s.t_seg_a, s.t_seg_b, s.t_radius, s.t_length, b, i)
+    f_try = -(1.0 + model.epsilon * float(hits)) * acc / float(n)
+    if f_try > s.f_cur[b, i]:
+        for x in range(G):
+            genome[b, i, x] = s.trial[b, i, x]
+        s.lam[b, i] = s.lam[b, i] * 0.3
+    else:
+        s.lam[b, i] = s.lam[b, i] * 10.0
+    wp.atomic_add(evals_out, b, wp.int64(2 * n))
 
 
 @wp.kernel
@@ -452,7 +588,7 @@ def jacobian_rows(
     # Data out:
     link_out: wp.array3d[wp.int32],  # (B, R, n) nearest link (-1 none)
     dist_out: wp.array3d[float],  # (B, R, n) signed distance [m]
-    jac_out: wp.array4d[float],  # (B, R, n, D) the Jacobian row of each point
+    jac_out: wp.array4d[float],  # (B, R, n, D) the Jacobian row of each point (zero beforehand)
 ):
     """For tests and tools: each point's nearest link, signed distance and dense Jacobian row
     (the rows the local search uses)."""
@@ -468,6 +604,4 @@ def jacobian_rows(
         link_out[b, i, m] = j
         dist_out[b, i, m] = near[2]
         if j >= 0:
-            nz = point_jacobian(model, pt, j, near[1], root_p, s, b, i)
-            for x in range(nz):
-                jac_out[b, i, m, s.jidx[b, i, x]] = jac_out[b, i, m, s.jidx[b, i, x]] + s.jrow[b, i, x]
+            point_jacobian(model, pt, j, near[1], root_p, s, b, i, jac_out, m)

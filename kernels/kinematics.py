@@ -39,6 +39,10 @@ class SkeletonModel:
     subtree_end: wp.array[wp.int32]  # (L,) the subtree of link k is links k..subtree_end[k]-1
     subtree_depth: wp.array[wp.int32]  # (L,) deepest depth within link k's subtree
     dof_parent: wp.array[wp.int32]  # (G - 1,) previous degree of freedom on the chain from the root (-1: none)
+    pair_start: wp.array[wp.int32]  # (G,) dof x's pairs (x, each ancestor from x itself up) start here
+    pair_first: wp.array[wp.int32]  # (pairs,) 1: x comes before that ancestor in a point's Jacobian row
+    dof_link: wp.array[wp.int32]  # (G - 1,) the link whose genome slot the dof is (-1: the root's)
+    dof_radius: wp.array[wp.int32]  # (G - 1,) 1: the dof is its link's radius
     n_pairs: int
     pair_i: wp.array[wp.int32]  # (C,) links tested for self-collision
     pair_j: wp.array[wp.int32]

@@ -275,7 +275,8 @@ def test_the_scratch_stored_rows_fastest_gives_the_same_steps(device):
         skel, cfg, model, state = _local_setup(device, g, cloud, subset, 3, extra=32)
         ref = state.local
         B, R, L = ref.origin.shape
-        state.local = local_scratch(B, R, L, ref.axis.shape[2], ref.trial.shape[2], device, rows_fastest=fast)
+        state.local = local_scratch(B, R, L, ref.axis.shape[2], ref.trial.shape[2], device, n_sample=ref.loss.shape[2],
+                                    rows_fastest=fast)
         assert state.local.normal.is_contiguous != fast
         sstep.local_search(model, state, LaunchPolicy(device), cfg)
         out.append(state.genome.numpy().copy())

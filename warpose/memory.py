@@ -39,7 +39,8 @@ def search_bytes(skel: Skeleton, cfg: SearchConfig, n_points: int, device) -> in
     cloud = 16 * n_points
     E, D = int(skel.table.rot_start[-1]), G - 1
     local_rows = max(M, A) if (cfg.local_steps or (A and cfg.arbitrate_local_steps)) else 0
-    local = local_rows * (2 * L * 60 + 12 * max(1, E) + 4 * G + 2 * D * (D + 1) + 12 * D)
+    n = K + cfg.local_points  # a row's sample in the local search
+    local = local_rows * (2 * L * 60 + 12 * max(1, E) + 4 * G + 2 * D * (D + 1) + 8 * D + n * (4 * D + 16) + 8)
     return int(population + scoring + predictors + cloud + local + 64)
 
 

@@ -21,7 +21,7 @@ from .config import SearchConfig, Variant
 from .streams import cloud_stream, half_bits, image_keys
 
 __all__ = ["SearchModel", "make_model", "skeleton_model", "make_images", "cloud_sigma", "tree_levels", "symmetry_maps",
-           "arbitration_images", "symmetric_images"]
+           "arbitration_images", "symmetric_images", "dof_pairs", "jacobian_order"]
 
 
 def tree_levels(parent: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -145,6 +145,53 @@ def dof_parents(t) -> np.ndarray:
     return par
 
 
+def jacobian_order(t, j: int) -> list[int]:
+    """The dofs of a point on link j's surface in the order the local search's Jacobian row
+    writes them (:func:`kernels.gauss_newton.point_jacobian`): the root's six, then each link
+    from j up to the root (its rotation entries, its length, and link j's radius)."""
+    out = list(range(6))
+    k = j
+    while k >= 0:
+        for en in range(int(t.rot_start[k]), int(t.rot_start[k + 1])):
+            if t.rot_slot[en] >= 0:
+                out.append(int(t.rot_slot[en]) - 1)
+        if t.len_slot[k] >= 0:
+            out.append(int(t.len_slot[k]) - 1)
+        if k == j and t.rad_slot[k] >= 0:
+            out.append(int(t.rad_slot[k]) - 1)
+        k = int(t.parent[k])
+    return out
+
+
+def dof_pairs(t) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs of the normal equations' rows: (pair_start (D + 1,), pair_first (pairs,))
+    int32. Dof x's pairs are (x, a) for a = x and then each ancestor in :func:`dof_parents`,
+    pair_start[x] onwards; pair_first says whether x comes before a in every Jacobian row that
+    holds both (:func:`jacobian_order`), which fixes how the product w J[x] J[a] is rounded so
+    that the normal equations summed a dof at a time equal those summed a point at a time.
+    Pairs no row holds together (a point's row carries only its own link's radius) get 1.
+
+    Raises:
+        ValueError: two rows that order a pair differently (cannot happen for a tree whose
+            links each list their slots once)."""
+    par = dof_parents(t)
+    D = len(par)
+    pos = [dict((x, n) for n, x in enumerate(jacobian_order(t, j))) for j in range(t.n_links)]
+    start = np.zeros(D + 1, dtype=np.int32)
+    first = []
+    for x in range(D):
+        start[x] = len(first)
+        a = x
+        while a >= 0:
+            seen = {p[x] <= p[a] for p in pos if x in p and a in p}
+            if len(seen) > 1:
+                raise ValueError(f"dof_pairs: dofs {x} and {a} come in both orders in the Jacobian rows")
+            first.append(1 if not seen or seen.pop() else 0)
+            a = int(par[a])
+    start[D] = len(first)
+    return start, np.array(first, dtype=np.int32)
+
+
 def skeleton_model(skel: Skeleton, device) -> kkin.SkeletonModel:
     """The skeleton's DofTable as a :class:`kernels.kinematics.SkeletonModel` on ``device``."""
     t = skel.table
@@ -181,6 +228,17 @@ def skeleton_model(skel: Skeleton, device) -> kkin.SkeletonModel:
     m.subtree_end = a(t.subtree_end.astype(np.int32), wp.int32)
     m.subtree_depth = a(deepest, wp.int32)
     m.dof_parent = a(dof_parents(t), wp.int32)
+    pair_start, pair_first = dof_pairs(t)
+    m.pair_start = a(pair_start, wp.int32)
+    m.pair_first = a(pair_first, wp.int32)
+    dof_link = np.full(len(pair_start) - 1, -1, dtype=np.int32)
+    dof_link[6:] = t.slot_node[7:] - 1
+    dof_radius = np.zeros_like(dof_link)
+    for k in range(t.n_links):
+        if t.rad_slot[k] >= 0:
+            dof_radius[t.rad_slot[k] - 1] = 1
+    m.dof_link = a(dof_link, wp.int32)
+    m.dof_radius = a(dof_radius, wp.int32)
     pairs = t.pairs if len(t.pairs) else np.zeros((1, 2), np.int32)
     m.n_pairs = int(len(t.pairs))
     m.pair_i = a(pairs[:, 0].astype(np.int32), wp.int32)

@@ -165,12 +165,14 @@ class SearchState:
         return getattr(self, name).numpy()
 
 
-def local_scratch(B: int, R: int, L: int, E: int, G: int, device, *, rows_fastest: bool | None = None
-                  ) -> kgn.GaussNewtonScratch:
+def local_scratch(B: int, R: int, L: int, E: int, G: int, device, *, n_sample: int = 1,
+                  rows_fastest: bool | None = None) -> kgn.GaussNewtonScratch:
     """Scratch of the gradient local search for R rows per image (L links, E rotation
-    entries, G genome slots): :class:`kernels.gauss_newton.GaussNewtonScratch`.
+    entries, G genome slots, ``n_sample`` points a row's step reads):
+    :class:`kernels.gauss_newton.GaussNewtonScratch`.
 
-    Every array is indexed (image, row, entry). With ``rows_fastest`` (the default on a CUDA
+    Every array is indexed (image, row, entry); the per-point arrays (image, row, point[, dof])
+    are stored so, in every layout: their threads are a row's points. With ``rows_fastest`` (the default on a CUDA
     device) it is stored (image, entry, row) and handed over as a transposed view, so that the
     threads of a warp (consecutive rows) touch consecutive addresses whenever they read the
     same entry: the factorization, the solve, the poses and the trial genome. On the CPU, where
@@ -197,8 +199,14 @@ def local_scratch(B: int, R: int, L: int, E: int, G: int, device, *, rows_fastes
     s.trial = z((B, R, G), float)
     s.normal = z((B, R, D * (D + 1) // 2), float)
     s.rhs = z((B, R, D), float)
-    s.jrow = z((B, R, D), float)
-    s.jidx = z((B, R, D), wp.int32)
+    s.delta = z((B, R, D), float)
+    n = max(1, int(n_sample))
+    s.jac = wp.zeros((B, R, n, D), dtype=float, device=dev)
+    s.link = wp.zeros((B, R, n), dtype=wp.int32, device=dev)
+    for name in ("weight", "dist", "loss", "t_loss"):
+        setattr(s, name, wp.zeros((B, R, n), dtype=float, device=dev))
+    s.lam = wp.zeros((B, R), dtype=float, device=dev)
+    s.f_cur = wp.zeros((B, R), dtype=float, device=dev)
     return s
 
 
@@ -264,6 +272,7 @@ def make_state(model: SearchModel, *, history_slots: int = 1) -> SearchState:
         no_steps=z(B, wp.int32),
         rounds=z(B, wp.int32),
         history_slots=int(history_slots),
-        local=local_scratch(B, max(M, A), L, model.E, G, d) if model.S_local > 0 or model.S_arb_local > 0 else None,
+        local=local_scratch(B, max(M, A), L, model.E, G, d, n_sample=K + model.X_local)
+        if model.S_local > 0 or model.S_arb_local > 0 else None,
         **arb,
     )

@@ -148,12 +148,23 @@ def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, c
     parts = policy.split_rows(rows)
     counters = [state.evals] + [_thread_counter(model, state, c) for c in range(1, len(parts))]
     wp.load_module(kgn, device=model.device)  # before any thread launches it
+    sk, im, sc, d = model.skel, model.images, state.local, model.device
+    n, D = sc.loss.shape[2], model.G - 1
+    purpose = int(krand.PURPOSE_LOCAL)
 
     def launch(copy: int, r0: int, r1: int):
-        wp.launch(kgn.gauss_newton, dim=(model.B, r1 - r0),
-                  inputs=[model.skel, model.images, clock, state.subsets, state.current, int(model.X_local),
-                          int(steps), float(cfg.local_damping), int(krand.PURPOSE_LOCAL), int(r0)],
-                  outputs=[genome, state.local, counters[copy]], device=model.device)
+        R = r1 - r0
+        for it in range(int(steps)):
+            wp.launch(kgn.gn_begin, dim=(model.B, R), inputs=[sk, clock, genome, int(it == 0),
+                                                               float(cfg.local_damping), r0], outputs=[sc], device=d)
+            wp.launch(kgn.gn_points, dim=(model.B, R, n),
+                      inputs=[sk, im, clock, state.subsets, state.current, genome, purpose, r0], outputs=[sc], device=d)
+            wp.launch(kgn.gn_normal, dim=(model.B, R, D), inputs=[sk, clock, r0], outputs=[sc], device=d)
+            wp.launch(kgn.gn_solve, dim=(model.B, R), inputs=[sk, clock, genome, r0], outputs=[sc], device=d)
+            wp.launch(kgn.gn_trial_points, dim=(model.B, R, n),
+                      inputs=[sk, im, clock, state.subsets, state.current, purpose, r0], outputs=[sc], device=d)
+            wp.launch(kgn.gn_accept, dim=(model.B, R), inputs=[sk, clock, r0, sc], outputs=[genome, counters[copy]],
+                      device=d)
 
     policy.parallel([lambda c=c, a=a, b=b: launch(c, a, b) for c, (a, b) in enumerate(parts)])
     for c in counters[1:]:
