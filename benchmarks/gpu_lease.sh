@@ -15,6 +15,10 @@
 #   local   benchmarks/local_step_bench.py on cuda:0 (the local search's kernel per call)
 #   curveh  benchmarks/accuracy_curve.py, humanoid, default and faithful, 1e7..1e9 (issue 23 item 6)
 #   curves  the same for the spider
+#   localab benchmarks/local_step_bench.py, the code in lease_base/ (an untracked copy of the commit before, when
+#           present) and this one, back to back
+#   one9ab  one humanoid image at 1e9, lease_base/ and this code
+#   h8ab    humanoid 1e8 32 images, the default, lease_base/ and this code (results unchanged?)
 #   paper9  warpose paper --variants CEV --images 32 --budget 1e9 (the default; run.json, metrics.json)
 # Rows: H8_ROWS, H9_ROWS, S8_ROWS (space-separated) replace a phase's; H8_T etc. its timeout.
 # Everything lands in /tmp/lease/NAME and is packed into OUT/lease.tgz after every phase, so
@@ -38,9 +42,10 @@ rows() {  # skeleton budget tag timeout rows...
 }
 OLD="population=256,local_steps=0,arbitrate_local_steps=0"
 if has tests; then stamp tests
-  WARPOSE_TEST_DEVICES=cuda:0 timeout 240 python3 -m pytest -q -p no:cacheprovider --maxfail=30 tests/test_gauss_newton.py \
-    tests/test_arbitrate.py tests/test_gpu.py tests/test_operators.py tests/test_fitness.py tests/test_kinematics.py \
-    tests/test_geometry.py tests/test_batch.py tests/test_search.py 2>&1 | tail -n 40 | tee "$r/pytest.txt"; pack; fi
+  WARPOSE_TEST_DEVICES=cuda:0 timeout "${TESTS_T:-240}" python3 -m pytest -q -p no:cacheprovider --maxfail=30 \
+    ${TESTS:-tests/test_gauss_newton.py tests/test_arbitrate.py tests/test_gpu.py tests/test_operators.py \
+    tests/test_fitness.py tests/test_kinematics.py tests/test_geometry.py tests/test_batch.py tests/test_search.py} 2>&1 \
+    | tail -n 40 | tee "$r/pytest.txt"; pack; fi
 if has h8; then stamp h8; rows humanoid 1e8 humanoid-1e8 ${H8_T:-270} ${H8_ROWS:-default faithful "$OLD" local_steps=0 local_steps=2 population=128}; pack; fi
 if has h9; then stamp h9; rows humanoid 1e9 humanoid-1e9 ${H9_T:-300} ${H9_ROWS:-faithful "$OLD" default}; pack; fi
 if has s8; then stamp s8; rows spider 1e8 spider-1e8 ${S8_T:-120} ${S8_ROWS:-default faithful "$OLD" local_steps=2}; pack; fi
@@ -77,4 +82,17 @@ if has paper9; then stamp paper9
     --device cuda:0 --quiet 2>&1 | quiet | tail -n 12 | tee "$r/paper9.txt"
   mkdir -p "$r/paper-default-1e9"; cp /tmp/paper9/table2.md /tmp/paper9/run.json /tmp/paper9/metrics.json \
     "$r/paper-default-1e9/" 2>/dev/null; pack; fi
+ab() {  # tag cmd...: the command with lease_base/ first on the path, then with this checkout
+  local tag=$1; shift
+  if [ -d lease_base/warpose ]; then echo "-- base ($(cat lease_base/COMMIT 2>/dev/null))"; PYTHONPATH=$PWD/lease_base:/tmp/site "$@"; fi
+  echo "-- this checkout"; "$@"
+}
+if has localab; then stamp localab
+  ab local timeout 120 python3 benchmarks/local_step_bench.py --device cuda:0 2>&1 | quiet | tee "$r/local-ab.txt"; pack; fi
+if has one9ab; then stamp one9ab
+  ab one9 timeout "${ONE9_T:-150}" python3 benchmarks/end_to_end.py --device cuda:0 --images 1 --budget 1e9 2>&1 | quiet \
+    | tee "$r/one9-ab.txt"; pack; fi
+if has h8ab; then stamp h8ab
+  ab h8 timeout "${H8_T:-150}" python3 benchmarks/ablation.py --skeleton humanoid --budget 1e8 --images 32 --batch 32 \
+    --device cuda:0 --row default 2>&1 | quiet | tee "$r/h8-ab.txt"; pack; fi
 stamp end; pack
