@@ -2,7 +2,7 @@
 
 Genome of one individual (G floats): root position [m] (0-2), root quaternion (x, y, z, w)
 (3-6), then link parameters in [0, 1]. The skeleton's static arrays travel in
-:class:`SkeletonModel` (built on the host by ``warpose.state.model_arrays``).
+:class:`SkeletonModel` (built on the host by ``warpose.search.model.skeleton_model``).
 """
 
 import warp as wp

@@ -11,7 +11,7 @@ import numpy as np
 from warpose.api import infer_batch
 from warpose.metrics import capsules_of, collision_count, fitness_from_distances, surface_distances
 from warpose.skeleton import load_skeleton
-from warpose.state import cloud_sigma
+from warpose.geometry64 import cloud_sigma
 from warpose.synth import surface_points
 
 

@@ -29,9 +29,6 @@ def test_resolve_device_names_and_refusals():
     if not wp.is_cuda_available():
         with pytest.raises(DeviceError, match="no CUDA device is available here"):
             wdev.resolve_device("cuda:0")
-    from warpose.state import resolve_device  # still importable from its old home
-
-    assert resolve_device is wdev.resolve_device
 
 
 def test_configure_warp_makes_warp_quiet_and_pins_the_cache():

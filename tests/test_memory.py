@@ -11,7 +11,7 @@ from warpose import api, memory
 from warpose.errors import OptionError
 from warpose.search import SearchConfig
 from warpose.skeleton import load_skeleton
-from warpose.state import resolve_device
+from warpose.device import resolve_device
 from warpose.synth import surface_points
 
 

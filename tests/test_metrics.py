@@ -25,7 +25,7 @@ from warpose.metrics import (
     surface_distances,
 )
 from warpose.skeleton import load_skeleton, skeleton_from_dict
-from warpose.state import cloud_sigma
+from warpose.geometry64 import cloud_sigma
 from warpose.synth import load_truth, random_scene, write_dataset
 
 SMALL = Intrinsics.from_fov(160, 120, 57.0, 48.0)
