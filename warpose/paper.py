@@ -44,7 +44,7 @@ from .io import check_output_folder, to_json, write_atomic
 from .jobs import Input, Outputs, output_paths, run_inputs
 from .metrics import METRICS, display_exponent, evaluate, format_mean_se, summarize
 from .result import InferResult
-from .search import VARIANTS, SearchConfig
+from .search.config import VARIANTS, SearchConfig
 from .skeleton import Skeleton, load_skeleton
 from .synth import write_dataset
 

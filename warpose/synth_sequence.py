@@ -46,10 +46,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .api import write_atomic
 from .camera import load_intrinsics
 from .errors import InputError, OptionError
-from .io import check_output_folder, depth_to_points, to_json, write_depth_png, write_point_cloud
+from .io import check_output_folder, depth_to_points, to_json, write_atomic, write_depth_png, write_point_cloud
 from .skeleton import Skeleton, load_skeleton, quat_from_axis_angle, quat_mul, quat_normalize
 from .jobs.lock import output_lock
 from .synth import (DATASET_FORMAT, DEPTH_SCALE, Scene, add_depth_noise, claim_dataset_folder, collision_pairs_hit,

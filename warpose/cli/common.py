@@ -21,8 +21,7 @@ from ..errors import OptionError, SkeletonError
 from ..io import to_json
 from ..jobs import DEVICE_BUDGETS, INPUT_EXTENSIONS, budget_note, default_budget, with_config
 from ..kernel_cache import compile_kernels
-from ..search import VARIANTS, SearchConfig
-from ..search.config import MAX_BUDGET, MAX_SEED
+from ..search.config import MAX_BUDGET, MAX_SEED, VARIANTS, SearchConfig
 from ..skeleton import load_skeleton
 
 __all__ = ["Reporter", "Parser", "HelpFormatter", "add_common", "search_config", "clean_config", "load_skeleton_arg",

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..jobs import default_batch_size
 from ..paper import PAPER_BUDGET, PAPER_IMAGES, PAPER_SKELETONS, run_paper
-from ..search import VARIANTS, SearchConfig
+from ..search.config import VARIANTS, SearchConfig
 from .common import DEFAULTS, EXIT_OK, Reporter, add_common, budget_arg, json_text, positive_int, resolve_device_arg, seed_arg
 
 NAME = "paper"
