@@ -169,6 +169,8 @@ class House:
                 self.table_problems.append(f"{row[0]} has two rows of the table of modules")
             if layer not in self.may_import:
                 self.table_problems.append(f"{row[0]}: no layer {layer!r} in the layers table")
+            if len(row) < 3 or not row[2].strip():
+                self.table_problems.append(f"{row[0]}: the table of modules does not say what it owns")
             out[name] = layer
         return out
 
@@ -501,9 +503,13 @@ def test_the_checker_passes_a_clean_toy_house(tmp_path):
 def test_the_checker_refuses_a_module_in_no_layer(tmp_path):
     """A new module, top-level or inside a listed package, is an error until the table names it;
     a row for a module that does not exist is one too."""
-    house = _toy(tmp_path, {"stray.py": "X = 1\n", "search/extra.py": "X = 2\n"}, more="| gone | core | nothing |")
+    house = _toy(tmp_path, {"stray.py": "X = 1\n", "search/extra.py": "X = 2\n"},
+                 more="| gone | core | nothing |\n| low | core | twice |\n| `api/x` | attic | |")
+    assert house.table_problems == ["low has two rows of the table of modules", "`api/x`: no layer 'attic' in the "
+                                    "layers table", "`api/x`: the table of modules does not say what it owns"]
     assert house.unnamed() == ["warpose.search.extra is in no layer (give it a row of the table of modules)",
                                "warpose.stray is in no layer (give it a row of the table of modules)",
+                               "the table of modules names warpose.api.x, which does not exist",
                                "the table of modules names warpose.gone, which does not exist"]
 
 
