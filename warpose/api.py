@@ -1,4 +1,7 @@
-"""The Python API: :func:`infer` (one cloud) and :func:`infer_batch` (several at once).
+"""The Python API: :func:`infer` (one cloud) and :func:`infer_batch` (several at once), and the
+one door to the search behind them, :func:`search_clouds` (:func:`search_chunks` a chunk at a
+time): cloud validation, one memory plan, the per-chunk search and the one construction of
+results (:func:`search_result`); the tracker and :mod:`warpose.jobs` walk through it too.
 
 Results live in memory (:class:`~warpose.result.InferResult`); writing them, with resume,
 batching and failure policy for many inputs, is :mod:`warpose.jobs`'s.
@@ -6,21 +9,22 @@ batching and failure policy for many inputs, is :mod:`warpose.jobs`'s.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
+from typing import Iterator
 
 import numpy as np
 
 from .device import resolve_device
-from .errors import InputError, OptionError
+from .errors import InputError, OptionError, WarposeError
 from .geometry64 import cloud_sigma
 from .io import validate_cloud, validate_cloud_sigma, write_atomic
-from .memory import available_bytes, plan_chunks, search_bytes
+from .memory import available_bytes, plan_chunks, plan_search, search_bytes, too_large
 from .record import PoseRecord
 from .result import InferResult
 from .search import VARIANTS, SearchConfig, run_search
 from .skeleton import Skeleton, load_skeleton
 
-__all__ = ["infer", "infer_batch", "search_result", "InferResult", "SearchConfig", "VARIANTS", "validate_cloud",
+__all__ = ["infer", "infer_batch", "search_clouds", "search_chunks", "check_clouds", "Found", "Chunk", "search_result", "InferResult", "SearchConfig", "VARIANTS", "validate_cloud",
            "write_atomic", "plan_chunks", "search_bytes", "available_bytes"]
 
 
@@ -34,7 +38,8 @@ def infer_batch(clouds, skeleton="humanoid", *, variant: str | None = None, budg
                 time_limit: float | None = None, population: int | None = None, seed: int | None = None,
                 device: str | None = None, config: SearchConfig | None = None, initial=None,
                 progress=None, sources: list | None = None, streams=None) -> list[InferResult]:
-    """Infer one pose per cloud, all clouds searched together along the kernels' batch axis.
+    """Infer one pose per cloud, all clouds searched together along the kernels' batch axis
+    (through :func:`search_clouds`, the one door to the search).
 
     Args:
         clouds: a list of (N_b, 3) world point arrays [m] (Z up).
@@ -56,7 +61,66 @@ def infer_batch(clouds, skeleton="humanoid", *, variant: str | None = None, budg
         WarposeError: bad points, skeleton, option or device.
     """
     cfg = _config(config, variant=variant, budget=budget, time_limit=time_limit, population=population, seed=seed)
-    skel = load_skeleton(skeleton)
+    found = search_clouds(skeleton, clouds, cfg, device, initial=initial, progress=progress, sources=sources,
+                          streams=streams)
+    return [f.result for f in found]
+
+
+@dataclass
+class Found:
+    """One cloud's search through the door (:func:`search_clouds`, :func:`search_chunks`).
+
+    Attributes:
+        result: its :class:`InferResult` (built by :func:`search_result`).
+        searched: the skeleton the search ran on (CEL: the linear model).
+        population, population_age, population_fitness: (P, G) float64, (P,) int64 and (P,)
+            float64 the final population (best by predictor first), with ``keep_population``;
+            else None.
+    """
+
+    result: InferResult
+    searched: Skeleton
+    population: np.ndarray | None = field(default=None, repr=False)
+    population_age: np.ndarray | None = field(default=None, repr=False)
+    population_fitness: np.ndarray | None = field(default=None, repr=False)
+
+
+@dataclass
+class Chunk:
+    """Some clouds of a :func:`search_chunks` call: one search (one chunk of the memory plan),
+    or one cloud refused before any search.
+
+    Attributes:
+        indices: the clouds' positions in the call's list, in order.
+        found: one :class:`Found` per cloud (empty when ``error``).
+        error: why these clouds have no result: a cloud refused (``refused``: a bad cloud, one
+            too large for the device) or a search that failed; else None.
+        refused: the error came before any search (of this one cloud).
+    """
+
+    indices: list
+    found: list = field(default_factory=list)
+    error: WarposeError | None = None
+    refused: bool = False
+
+
+def check_clouds(clouds, config: SearchConfig, sources: list | None = None) -> tuple[list, np.ndarray, list]:
+    """The door's validation of a list of clouds: (points, sigma (B,) [m], names). Every
+    caller of the search validates here (the tracker before it seeds its populations).
+
+    Raises:
+        InputError, OptionError: not a non-empty list, a bad cloud (naming it), ``sources``
+            not one name per cloud.
+    """
+    pts, sigma, names, errors = _checked(clouds, config, sources)
+    for e in errors:
+        if e is not None:
+            raise e
+    return pts, np.array(sigma, dtype=np.float64), names
+
+
+def _checked(clouds, cfg: SearchConfig, sources, streams=None) -> tuple[list, list, list, list]:
+    """(points, sigma, names, error) per cloud: the list checks raise, a bad cloud is its error."""
     if not isinstance(clouds, (list, tuple)) or len(clouds) == 0:
         raise InputError("clouds: give a non-empty list of (N, 3) point arrays")
     if sources is not None:
@@ -64,40 +128,133 @@ def infer_batch(clouds, skeleton="humanoid", *, variant: str | None = None, budg
             raise OptionError(f"sources: give a list of one name per cloud, got {type(sources).__name__}")
         if len(sources) != len(clouds):
             raise OptionError(f"sources: {len(sources)} name(s) for {len(clouds)} cloud(s); give one name per cloud")
-        sources = list(sources)
     if streams is not None and np.shape(streams) != (len(clouds),):
         raise OptionError(f"streams: shape {np.shape(streams)} for {len(clouds)} cloud(s); give one stream number per cloud")
-    names = sources or [f"cloud {i}" for i in range(len(clouds))]
-    checked = [validate_cloud_sigma(c, min_points=cfg.predictor_size, source=names[i]) for i, c in enumerate(clouds)]
-    pts = [p for p, _ in checked]
-    sigma = np.array([s for _, s in checked], dtype=np.float64)  # once per cloud: the search and the results use it
-    dev = resolve_device(device)
-    out = []
-    for a, b in plan_chunks(skel, cfg, [len(p) for p in pts], dev):
-        init = None if initial is None else np.asarray(initial)[a:b]
-        out.extend(_search_chunk(skel, pts[a:b], sigma[a:b], cfg, dev, initial=init, progress=progress,
-                                 sources=names[a:b] if sources else None,
-                                 streams=None if streams is None else list(streams)[a:b]))
+    names = list(sources) if sources is not None else [f"cloud {i}" for i in range(len(clouds))]
+    pts, sigma, errors = [], [], []
+    for i, c in enumerate(clouds):
+        try:
+            p, s = validate_cloud_sigma(c, min_points=cfg.predictor_size, source=names[i])
+        except WarposeError as e:
+            p, s = None, None
+            errors.append(e)
+        else:
+            errors.append(None)
+        pts.append(p)
+        sigma.append(s)  # once per cloud: the search and the results use it
+    return pts, sigma, names, errors
+
+
+def search_clouds(skeleton, clouds, config: SearchConfig, device=None, *, initial=None, initial_age=None,
+                  initial_elite=None, streams=None, keep_population: bool = False, progress=None,
+                  sources: list | None = None) -> list[Found]:
+    """The one door to the search: validate ``clouds``, plan the device's memory once, search
+    each chunk of the plan along the kernels' batch axis and build every result
+    (:func:`search_result`). :func:`infer_batch`, the tracker and (through
+    :func:`search_chunks`) :func:`warpose.jobs.run_inputs` walk through it.
+
+    Args:
+        skeleton: a :class:`Skeleton`, a preset name or a skeleton file (its name is recorded;
+            CEL's linear model is made by the search).
+        clouds: B arrays (N_b, 3) of world points [m].
+        config: the search's settings (validated here).
+        device: a Warp device or its name (default Warp's preferred device).
+        initial, initial_age, initial_elite: optional (B, P, G) initial populations, (B, P)
+            their ages and (B, G) poses the elite starts from (:func:`~warpose.search.run_search`).
+        streams: optional (B,) random stream number of each cloud (default a hash of its points).
+        keep_population: return each cloud's final population (:class:`Found`).
+        progress: optional callable(evals (b,), budget) during each chunk's search.
+        sources: optional name of each cloud (errors name it, results record it).
+
+    Returns:
+        One :class:`Found` per cloud, in order.
+
+    Raises:
+        WarposeError: bad points, skeleton, option or device; a cloud too large for the
+            device (before any search); a search that fails.
+    """
+    out: list = [None] * len(clouds) if isinstance(clouds, (list, tuple)) else []
+    for ch in search_chunks(skeleton, clouds, config, device, initial=initial, initial_age=initial_age,
+                            initial_elite=initial_elite, streams=streams, keep_population=keep_population,
+                            progress=progress, sources=sources):
+        if ch.error is not None:
+            raise ch.error
+        for i, f in zip(ch.indices, ch.found):
+            out[i] = f
     return out
 
 
-def _search_chunk(skel: Skeleton, pts: list, sigma: np.ndarray, cfg: SearchConfig, dev, *, initial, progress, sources,
-                  streams) -> list[InferResult]:
+def search_chunks(skeleton, clouds, config: SearchConfig, device=None, *, initial=None, initial_age=None,
+                  initial_elite=None, streams=None, keep_population: bool = False, progress=None,
+                  sources: list | None = None, isolate: bool = False) -> Iterator[Chunk]:
+    """:func:`search_clouds` a chunk at a time: yields one :class:`Chunk` per search of the
+    memory plan, in order, as each finishes (arguments as :func:`search_clouds`).
+
+    Without ``isolate`` every error is raised, and a cloud that is bad or too large for the
+    device is raised before any search. With ``isolate`` (a job that keeps going past a failing
+    input) those clouds come first, each a refused chunk of its own, the others are planned
+    and searched without them, and a search that fails is its chunk's ``error``.
+    """
+    cfg = config.validate()
+    skel = load_skeleton(skeleton)
+    pts, sigma, names, errors = _checked(clouds, cfg, sources, streams)
+    B = len(pts)
+    dev = resolve_device(device) if device is None or isinstance(device, str) else device
+    if not isolate:
+        for e in errors:
+            if e is not None:
+                raise e
+    ok = [i for i in range(B) if errors[i] is None]
+    plan, big, free = plan_search(skel, cfg, [len(pts[i]) for i in ok], dev)  # the one memory plan
+    if big and not isolate:
+        k, need = next(iter(big.items()))
+        raise OptionError(too_large(len(pts[ok[k]]), need, free, dev, index=ok[k]))
+    refused = [Chunk([i], error=e, refused=True) for i, e in enumerate(errors) if e is not None]
+    refused += [Chunk([ok[k]], error=OptionError(too_large(len(pts[ok[k]]), need, free, dev)), refused=True)
+                for k, need in big.items()]
+    yield from sorted(refused, key=lambda c: c.indices[0])
+    for chunk in plan:
+        idx = [ok[k] for k in chunk]
+        try:
+            yield Chunk(idx, found=_search_chunk(skel, [pts[i] for i in idx], np.array([sigma[i] for i in idx]), cfg,
+                                                 dev, initial=_rows(initial, idx), initial_age=_rows(initial_age, idx),
+                                                 initial_elite=_rows(initial_elite, idx),
+                                                 streams=None if streams is None else [list(streams)[i] for i in idx],
+                                                 keep_population=keep_population, progress=progress,
+                                                 sources=None if sources is None else [names[i] for i in idx]))
+        except WarposeError as e:
+            if not isolate:
+                raise
+            yield Chunk(idx, error=e)
+
+
+def _rows(a, idx: list):
+    """Rows ``idx`` of an optional per-cloud array."""
+    return None if a is None else np.asarray(a)[idx]
+
+
+def _search_chunk(skel: Skeleton, pts: list, sigma: np.ndarray, cfg: SearchConfig, dev, *, initial, initial_age,
+                  initial_elite, streams, keep_population, progress, sources) -> list[Found]:
     """One search of validated clouds (one chunk of the memory plan) and its results; the
     poses of the results and of their hypotheses come from the search's batched kinematics."""
-    out = run_search(skel, pts, cfg, dev, initial=initial, progress=progress, streams=streams, sigma=sigma)
+    out = run_search(skel, pts, cfg, dev, initial=initial, initial_age=initial_age, initial_elite=initial_elite,
+                     progress=progress, streams=streams, keep_population=keep_population, sigma=sigma)
     searched = out.skeleton or skel
     poses = out.pose if out.pose is not None else searched.pose(out.genome)
-    results = []
+    found = []
     for b, p in enumerate(pts):
         hyps = out.hypotheses[b] if out.hypotheses else ()
-        results.append(search_result(
+        res = search_result(
             skel, searched, out.genome[b], p, cfg, dev, fitness=out.fitness[b], evals=out.evals[b],
-            history=out.history[b], generations=out.generations, seconds=out.seconds, budget=cfg.budget,
+            history=out.history[b], generations=out.image_generations[b], seconds=out.seconds, budget=cfg.budget,
             source=sources[b] if sources else None, hypotheses=hyps,
             predictor_usage=out.predictor_usage[b] if out.predictor_usage else None, pose=poses.at(b),
-            hypothesis_poses=out.hypothesis_poses[b] if out.hypothesis_poses else None, sigma=float(sigma[b])))
-    return results
+            hypothesis_poses=out.hypothesis_poses[b] if out.hypothesis_poses else None, sigma=float(sigma[b]))
+        kept = out.population is not None
+        found.append(Found(res, searched, population=out.population[b] if kept else None,
+                           population_age=out.population_age[b] if kept else None,
+                           population_fitness=out.population_fitness[b] if kept else None))
+    return found
 
 
 def search_result(skel: Skeleton, searched: Skeleton, genome, points, cfg: SearchConfig, device, *, fitness, evals,

@@ -3,8 +3,8 @@
 :func:`search_bytes` counts what one image's search holds on the device (see
 :class:`warpose.search.state.SearchState`), :func:`available_bytes` what the device has free,
 and :func:`plan_chunks` splits a batch of images into consecutive chunks that fit in a share of
-it. :func:`warpose.api.infer_batch` searches each chunk in turn; :mod:`warpose.jobs` plans its
-batches with it too, so an image too large for the device fails alone.
+it (:func:`plan_search`: the plan of the search's one door, :func:`warpose.api.search_chunks`,
+where an image too large for the device is a chunk of its own, so a job's fails alone).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from .search.config import SearchConfig
 from .search.model import arbitration_images
 from .skeleton import Skeleton
 
-__all__ = ["search_bytes", "available_bytes", "plan_chunks", "FRACTION"]
+__all__ = ["search_bytes", "available_bytes", "plan_search", "plan_chunks", "too_large", "FRACTION"]
 
 #: Share of the device's free memory a batch's searches may take.
 FRACTION = 0.7
@@ -56,25 +56,44 @@ def available_bytes(device) -> int:
     return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES"))
 
 
+def plan_search(skel: Skeleton, cfg: SearchConfig, counts: list, device, *,
+                fraction: float = FRACTION) -> tuple[list, dict, float]:
+    """The memory plan of a batch: (chunks, too_large, free). ``chunks``: lists of image
+    indices, in order, whose searches together fit in ``fraction`` of the device's free memory
+    (``free`` [bytes]); ``too_large``: {index: bytes} of the images that alone do not fit, left
+    out of the chunks (:func:`warpose.api.search_chunks` plans with it, once per call)."""
+    free = available_bytes(device) * fraction
+    chunks, big, current, used = [], {}, [], 0
+    for i, n in enumerate(counts):
+        b = search_bytes(skel, cfg, n, device)
+        if b > free:
+            big[i] = b
+            continue
+        if current and used + b > free:
+            chunks.append(current)
+            current, used = [], 0
+        current.append(i)
+        used += b
+    if current:
+        chunks.append(current)
+    return chunks, big, free
+
+
+def too_large(n_points: int, need: float, free: float, device, *, index: int | None = None) -> str:
+    """The message of an image too large for the device (``index``: name it as image N)."""
+    what = f"{n_points} points need" if index is None else f"image {index} ({n_points} points) needs"
+    return (f"{what} {need / 2**20:.1f} MiB of device memory for {'the' if index is None else 'its'} search, more than "
+            f"the {free / 2**20:.1f} MiB usable on {device}; down-sample the cloud or lower the population")
+
+
 def plan_chunks(skel: Skeleton, cfg: SearchConfig, counts: list, device, *, fraction: float = FRACTION) -> list:
     """Split a batch into consecutive (start, stop) chunks whose searches fit in ``fraction`` of
-    the device's free memory; refuse an image that alone does not fit.
+    the device's free memory (:func:`plan_search`); refuse an image that alone does not fit.
 
     Raises:
         OptionError: naming the memory one image needs and what the device has free.
     """
-    free = available_bytes(device) * fraction
-    need = [search_bytes(skel, cfg, n, device) for n in counts]
-    chunks, start, used = [], 0, 0
-    for i, b in enumerate(need):
-        if b > free:
-            raise OptionError(
-                f"image {i} ({counts[i]} points) needs {b / 2**20:.1f} MiB of device memory for its search, more than "
-                f"the {free / 2**20:.1f} MiB usable on {device}; down-sample the cloud or lower the population"
-            )
-        if used + b > free and i > start:
-            chunks.append((start, i))
-            start, used = i, 0
-        used += b
-    chunks.append((start, len(counts)))
-    return chunks
+    chunks, big, free = plan_search(skel, cfg, counts, device, fraction=fraction)
+    for i, need in big.items():
+        raise OptionError(too_large(counts[i], need, free, device, index=i))
+    return [(c[0], c[-1] + 1) for c in chunks] or [(0, 0)]

@@ -40,7 +40,8 @@ class InferResult(PoseRecord):
         fitness: Eq. 1 on the full cloud.
         evals: pose-point fitness evaluations spent.
         history: [(evals, best full-cloud fitness), ...] checkpoints.
-        generations, seconds: generations run and wall-clock [s] (for a batch: of the batch).
+        generations, seconds: generations run on this image and wall-clock [s] (for a batch: of the
+            batch's search).
         n_points, sigma: cloud size and the sigma of Eq. 1 [m].
         budget: the budget it was searched with [evaluations].
         source: where the cloud came from (a file name), or None.
