@@ -77,7 +77,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from .api import InferResult, plan_chunks, search_result, validate_cloud, write_atomic
+from .api import InferResult, check_clouds, search_clouds, search_result, write_atomic
 from .clean import clean_cloud
 from .device import resolve_device
 from .errors import InputError, OptionError
@@ -87,7 +87,7 @@ from .jobs.lock import output_lock
 from .jobs.manifest import setting_differences
 from .plot import track_plot
 from .result import read_track
-from .search import VARIANT_TABLE, SearchConfig, run_search
+from .search import VARIANT_TABLE, SearchConfig
 from .search.model import cloud_sigma
 from .search.score import Scorer
 from .sequence import Recording, open_recording, recording_name
@@ -361,7 +361,7 @@ def _poses(skel: Skeleton, genomes: list) -> list:
 
 @dataclass
 class _Run:
-    """One image's search outcome, unpacked."""
+    """One image's search outcome, unpacked (``evals`` grows with the frame's other searches)."""
 
     genome: np.ndarray
     fitness: float
@@ -374,6 +374,7 @@ class _Run:
     skeleton: Skeleton
     hypotheses: list = field(default_factory=list)
     predictor_usage: np.ndarray | None = None
+    result: InferResult | None = None  # the search's own result (the door's), when it came from one
 
 
 class Tracker:
@@ -416,31 +417,24 @@ class Tracker:
     # -- searches ---------------------------------------------------------------------------
     def _search(self, clouds: list, budget: float, streams: list, initial=None, initial_age=None,
                 initial_elite=None, steps: int | None = None, label: str | None = None) -> list:
-
+        """One search of ``clouds`` through the door (:func:`warpose.api.search_clouds`), its
+        final populations kept: one :class:`_Run` per cloud."""
         cfg = replace(self.config.search, budget=float(budget))
         if steps is not None:
             cfg = replace(cfg, hill_climb_steps=int(steps))
-        out = []
         report = None
         if label is not None and self.progress is not None:
             self.progress(label, 0.0, float(budget))
 
             def report(evals, total):
                 self.progress(label, float(np.min(evals)), float(total))
-        for a, b in plan_chunks(self.skeleton, cfg, [len(c) for c in clouds], self.device):
-            o = run_search(self.skeleton, clouds[a:b], cfg, self.device, streams=streams[a:b], keep_population=True,
-                           progress=report,
-                           initial=None if initial is None else initial[a:b],
-                           initial_age=None if initial_age is None else initial_age[a:b],
-                           initial_elite=None if initial_elite is None else initial_elite[a:b])
-            for i in range(b - a):
-                out.append(_Run(genome=o.genome[i], fitness=float(o.fitness[i]), evals=int(o.evals[i]),
-                                history=o.history[i], generations=int(o.image_generations[i]),
-                                population=o.population[i], age=o.population_age[i],
-                                pop_fitness=o.population_fitness[i], skeleton=o.skeleton or self.skeleton,
-                                hypotheses=list(o.hypotheses[i]) if getattr(o, "hypotheses", None) else [],
-                                predictor_usage=o.predictor_usage[i] if o.predictor_usage else None))
-        return out
+        found = search_clouds(self.skeleton, clouds, cfg, self.device, streams=streams, keep_population=True,
+                              progress=report, initial=initial, initial_age=initial_age, initial_elite=initial_elite)
+        return [_Run(genome=f.result.genome, fitness=f.result.fitness, evals=f.result.evals, history=f.result.history,
+                     generations=f.result.generations, population=f.population, age=f.population_age,
+                     pop_fitness=f.population_fitness, skeleton=f.searched,
+                     hypotheses=[(np.asarray(h["genome"], dtype=np.float64), h["fitness"]) for h in f.result.hypotheses],
+                     predictor_usage=f.result.predictor_usage, result=f.result) for f in found]
 
     def _seeded_population(self, state: TrackState, points: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
         """The carried population with the previous best in one row and the fresh rows at the end."""
@@ -511,8 +505,8 @@ class Tracker:
         if len(idx) != len(clouds) or len(set(idx)) != len(idx):
             raise OptionError(f"{len(clouds)} clouds for recordings {idx}: one cloud per recording named")
         frames = [self.states[r].frame for r in idx]
-        pts = [validate_cloud(c, min_points=cfg.search.predictor_size,
-                              source=(sources[i] if sources else f"frame {frames[i]}")) for i, c in enumerate(clouds)]
+        pts, _, _ = check_clouds(list(clouds), cfg.search, [sources[i] if sources else f"frame {frames[i]}"
+                                                             for i in range(len(clouds))])  # the door's own check
         n = len(idx)
         runs: list = [None] * n
         tracked_fit: list = [None] * n
@@ -579,10 +573,8 @@ class Tracker:
                     runs[i].evals += o.evals + (0 if probe[i] is None else probe[i].evals)
         seconds = time.perf_counter() - t0
         chosen = [self._temporal(runs[i], pts[i], self.states[idx[i]].best) for i in range(n)]
-        hyps = [runs[i].hypotheses if np.array_equal(chosen[i][0], runs[i].genome) else () for i in range(n)]
-        searched = runs[0].skeleton  # the skeleton the search ran on (CEL: its linear model)
-        poses = _poses(searched, [c[0] for c in chosen] + [g for h in hyps for g, _ in h])
-        hyp_at = np.cumsum([n] + [len(h) for h in hyps])
+        moved = [i for i in range(n) if not np.array_equal(chosen[i][0], runs[i].genome)]  # the temporal term's pick
+        poses = dict(zip(moved, _poses(runs[0].skeleton, [chosen[i][0] for i in moved])))  # one batched FK
         out = []
         for i in range(n):
             st = self.states[idx[i]]
@@ -601,11 +593,14 @@ class Tracker:
             st.frame = frames[i] + 1
             t = frames[i] / 30.0 if times is None else float(times[i])
             src = sources[i] if sources else None
-            res = search_result(self.skeleton, searched, genome, pts[i], cfg.search, self.device, fitness=fitness,
-                                evals=o.evals + extra, history=o.history, generations=o.generations, seconds=seconds,
-                                budget=cfg.full_budget if mode != "track" else cfg.budget, source=src,
-                                hypotheses=hyps[i], predictor_usage=o.predictor_usage, pose=poses[i],
-                                hypothesis_poses=poses[hyp_at[i]:hyp_at[i + 1]])
+            frame_of = dict(fitness=float(fitness), evals=int(o.evals + extra), seconds=float(seconds), source=src,
+                            budget=float(cfg.full_budget if mode != "track" else cfg.budget))
+            if i in moved or o.result is None:  # another pose than the search's: its result built for that pose
+                res = search_result(self.skeleton, o.skeleton, genome, pts[i], cfg.search, self.device,
+                                    history=o.history, generations=o.generations, predictor_usage=o.predictor_usage,
+                                    hypotheses=() if i in moved else o.hypotheses, pose=poses.get(i), **frame_of)
+            else:  # the search's own result (built by the door), with the frame's evaluations, time and budget
+                res = replace(o.result, **frame_of)
             out.append(FrameResult(result=res, frame=frames[i], time=t, mode=mode, lost=lost[i],
                                    tracked_fitness=tracked_fit[i], reference=refs[i], seconds=seconds,
                                    recording=idx[i], points=pts[i],
