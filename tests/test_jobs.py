@@ -87,7 +87,7 @@ def test_an_image_too_large_for_the_device_fails_alone(monkeypatch):
     need = memory.search_bytes(SKEL, CFG, 300, None)
     need_big = memory.search_bytes(SKEL, CFG, 4000, None)
     assert need_big > need
-    monkeypatch.setattr(wjobs.run, "available_bytes", lambda device: int(0.5 * (need + need_big) / memory.FRACTION))
+    monkeypatch.setattr(memory, "available_bytes", lambda device: int(0.5 * (need + need_big) / memory.FRACTION))
     got = _run([Input.cloud("small", small), Input.cloud("big", big), Input.cloud("small2", small)], batch_size=3)
     assert [(j.input.name, j.status) for j in got] == [("big", "failed"), ("small", "done"), ("small2", "done")]
     assert "big: 4000 points need" in got[0].error and "MiB of device memory" in got[0].error

@@ -14,13 +14,14 @@ The pipeline, in order:
    ``force``; a result file that is not a finished one is redone, with a warning naming it.
    Skipped inputs are reported first, before any search.
 3. **Batching**: the other inputs are taken ``batch_size`` at a time (default
-   :func:`default_batch_size`: 16 on CUDA, 1 on the CPU), loaded, and each batch is cut into
-   chunks that fit the device's memory (:mod:`warpose.memory`); each chunk is one
-   :func:`warpose.api.infer_batch` along the kernels' batch axis. Results do not depend on the
-   batch an image is searched in.
-4. **Failure policy**: an input that cannot be loaded, is too large for the device, or whose
-   search fails is reported as failed (one line naming it) and the others go on; a file that
-   cannot be written (a full disk) stops the job.
+   :func:`default_batch_size`: 16 on CUDA, 1 on the CPU), loaded, and each batch goes through
+   the search's one door, :func:`warpose.api.search_chunks`, which plans the device's memory
+   once (:func:`warpose.memory.plan_search`) and searches each chunk that fits along the
+   kernels' batch axis. Results do not depend on the batch an image is searched in.
+4. **Failure policy**: an input that cannot be loaded, is not a cloud the search takes or is
+   too large for the device (these first, before the batch's searches), or whose search fails
+   is reported as failed (one line naming it) and the others go on; a file that cannot be
+   written (a full disk) stops the job.
 5. **Outputs** (:mod:`.outputs`): each result's files, written atomically, the result JSON last;
    then, when asked, one USD stage of every result.
 
@@ -43,11 +44,10 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from ..api import infer_batch
+from ..api import search_chunks
 from ..device import resolve_device
 from ..errors import WarposeError
 from ..io import check_output_folder
-from ..memory import FRACTION, available_bytes, plan_chunks, search_bytes
 from ..result import InferResult
 from ..search.config import SearchConfig
 from ..skeleton import Skeleton, load_skeleton
@@ -230,34 +230,24 @@ def _run(inputs, skel: Skeleton, cfg: SearchConfig, out, force, batch_size, devi
             if warning is not None:
                 say(warning)
             loaded.append((inp, ld))
-        fits = []
-        free = available_bytes(device) * FRACTION
-        for inp, ld in loaded:  # an image too large for the device fails alone
-            need = search_bytes(skel, cfg, len(ld.points), device)
-            if need > free:
-                yield _failed(inp, f"{len(ld.points)} points need {need / 2**20:.1f} MiB of device memory for "
-                                   f"the search, more than the {free / 2**20:.1f} MiB usable on {device}; "
-                                   "down-sample the cloud or lower the population")
-            else:
-                fits.append((inp, ld))
-        if not fits:
+        if not loaded:
             continue
-        for a, b in plan_chunks(skel, cfg, [len(ld.points) for _, ld in fits], device):
-            chunk = fits[a:b]
-            try:
-                res = infer_batch([ld.points for _, ld in chunk], skel, config=cfg, device=str(device),
-                                  sources=[inp.label for inp, _ in chunk], initial=_initial(chunk),
-                                  streams=_streams(chunk),
-                                  progress=None if progress is None else
-                                  (lambda e, total: progress(label, float(np.min(e)), total)))
-            except WarposeError as e:
-                for inp, _ in chunk:
-                    yield _failed(inp, e, batch=number)
+        chunks = search_chunks(skel, [ld.points for _, ld in loaded], cfg, device, isolate=True,
+                               sources=[inp.label for inp, _ in loaded], initial=_initial(loaded),
+                               streams=_streams(loaded),
+                               progress=None if progress is None else
+                               (lambda e, total: progress(label, float(np.min(e)), total)))
+        for chunk in chunks:  # the door's memory plan: an image too large for the device fails alone, first
+            part = [loaded[i] for i in chunk.indices]
+            if chunk.error is not None:
+                for inp, _ in part:
+                    yield _failed(inp, chunk.error, batch=None if chunk.refused else number)
                 continue
             if out is not None and settings is not None and not recorded:
                 write_manifest(out, settings)  # only once there is something to write
                 recorded = True
-            for (inp, ld), r in zip(chunk, res):
+            for (inp, ld), found in zip(part, chunk.found):
+                r = found.result
                 r.source = inp.source if inp.path is None else (inp.source or str(inp.path))
                 jr = JobResult(inp, "done", result=r, loaded=ld, batch=number)
                 if out is not None:
