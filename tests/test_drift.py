@@ -87,6 +87,18 @@ def test_a_tracked_frame_result_carries_the_fields_of_an_inferred_one(cel, cloud
         assert set(d) - {"track"} == set(inferred.to_dict())  # the same result file, plus the track record
 
 
+def test_a_tracked_cev_frame_and_an_inferred_one_have_the_same_fields(clouds):
+    """The same on the default variant (no linear model involved): every field an inferred
+    result fills, a tracked frame's result fills, and no other."""
+    cfg = TrackConfig(search=SearchConfig(**KW), budget=BUDGET, full_budget=BUDGET)
+    frames = list(track(clouds, "spider", config=cfg, device="cpu"))
+    inferred = infer(clouds[1], "spider", budget=BUDGET, device="cpu", **KW)
+    assert [f.mode for f in frames] == ["start", "track"]
+    for f in frames:
+        assert _filled(f.result) == _filled(inferred), _filled(f.result) ^ _filled(inferred)
+        assert set(f.to_dict()) - {"track"} == set(inferred.to_dict())
+
+
 def test_track_with_static_is_the_librarys_one_line_option_error(clouds):
     names = ["Static", "cannot track", "CEV"]
     msg = api_refuses(OptionError, warpose.track, clouds, "spider", variant="Static", device="cpu", names=names)
@@ -108,3 +120,25 @@ def test_warpose_track_static_says_the_same_in_one_line(tmp_path, clouds):
     line = one_line_error(proc, names=["Static", "cannot track"])
     assert line == f"warpose: error: {msg}"
     assert files_under(tmp_path) == []
+
+
+def test_warpose_track_takes_every_default_from_track_config(monkeypatch):
+    """``warpose track`` repeats none of the tracker's defaults, its search's included: with
+    other defaults in ``TrackConfig`` the options left out give exactly those."""
+    import warpose.cli.track as cli_track
+    from warpose.cli import build_parser
+
+    args = build_parser().parse_args(["track", "x"])
+    assert cli_track.track_config(args) == TrackConfig().validate()
+    other = TrackConfig(search=SearchConfig(variant="REV", population=48, seed=9, hill_climb_steps=3),
+                        fresh_fraction=0.2, loss_factor=2.0, loss_window=7, loss_mad=3.0, loss_floor=2e-3,
+                        loss_frames=4, probe_budget=0.0, reinit_cloud_starts=0.5, temporal_weight=0.5,
+                        temporal_candidates=8, track_steps=5, budget=2e6, full_budget=3e7)
+    monkeypatch.setattr(cli_track, "TRACK", other)
+    args = build_parser().parse_args(["track", "x"])
+    assert cli_track.track_config(args) == other.validate()
+    assert args.usd_points == cli_track.USD_POINTS  # run_track's own default
+    # an option given still wins over the default
+    args = build_parser().parse_args(["track", "x", "--population", "20", "--loss-window", "3"])
+    got = cli_track.track_config(args)
+    assert (got.search.population, got.loss_window, got.search.seed) == (20, 3, 9)

@@ -98,7 +98,7 @@ from .video import write_track_video
 
 __all__ = ["TrackConfig", "TrackState", "FrameResult", "Tracker", "track", "track_batch", "run_track",
            "prepare_cloud", "read_track", "recording_folders", "TRACK_STREAM", "STATE_FORMAT", "RUN_FORMAT",
-           "DEVICE_BUDGETS", "PAPER_FULL_BUDGET", "PROBE_BUDGETS", "budget_note"]
+           "DEVICE_BUDGETS", "PAPER_FULL_BUDGET", "PROBE_BUDGETS", "USD_POINTS", "budget_note"]
 
 TRACK_STREAM = 0x7EAC  # third word of the fresh individuals' generator
 PROBE_STREAM = 1 << 40  # frame t's probe (a short search from scratch) searches on stream PROBE_STREAM + t
@@ -110,6 +110,9 @@ MODES = ("start", "track", "reinit")
 #: first frame in about 20 s on two cores, where 1e9 took over 15 minutes).
 DEVICE_BUDGETS = {"cuda": {"budget": 1e7, "full_budget": 1e9}, "cpu": {"budget": 1e7, "full_budget": 1e8}}
 
+
+#: Most cloud points per frame in track.usda by default (``run_track(usd_points=...)``, ``--usd-points``).
+USD_POINTS = 4096
 
 #: A probe left at None gets this many tracked frames' budgets.
 PROBE_BUDGETS = 5
@@ -839,7 +842,7 @@ def _settings(rec, skel: Skeleton, cfg: TrackConfig, clean_cfg, dev, frames: int
 
 def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None = None, *, device=None,
               clean_config=None, intrinsics=None, depth_scale=None, fps=None, frames: int | None = None,
-              force: bool = False, usd: bool = True, video: bool = True, plot: bool = True, usd_points: int = 4096,
+              force: bool = False, usd: bool = True, video: bool = True, plot: bool = True, usd_points: int = USD_POINTS,
               progress=None, log=None, search_progress=None) -> list[dict]:
     """Track recordings into output folders (``warpose track``; see the module docstring).
 

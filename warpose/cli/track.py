@@ -11,8 +11,8 @@ from pathlib import Path
 from ..distributed import DEFAULT_RETRIES
 from ..distributed.track import track_recordings
 from ..errors import InputError
-from ..track import DEVICE_BUDGETS, PAPER_FULL_BUDGET, TrackConfig, budget_note, run_track
-from .common import (DEFAULTS, EXIT_FAILED_INPUTS, EXIT_OK, Reporter, add_clean_options, add_common, add_ray_options,
+from ..track import DEVICE_BUDGETS, PAPER_FULL_BUDGET, USD_POINTS, TrackConfig, budget_note, run_track
+from .common import (EXIT_FAILED_INPUTS, EXIT_OK, Reporter, add_clean_options, add_common, add_ray_options,
                      budget_arg, clean_config, fmt_evals, json_text, load_skeleton_arg, nonneg_int, positive_float,
                      positive_int, ray_inputs, resolve_device_arg, search_config, seed_arg)
 
@@ -42,19 +42,19 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                    help="output folder (a local path: a URI such as s3:// or memory:// is refused)")
     tg = t.add_argument_group("tracking")
     tg.add_argument("--skeleton", default="humanoid", help="skeleton preset, file or model (.urdf, MJCF .xml, .usd*)")
-    tg.add_argument("--budget", type=budget_arg, default=None, help="fitness evaluations per tracked frame (default: "
+    tg.add_argument("--budget", type=budget_arg, default=TRACK.budget, help="fitness evaluations per tracked frame (default: "
                     + (f"{GPU['budget']:.0e}" if GPU["budget"] == CPU["budget"] else
                        f"{GPU['budget']:.0e} on a GPU, {CPU['budget']:.0e} on the CPU") + ")")
-    tg.add_argument("--full-budget", type=budget_arg, default=None, help="evaluations of a full search (the first frame "
+    tg.add_argument("--full-budget", type=budget_arg, default=TRACK.full_budget, help="evaluations of a full search (the first frame "
                     f"and a frame where the track was lost; default: {GPU['full_budget']:.0e} on a GPU, "
                     f"{CPU['full_budget']:.0e} on the CPU, where the paper's is {PAPER_FULL_BUDGET:.0e})")
-    tg.add_argument("--population", type=positive_int(2), default=DEFAULTS.population, help="population size after selection")
-    tg.add_argument("--variant", default=DEFAULTS.variant, help="CEV, REV, CHV or CEL (Table 1 of the paper)")
+    tg.add_argument("--population", type=positive_int(2), default=TRACK.search.population, help="population size after selection")
+    tg.add_argument("--variant", default=TRACK.search.variant, help="CEV, REV, CHV or CEL (Table 1 of the paper)")
     tg.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and "
                     "generation (default: the engine's)")
-    tg.add_argument("--track-steps", type=positive_int(1), default=None, help="hill-climbing steps per individual and "
+    tg.add_argument("--track-steps", type=positive_int(1), default=TRACK.track_steps, help="hill-climbing steps per individual and "
                     "generation in a tracked frame (default: the search's): fewer, longer generations")
-    tg.add_argument("--seed", type=seed_arg, default=DEFAULTS.seed, help="random seed, 0..2**32-1")
+    tg.add_argument("--seed", type=seed_arg, default=TRACK.search.seed, help="random seed, 0..2**32-1")
     tg.add_argument("--fresh", type=float, default=TRACK.fresh_fraction, help="share of the carried population replaced by fresh random "
                     "individuals each frame")
     tg.add_argument("--loss-factor", type=float, default=TRACK.loss_factor, help="a frame is lost when its fitness is below this "
@@ -87,12 +87,29 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     to.add_argument("--no-usd", action="store_true", help="do not write track.usda")
     to.add_argument("--no-video", action="store_true", help="do not write track.mp4 (it needs the video extra)")
     to.add_argument("--no-plot", action="store_true", help="do not draw track.png")
-    to.add_argument("--usd-points", type=nonneg_int, default=4096, help="most cloud points per frame in track.usda (0: all)")
+    to.add_argument("--usd-points", type=nonneg_int, default=USD_POINTS, help="most cloud points per frame in track.usda (0: all)")
     to.add_argument("--force", action="store_true", help="start over, discarding a track the folder holds")
     add_ray_options(t, item="recording", retries=DEFAULT_RETRIES,
                     what="track over Ray, one recording a worker (a GPU each, or a CPU core where there is no GPU)")
     add_common(t, search=False)
     return t
+
+
+def track_config(args) -> TrackConfig:
+    """The validated :class:`~warpose.track.TrackConfig` of the options: :data:`TRACK` (the
+    tracker's defaults, those of its search too) with the options given set; a setting the
+    CLI has no option for keeps TRACK's.
+
+    Raises:
+        OptionError: the first bad setting (a variant that does not search: TrackConfig's own).
+    """
+    search = search_config(argparse.Namespace(**{**vars(args), "budget": None}), TRACK.search)  # --budget: the tracker's
+    if args.budget is not None and args.budget != TRACK.budget:  # a budget given: the search records it (unused)
+        search = replace(search, budget=args.budget)
+    return replace(TRACK, search=search, budget=args.budget, full_budget=args.full_budget, fresh_fraction=args.fresh,
+                   loss_factor=args.loss_factor, loss_window=args.loss_window, loss_mad=args.loss_mad,
+                   loss_floor=args.loss_floor, loss_frames=args.loss_frames, probe_budget=args.probe_budget,
+                   temporal_weight=args.temporal_weight, track_steps=args.track_steps).validate()
 
 
 def _local_folder(text: str) -> Path:
@@ -108,13 +125,7 @@ def _local_folder(text: str) -> Path:
 def run(args, rep: Reporter) -> int:
     ray_inputs(args, NAME)
     skel = load_skeleton_arg(args.skeleton)
-    search = search_config(args)  # (a variant that does not search is refused by TrackConfig)
-    if args.budget is not None:
-        search = replace(search, budget=args.budget)  # (the search's own budget is not used: a record of it)
-    cfg = TrackConfig(search=search, budget=args.budget, full_budget=args.full_budget,
-                      fresh_fraction=args.fresh, loss_factor=args.loss_factor, loss_window=args.loss_window,
-                      loss_mad=args.loss_mad, loss_floor=args.loss_floor, loss_frames=args.loss_frames, probe_budget=args.probe_budget,
-                      temporal_weight=args.temporal_weight, track_steps=args.track_steps).validate()
+    cfg = track_config(args)
     clean_cfg = clean_config(args) if args.clean == "on" else None
     if args.ray is not None:
         return _run_ray(args, rep, skel, cfg, clean_cfg)
