@@ -1,11 +1,12 @@
 """Tracking a depth recording: one pose per frame, starting and recovering by itself.
 
 The tracker (:class:`Tracker`, or the generators :func:`track` and :func:`track_batch`) runs
-the search of :mod:`warpose.search` once per frame:
+the search once per frame, through the search's one door (:func:`warpose.api.search_clouds`:
+the clouds checked, the memory planned, the results built as ``infer``'s are):
 
 * **the first frame** gets a full search (``full_budget`` evaluations, a random population);
 * **every later frame** starts from the previous frame's final population, poses and ages
-  carried over (:func:`warpose.search.run_search` with ``initial``, ``initial_age`` and
+  carried over (``search_clouds`` with ``initial``, ``initial_age`` and
   ``keep_population``), at the much smaller per-frame ``budget``. Before it starts, the
   previous frame's best pose takes one row (age 0) and a fraction ``fresh_fraction``
   (default 10 %) of the rows, the last ones (the worst by predictor), is replaced by fresh
@@ -14,7 +15,7 @@ the search of :mod:`warpose.search` once per frame:
   joins in every generation as usual. The carried poses (the previous best among them) are
   moved by the shift of the cloud's centroid from the previous frame (a prediction of the
   body's translation). The previous pose also starts the search's elite
-  (``run_search(initial_elite=...)``, scored on the new cloud first), so the elite's polish
+  (``search_clouds(initial_elite=...)``, scored on the new cloud first), so the elite's polish
   refines it on the full cloud from the first generation and a frame never returns a pose
   worse on its cloud than the previous one;
 * **track loss** (:mod:`warpose.track_loss`, which holds the rules): a tracked frame whose
