@@ -122,3 +122,15 @@ def test_a_job_plans_the_devices_memory_once_a_batch(monkeypatch, clouds):
                           device="cpu", batch_size=2))
     assert [j.status for j in got] == ["done", "done"]
     assert len(calls) == 1  # one plan: not a check of its own in jobs, a plan there and another in infer_batch
+
+
+def test_starts_for_another_number_of_clouds_are_one_option_error(clouds, searches):
+    P, G = CFG.population, SKEL.n_genome
+    two = clouds[:2]
+    with pytest.raises(OptionError, match=r"^initial population has shape \(1, 16, \d+\); this search needs"):
+        api.search_clouds(SKEL, two, CFG, "cpu", initial=np.zeros((1, P, G)))
+    with pytest.raises(OptionError, match=r"^initial ages has shape \(3, 16\)"):
+        api.search_clouds(SKEL, two, CFG, "cpu", initial=np.zeros((2, P, G)), initial_age=np.zeros((3, P)))
+    with pytest.raises(OptionError, match=r"^initial elite has shape \(1, \d+\)"):
+        api.search_clouds(SKEL, two, CFG, "cpu", initial_elite=np.zeros((1, G)))
+    assert searches == []

@@ -24,7 +24,8 @@ from .result import InferResult
 from .search import VARIANTS, SearchConfig, run_search
 from .skeleton import Skeleton, load_skeleton
 
-__all__ = ["infer", "infer_batch", "search_clouds", "search_chunks", "check_clouds", "Found", "Chunk", "search_result", "InferResult", "SearchConfig", "VARIANTS", "validate_cloud",
+__all__ = ["infer", "infer_batch", "search_clouds", "search_chunks", "check_clouds", "Found", "Chunk", "search_result",
+           "InferResult", "SearchConfig", "VARIANTS", "validate_cloud",
            "write_atomic", "plan_chunks", "search_bytes", "available_bytes"]
 
 
@@ -129,7 +130,8 @@ def _checked(clouds, cfg: SearchConfig, sources, streams=None) -> tuple[list, li
         if len(sources) != len(clouds):
             raise OptionError(f"sources: {len(sources)} name(s) for {len(clouds)} cloud(s); give one name per cloud")
     if streams is not None and np.shape(streams) != (len(clouds),):
-        raise OptionError(f"streams: shape {np.shape(streams)} for {len(clouds)} cloud(s); give one stream number per cloud")
+        raise OptionError(f"streams: shape {np.shape(streams)} for {len(clouds)} cloud(s); give one stream number "
+                          "per cloud")
     names = list(sources) if sources is not None else [f"cloud {i}" for i in range(len(clouds))]
     pts, sigma, errors = [], [], []
     for i, c in enumerate(clouds):
@@ -204,6 +206,12 @@ def search_chunks(skeleton, clouds, config: SearchConfig, device=None, *, initia
         for e in errors:
             if e is not None:
                 raise e
+    P, G = cfg.population, skel.n_genome
+    for what, a, axes, want in (("initial population", initial, "images, population, genome", (B, P, G)),
+                                ("initial ages", initial_age, "images, population", (B, P)),
+                                ("initial elite", initial_elite, "images, genome", (B, G))):
+        if a is not None and np.shape(a)[:1] != (B,):  # a row per cloud (the search checks the rest)
+            raise OptionError(f"{what} has shape {np.shape(a)}; this search needs ({axes}) = {want}")
     ok = [i for i in range(B) if errors[i] is None]
     plan, big, free = plan_search(skel, cfg, [len(pts[i]) for i in ok], dev)  # the one memory plan
     if big and not isolate:

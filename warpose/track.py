@@ -437,7 +437,8 @@ class Tracker:
         return [_Run(genome=f.result.genome, fitness=f.result.fitness, evals=f.result.evals, history=f.result.history,
                      generations=f.result.generations, population=f.population, age=f.population_age,
                      pop_fitness=f.population_fitness, skeleton=f.searched,
-                     hypotheses=[(np.asarray(h["genome"], dtype=np.float64), h["fitness"]) for h in f.result.hypotheses],
+                     hypotheses=[(np.asarray(h["genome"], dtype=np.float64), h["fitness"])
+                                 for h in f.result.hypotheses],
                      predictor_usage=f.result.predictor_usage, result=f.result) for f in found]
 
     def _seeded_population(self, state: TrackState, points: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
