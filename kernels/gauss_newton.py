@@ -43,9 +43,10 @@ from .batch import Clock, Images, active
 from .fitness import collision_count
 from .kinematics import SkeletonModel
 from .random import below, key_of
+from .tree_factor import tree_factor, tree_solve, tri
 
 __all__ = ["GaussNewtonScratch", "FLOOR_SHARE", "pose_with_axes", "nearest_capsule", "point_jacobian",
-           "gn_begin", "gn_points", "gn_normal", "gn_solve", "gn_trial_points", "gn_accept", "jacobian_rows", "tree_factor", "tree_solve", "tree_solve_rows", "tri"]
+           "gn_begin", "gn_points", "gn_normal", "gn_solve", "gn_trial_points", "gn_accept", "jacobian_rows"]
 
 FLOOR_SHARE = wp.constant(0.02)  # IRLS floor of |d| as a share of sigma (about 1 cm on a person)
 
@@ -90,55 +91,6 @@ class GaussNewtonScratch:
     t_loss: wp.array3d[float]
     lam: wp.array2d[float]
     f_cur: wp.array2d[float]
-
-
-@wp.func
-def tri(r: int, c: int) -> int:
-    """Index of (r, c), r >= c, in a packed lower triangle."""
-    return r * (r + 1) // 2 + c
-
-
-@wp.func
-def tree_factor(dof_parent: wp.array[wp.int32], D: int, a: wp.array3d[float], b: int, i: int):
-    """Row (b, i) of ``a`` (a packed lower triangle, D dofs), zero except between a dof and its
-    ancestors in ``dof_parent``, factored in place as L^T diag L with L unit lower triangular
-    (the diagonal keeps diag, the rest L): MuJoCo's mj_factorM, with no fill-in on a tree."""
-    for kr in range(D):
-        k = D - 1 - kr
-        dk = wp.max(a[b, i, tri(k, k)], 1.0e-30)
-        a[b, i, tri(k, k)] = dk
-        p = dof_parent[k]
-        while p >= 0:
-            t_kp = tri(k, p)
-            tmp = a[b, i, t_kp] / dk
-            c = p
-            while c >= 0:
-                t_pc = tri(p, c)
-                a[b, i, t_pc] = a[b, i, t_pc] - tmp * a[b, i, tri(k, c)]
-                c = dof_parent[c]
-            a[b, i, t_kp] = tmp
-            p = dof_parent[p]
-
-
-@wp.func
-def tree_solve(dof_parent: wp.array[wp.int32], D: int, f: wp.array3d[float], x: wp.array3d[float], b: int, i: int):
-    """x[b, i, 0:D] <- A^-1 x[b, i, 0:D] for A = L^T diag L as :func:`tree_factor` left it in ``f``."""
-    for kr in range(D):  # L^T y = x
-        k = D - 1 - kr
-        v = x[b, i, k]
-        p = dof_parent[k]
-        while p >= 0:
-            x[b, i, p] = x[b, i, p] - f[b, i, tri(k, p)] * v
-            p = dof_parent[p]
-    for k in range(D):  # diag z = y
-        x[b, i, k] = x[b, i, k] / f[b, i, tri(k, k)]
-    for k in range(D):  # L x = z
-        v = x[b, i, k]
-        p = dof_parent[k]
-        while p >= 0:
-            v -= f[b, i, tri(k, p)] * x[b, i, p]
-            p = dof_parent[p]
-        x[b, i, k] = v
 
 
 @wp.func
@@ -561,20 +513,6 @@ def gn_accept(
     else:
         s.lam[b, i] = s.lam[b, i] * 10.0
     wp.atomic_add(evals_out, b, wp.int64(2 * n))
-
-
-@wp.kernel
-def tree_solve_rows(
-    dof_parent: wp.array[wp.int32],  # (D,)
-    # Data in/out:
-    a: wp.array3d[float],  # (B, R, D (D + 1) / 2) packed matrices, left factored
-    x: wp.array3d[float],  # (B, R, D) right-hand sides, left solved
-):
-    """:func:`tree_factor` then :func:`tree_solve` of every row (a test kernel)."""
-    b, i = wp.tid()
-    D = x.shape[2]
-    tree_factor(dof_parent, D, a, b, i)
-    tree_solve(dof_parent, D, a, x, b, i)
 
 
 @wp.kernel

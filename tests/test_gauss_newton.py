@@ -7,6 +7,7 @@ import pytest
 import warp as wp
 
 from warpose.kernels import gauss_newton as kgn
+from warpose.kernels import tree_factor as ktree
 from warpose.quat import quat_from_axis_angle, quat_mul, quat_normalize
 from warpose.search.model import skeleton_model
 from warpose.search.state import local_scratch
@@ -252,7 +253,7 @@ def test_the_tree_factorization_solves_as_float64_numpy_does(device, name):
     packed = np.stack([m[r_idx[order], c_idx[order]] for m in mats])[None].astype(np.float32)
     a = wp.array(packed, dtype=float, device=device)
     x = wp.array(np.stack(rhs)[None].astype(np.float32), dtype=float, device=device)
-    wp.launch(kgn.tree_solve_rows, dim=(1, R), inputs=[wp.array(par, dtype=wp.int32, device=device)],
+    wp.launch(ktree.tree_solve_rows, dim=(1, R), inputs=[wp.array(par, dtype=wp.int32, device=device)],
               outputs=[a, x], device=device)
     got = x.numpy()[0].astype(np.float64)
     for k in range(R):
