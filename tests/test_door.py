@@ -50,6 +50,16 @@ def _fit(monkeypatch, counts_that_fit: float, n_points: int) -> None:
     monkeypatch.setattr(memory, "available_bytes", lambda device: int(counts_that_fit * need / memory.FRACTION))
 
 
+def _too_large(cloud, counts_that_fit: float, n_points: int) -> np.ndarray:
+    """``cloud`` repeated until one search of it needs more than ``counts_that_fit`` searches
+    of ``n_points`` points (the fixed part of a search grows with its settings, not its cloud)."""
+    need = memory.search_bytes(SKEL, CFG, n_points, None)
+    k = 2
+    while memory.search_bytes(SKEL, CFG, k * len(cloud), None) <= 1.2 * counts_that_fit * need:
+        k *= 2
+    return np.concatenate([cloud] * k)
+
+
 def test_the_memory_plan_leaves_out_an_image_too_large_and_goes_on(monkeypatch):
     _fit(monkeypatch, 2.5, 200)
     plan, big, free = memory.plan_search(SKEL, CFG, [200, 200, 200, 90_000, 200, 200], "cpu")
@@ -65,7 +75,7 @@ def test_a_job_isolates_a_bad_cloud_and_one_too_large_before_any_search(monkeypa
     they were alone (their results equal those of a door call of their own)."""
     bad = clouds[1].copy()
     bad[3] = np.nan
-    big = np.concatenate([clouds[2]] * 200)
+    big = _too_large(clouds[2], 3.0, len(clouds[0]))
     _fit(monkeypatch, 3.0, len(clouds[0]))
     got = list(api.search_chunks(SKEL, [clouds[0], bad, big, clouds[2]], CFG, "cpu", isolate=True,
                                  sources=["a", "bad", "big", "b"]))
@@ -80,7 +90,7 @@ def test_a_job_isolates_a_bad_cloud_and_one_too_large_before_any_search(monkeypa
 
 def test_without_isolate_a_cloud_too_large_is_refused_before_any_search(monkeypatch, clouds, searches):
     _fit(monkeypatch, 3.0, len(clouds[0]))
-    big = np.concatenate([clouds[2]] * 200)
+    big = _too_large(clouds[2], 3.0, len(clouds[0]))
     with pytest.raises(OptionError, match=rf"^image 1 \({len(big)} points\) needs"):
         api.search_clouds(SKEL, [clouds[0], big], CFG, "cpu")
     assert searches == []
