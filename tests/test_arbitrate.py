@@ -160,3 +160,33 @@ def test_an_upside_down_start_comes_back_upright(device):
         out[arb] = (res.fitness[0], float(quat_rotate(q / np.linalg.norm(q), z) @ up_truth))
     assert out[4][0] >= f_truth - 2e-3 and out[4][1] > 0.95, out
     assert out[0][0] <= f_flip + 2e-3 and out[0][1] < 0, out
+
+
+def test_retargeting_brings_the_relabelled_turned_image_near_the_body_it_means(rng):
+    """search.retarget: a body facing the wrong way (the rigid relabel-and-half-turn image of a
+    random pose) is turned back by the same image, but rigidly its limbs bend the mirrored way;
+    re-fitted to the base's relabelled joints, the image's joints come at least twice as near
+    the pose the relabelling means, within the bounds, and never farther from their targets."""
+    from warpose.search.retarget import relabelled_joints, retarget, retarget_rows
+
+    skel = load_skeleton("humanoid")
+    maps, turns = arbitration_images(skel)
+    rows = retarget_rows(maps, turns)
+    assert len(rows) == 1 and np.allclose(turns[rows[0]], [0, 0, 1, 0])  # relabelled and half a turn
+    t = int(rows[0])
+    perm = relabelled_joints(skel, maps[t])
+    assert sorted(perm) == list(range(skel.n_links + 1)) and np.array_equal(perm[perm], np.arange(len(perm)))
+    assert not np.array_equal(perm, np.arange(len(perm)))  # the arms and legs change sides
+    truth = skel.random_genomes(rng, 6)
+    backwards = symmetric_images(skel, truth, maps[t:t + 1], turns[t:t + 1])[:, 0]  # facing the other way
+    rigid = symmetric_images(skel, backwards, maps[t:t + 1], turns[t:t + 1])[:, 0]
+    target = skel.pose(backwards).joints()[:, perm]
+    fitted = retarget(skel, rigid, target, iterations=16)
+
+    def err(g, to):
+        return np.mean(np.linalg.norm(skel.pose(g).joints() - to, axis=-1), axis=-1)
+
+    e_rigid, e_fit = err(rigid, target), err(fitted, target)
+    assert np.all(e_fit <= e_rigid + 1e-12)
+    assert np.mean(e_fit) <= 0.5 * np.mean(e_rigid), (e_rigid, e_fit)
+    assert np.all((fitted[:, 7:] >= 0) & (fitted[:, 7:] <= 1)) and np.array_equal(fitted[:, :7], rigid[:, :7])

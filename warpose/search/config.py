@@ -135,6 +135,10 @@ class SearchConfig:
             Joint 0.62 -> 0.38 m; at 1e8 it did not (8 images: Joint 0.171 -> 0.185 m; the demo's
             seeds 0-9: 6 within 0.15 m instead of 7), so it stays off.
         arbitrate_inject: images put into the population at an arbitration.
+        arbitrate_retarget: Levenberg-Marquardt steps (host, float64) that re-fit the image
+            which relabels the limbs and turns the body half a turn, before its polish, so that
+            its joints reach where the base's relabelled joints are (:mod:`search.retarget`);
+            0: the rigid image.
         history_per_decade: checkpoints of the best full-cloud fitness per decade of evaluations.
         seed: the seed of everything random, 0 to 2**32 - 1.
     """
@@ -165,6 +169,7 @@ class SearchConfig:
     arbitrate_steps: int = 32
     arbitrate_local_steps: int = 8
     arbitrate_inject: int = 0
+    arbitrate_retarget: int = 0
     cloud_starts: float = 0.0
     history_per_decade: int = 10
     seed: int = 0
@@ -227,6 +232,8 @@ class SearchConfig:
              f"hypothesis distance must be >= 0 m, got {self.hypothesis_distance!r}"),
             (integer(self.arbitrate, 0), f"arbitrate must be an integer >= 0, got {self.arbitrate!r}"),
             (integer(self.arbitrate_steps, 0), f"arbitrate steps must be an integer >= 0, got {self.arbitrate_steps!r}"),
+            (integer(self.arbitrate_retarget, 0),
+             f"arbitrate retarget must be an integer >= 0, got {self.arbitrate_retarget!r}"),
             (integer(self.arbitrate_local_steps, 0),
              f"arbitrate local steps must be an integer >= 0, got {self.arbitrate_local_steps!r}"),
             (integer(self.arbitrate_inject, 0), f"arbitrate inject must be an integer >= 0, got {self.arbitrate_inject!r}"),

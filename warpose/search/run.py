@@ -20,6 +20,7 @@ from . import step as st
 from .config import SearchConfig
 from .launch import LaunchPolicy
 from .model import SearchModel, make_model, symmetric_images
+from .retarget import relabelled_joints, retarget, retarget_rows
 from .starts import cloud_starts
 from .schedule import Schedule, make_schedule
 from .state import Capsules, SearchState, as_int32, make_state
@@ -181,7 +182,16 @@ class Search:
         order = np.argsort(-fit, axis=1, kind="stable")
         pop = s.genome.numpy()[:, :P].astype(np.float64)
         bases = np.concatenate([s.elite_genome.numpy()[:, :1].astype(np.float64), pop[idx, order[:, : nb - 1]]], axis=1)
-        images = symmetric_images(m.skeleton, bases, m.arb_maps, m.arb_turns).reshape(B, nb * T, m.G)
+        images = symmetric_images(m.skeleton, bases, m.arb_maps, m.arb_turns)  # (B, nb, T, G)
+        rows = retarget_rows(m.arb_maps, m.arb_turns) if cfg.arbitrate_retarget else ()
+        if len(rows):
+            joints = m.skeleton.pose(bases).joints()  # (B, nb, L + 1, 3)
+            for t in rows:
+                perm = relabelled_joints(m.skeleton, m.arb_maps[t])
+                images[:, :, t] = retarget(m.skeleton, images[:, :, t].reshape(B * nb, m.G),
+                                           joints[:, :, perm].reshape(B * nb, -1, 3),
+                                           int(cfg.arbitrate_retarget)).reshape(B, nb, m.G)
+        images = images.reshape(B, nb * T, m.G)
         st.arbitrate(m, s, self.policy, cfg, images, active, g, int(cfg.arbitrate_steps))
         k = min(int(cfg.arbitrate_inject), P, nb * (T - 1))
         if k == 0:
