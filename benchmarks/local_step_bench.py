@@ -3,7 +3,9 @@ of 64 humanoid rows near a synthetic pose, at several (steps, extra points) sett
 cost of a step (posing, the normal equations' factorization, the trial) against the cost per
 sample point. Prints a table; nothing is asserted.
 
-    python benchmarks/local_step_bench.py --device cpu [--rows 64] [--repeat 5]
+    python benchmarks/local_step_bench.py --device cpu [--rows 64] [--repeat 5] [--threads 1]
+
+``--threads``: the CPU's launch threads (default: the search's, one a core; on CUDA 1).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ def main(argv=None):
     ap.add_argument("--skeleton", default="humanoid")
     ap.add_argument("--rows", type=int, default=64)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=None, help="CPU launch threads (default: one a core)")
     a = ap.parse_args(argv)
     wp.config.quiet = True
     wp.init()
@@ -43,7 +46,8 @@ def main(argv=None):
     g[:, 7:] = np.clip(g[:, 7:] + rng.normal(0, 0.08, g[:, 7:].shape), 0, 1)
     sub = rng.choice(len(cloud), 64, replace=False)
     print(f"local search kernel, {a.skeleton} ({skel.n_genome - 1} dofs), {a.rows} rows, {len(cloud)} points, "
-          f"device {wp.get_device(a.device)}")
+          f"device {wp.get_device(a.device)}, {LaunchPolicy(a.device).threads if a.threads is None else a.threads} "
+          f"launch thread(s)")
     print(f"{'steps':<6}{'extra':>5} {'ms/call':>9} {'us/row-step':>12}")
     for steps, extra in SETTINGS:
         cfg = SearchConfig(population=a.rows, local_steps=steps, local_points=extra, predictor_size=64, variant="CHV")
@@ -52,13 +56,16 @@ def main(argv=None):
         s = np.zeros((1, model.Q, model.K), dtype=np.int32)
         s[0, :] = sub
         state.subsets.assign(s)
+        policy = LaunchPolicy(a.device)
+        if a.threads is not None:
+            policy.threads = max(1, int(a.threads))
         times = []
         for r in range(a.repeat + 1):
             state.genome.assign(g[None].astype(np.float32))
             state.clock.limit.fill_(1)
             wp.synchronize_device(a.device)
             t = time.perf_counter()
-            sstep.local_search(model, state, LaunchPolicy(a.device), cfg)
+            sstep.local_search(model, state, policy, cfg)
             wp.synchronize_device(a.device)
             if r:  # the first call loads the module
                 times.append(time.perf_counter() - t)

@@ -46,7 +46,8 @@ from .random import below, key_of
 from .tree_factor import tree_factor, tree_solve, tri
 
 __all__ = ["GaussNewtonScratch", "FLOOR_SHARE", "pose_with_axes", "nearest_capsule", "point_jacobian",
-           "gn_begin", "gn_points", "gn_normal", "gn_solve", "gn_trial_points", "gn_accept", "jacobian_rows"]
+           "gn_begin", "gn_points", "gn_normal", "gn_solve", "gn_trial_points", "gn_accept", "gn_rows",
+           "chain_dofs", "jacobian_rows"]
 
 FLOOR_SHARE = wp.constant(0.02)  # IRLS floor of |d| as a share of sigma (about 1 cm on a person)
 
@@ -60,7 +61,8 @@ class GaussNewtonScratch:
     capsule core [m]; axis (B, R, E) the world axis of each rotation entry. The trial pose:
     t_origin .. t_radius, trial (B, R, G) its genome. Per sample point: jac (B, R, n, D) its
     Jacobian row (its chain's dofs; stale elsewhere), link (B, R, n) int32 the link whose
-    surface it is nearest (-1: none, or no row), weight (B, R, n) its IRLS weight [1/m^2], dist (B, R, n)
+    surface it is nearest (-1: none, or no row), jidx (B, R, D) int32 the dofs of one point's
+    row in order (``gn_rows``), weight (B, R, n) its IRLS weight [1/m^2], dist (B, R, n)
     its signed distance d [m], loss and t_loss (B, R, n) its term ln(1 + |d| / sigma) under the
     current and the trial pose. The normal equations: normal (B, R, D (D + 1) / 2) packed lower
     triangle, rhs (B, R, D) g, delta (B, R, D) the step. Per row: lam (B, R) the damping,
@@ -85,6 +87,7 @@ class GaussNewtonScratch:
     delta: wp.array3d[float]
     jac: wp.array4d[float]
     link: wp.array3d[wp.int32]
+    jidx: wp.array3d[wp.int32]
     weight: wp.array3d[float]
     dist: wp.array3d[float]
     loss: wp.array3d[float]
@@ -267,6 +270,134 @@ def _sample_point(images: Images, subsets: wp.array3d[wp.int32], q: int, key: wp
 
 
 @wp.func
+def _point_terms(
+    model: SkeletonModel,
+    images: Images,
+    subsets: wp.array3d[wp.int32],
+    q: int,
+    key: wp.uint32,
+    genome: wp.array3d[float],
+    s: GaussNewtonScratch,
+    b: int,
+    i: int,
+    m: int,
+    slot: int,
+):
+    """Sample point m of row (b, i) under the current pose: its nearest capsule surface, its
+    signed distance d, its term ln(1 + |d| / sigma) of Eq. 1, its IRLS weight and its Jacobian
+    row, into slot ``slot`` of the per-point scratch."""
+    pt = _sample_point(images, subsets, q, key, b, m)
+    near = nearest_capsule(model, pt, s.seg_a, s.seg_b, s.radius, s.length, b, i)
+    j = int(near[0])
+    lt = float(0.0)
+    w = float(0.0)
+    d = float(0.0)
+    row = int(-1)
+    if j >= 0:
+        sigma = 1.0 / images.inv_sigma[b]
+        d = near[2]
+        ad = wp.abs(d)
+        lt = wp.log(1.0 + ad / sigma)
+        w = 1.0 / ((wp.max(ad, FLOOR_SHARE * sigma)) * (sigma + ad))
+        root_p = wp.vec3(genome[b, i, 0], genome[b, i, 1], genome[b, i, 2])
+        if point_jacobian(model, pt, j, near[1], root_p, s, b, i, s.jac, slot) > 0:
+            row = j
+    s.link[b, i, slot] = row
+    s.loss[b, i, slot] = lt
+    s.weight[b, i, slot] = w
+    s.dist[b, i, slot] = d
+
+
+@wp.func
+def _trial_term(model: SkeletonModel, images: Images, subsets: wp.array3d[wp.int32], q: int, key: wp.uint32,
+                s: GaussNewtonScratch, b: int, i: int, m: int) -> float:
+    """Sample point m's term of Eq. 1 under row (b, i)'s trial pose."""
+    pt = _sample_point(images, subsets, q, key, b, m)
+    near = nearest_capsule(model, pt, s.t_seg_a, s.t_seg_b, s.t_radius, s.t_length, b, i)
+    return wp.log(1.0 + wp.abs(near[2]) * images.inv_sigma[b])
+
+
+@wp.func
+def chain_dofs(model: SkeletonModel, j: int, idx: wp.array3d[wp.int32], b: int, i: int) -> int:
+    """The dofs of a point on link j's surface into ``idx[b, i, 0:n]`` in the order
+    :func:`point_jacobian` writes them (:func:`warpose.search.model.jacobian_order`); returns n."""
+    n = int(0)
+    for x in range(6):
+        idx[b, i, n] = x
+        n += 1
+    k = j
+    child = int(-1)
+    while k >= 0:
+        for en in range(model.rot_start[k], model.rot_start[k + 1]):
+            slot = model.rot_slot[en]
+            if slot >= 0:
+                idx[b, i, n] = slot - 1
+                n += 1
+        if model.len_slot[k] >= 0:
+            idx[b, i, n] = model.len_slot[k] - 1
+            n += 1
+        if model.rad_slot[k] >= 0 and child < 0:
+            idx[b, i, n] = model.rad_slot[k] - 1
+            n += 1
+        child = k
+        k = model.parent[k]
+    return n
+
+
+@wp.func
+def _solve_trial(model: SkeletonModel, genome: wp.array3d[float], s: GaussNewtonScratch, b: int, i: int, lam: float):
+    """Row (b, i)'s step from its normal equations (normal, rhs): the damped
+    (H + lam diag(H) + mu I) delta = -g solved into ``delta``, the trial genome and its pose."""
+    G = genome.shape[2]
+    D = G - 1
+    # damped A = H + lam diag(H) + mu I, factored in place as L^T D L along the dof tree
+    # (model.dof_parent: H is nonzero only between a dof and its ancestors, so the
+    # factorization makes no fill-in; MuJoCo's mj_factorM), then A delta = -g
+    big = float(0.0)
+    for x in range(D):
+        big = wp.max(big, s.normal[b, i, tri(x, x)])
+    mu = 1.0e-6 * big + 1.0e-12
+    for x in range(D):
+        t = tri(x, x)
+        s.normal[b, i, t] = s.normal[b, i, t] * (1.0 + lam) + mu
+    tree_factor(model.dof_parent, D, s.normal, b, i)
+    for x in range(D):
+        s.delta[b, i, x] = -s.rhs[b, i, x]
+    tree_solve(model.dof_parent, D, s.normal, s.delta, b, i)
+    # the trial genome
+    for x in range(3):
+        s.trial[b, i, x] = genome[b, i, x] + s.delta[b, i, x]
+    wv = wp.vec3(s.delta[b, i, 3], s.delta[b, i, 4], s.delta[b, i, 5])
+    ang = wp.length(wv)
+    q0 = wp.normalize(wp.quat(genome[b, i, 3], genome[b, i, 4], genome[b, i, 5], genome[b, i, 6]))
+    q1 = q0
+    if ang > 1.0e-12:
+        q1 = wp.normalize(wp.quat_from_axis_angle(wv / ang, ang) * q0)
+    for x in range(4):
+        s.trial[b, i, 3 + x] = q1[x]
+    for x in range(7, G):
+        s.trial[b, i, x] = wp.clamp(genome[b, i, x] + s.delta[b, i, x - 1], 0.0, 1.0)
+    pose_with_axes(model, s.trial, b, i, 0, s.t_origin, s.t_rot, s.t_length, s.t_radius, s.t_seg_a, s.t_seg_b,
+                   s.axis)
+
+
+@wp.func
+def _accept(model: SkeletonModel, genome: wp.array3d[float], s: GaussNewtonScratch, b: int, i: int, f_cur: float,
+            acc: float, n: int):
+    """The trial's Eq. 1 on the sample (``acc`` its terms' sum over n points, collisions
+    added): kept when fitter than ``f_cur`` (lam x 0.3), else lam x 10."""
+    G = genome.shape[2]
+    hits = collision_count(model, s.t_seg_a, s.t_seg_b, s.t_radius, s.t_length, b, i)
+    f_try = -(1.0 + model.epsilon * float(hits)) * acc / float(n)
+    if f_try > f_cur:
+        for x in range(G):
+            genome[b, i, x] = s.trial[b, i, x]
+        s.lam[b, i] = s.lam[b, i] * 0.3
+    else:
+        s.lam[b, i] = s.lam[b, i] * 10.0
+
+
+@wp.func
 def _row_key(images: Images, clock: Clock, purpose: int, b: int, i: int) -> wp.uint32:
     return key_of(key_of(key_of(images.key[b], purpose), clock.generation[b]), i)
 
@@ -317,27 +448,8 @@ def gn_points(
     i = r + row0
     if not active(clock, b):
         return
-    s = scratch
-    pt = _sample_point(images, subsets, predictor[b], _row_key(images, clock, purpose, b, i), b, m)
-    near = nearest_capsule(model, pt, s.seg_a, s.seg_b, s.radius, s.length, b, i)
-    j = int(near[0])
-    lt = float(0.0)
-    w = float(0.0)
-    d = float(0.0)
-    row = int(-1)
-    if j >= 0:
-        sigma = 1.0 / images.inv_sigma[b]
-        d = near[2]
-        ad = wp.abs(d)
-        lt = wp.log(1.0 + ad / sigma)
-        w = 1.0 / ((wp.max(ad, FLOOR_SHARE * sigma)) * (sigma + ad))
-        root_p = wp.vec3(genome[b, i, 0], genome[b, i, 1], genome[b, i, 2])
-        if point_jacobian(model, pt, j, near[1], root_p, s, b, i, s.jac, m) > 0:
-            row = j
-    s.link[b, i, m] = row
-    s.loss[b, i, m] = lt
-    s.weight[b, i, m] = w
-    s.dist[b, i, m] = d
+    _point_terms(model, images, subsets, predictor[b], _row_key(images, clock, purpose, b, i), genome, scratch, b, i,
+                 m, m)
 
 
 @wp.kernel
@@ -415,44 +527,13 @@ def gn_solve(
     if not active(clock, b):
         return
     s = scratch
-    G = genome.shape[2]
-    D = G - 1
     n = s.loss.shape[2]
     acc = float(0.0)
     for m in range(n):
         acc += s.loss[b, i, m]
     hits = collision_count(model, s.seg_a, s.seg_b, s.radius, s.length, b, i)
     s.f_cur[b, i] = -(1.0 + model.epsilon * float(hits)) * acc / float(n)
-    # damped A = H + lam diag(H) + mu I, factored in place as L^T D L along the dof tree
-    # (model.dof_parent: H is nonzero only between a dof and its ancestors, so the
-    # factorization makes no fill-in; MuJoCo's mj_factorM), then A delta = -g
-    lam = s.lam[b, i]
-    big = float(0.0)
-    for x in range(D):
-        big = wp.max(big, s.normal[b, i, tri(x, x)])
-    mu = 1.0e-6 * big + 1.0e-12
-    for x in range(D):
-        t = tri(x, x)
-        s.normal[b, i, t] = s.normal[b, i, t] * (1.0 + lam) + mu
-    tree_factor(model.dof_parent, D, s.normal, b, i)
-    for x in range(D):
-        s.delta[b, i, x] = -s.rhs[b, i, x]
-    tree_solve(model.dof_parent, D, s.normal, s.delta, b, i)
-    # the trial genome
-    for x in range(3):
-        s.trial[b, i, x] = genome[b, i, x] + s.delta[b, i, x]
-    wv = wp.vec3(s.delta[b, i, 3], s.delta[b, i, 4], s.delta[b, i, 5])
-    ang = wp.length(wv)
-    q0 = wp.normalize(wp.quat(genome[b, i, 3], genome[b, i, 4], genome[b, i, 5], genome[b, i, 6]))
-    q1 = q0
-    if ang > 1.0e-12:
-        q1 = wp.normalize(wp.quat_from_axis_angle(wv / ang, ang) * q0)
-    for x in range(4):
-        s.trial[b, i, 3 + x] = q1[x]
-    for x in range(7, G):
-        s.trial[b, i, x] = wp.clamp(genome[b, i, x] + s.delta[b, i, x - 1], 0.0, 1.0)
-    pose_with_axes(model, s.trial, b, i, 0, s.t_origin, s.t_rot, s.t_length, s.t_radius, s.t_seg_a, s.t_seg_b,
-                   s.axis)
+    _solve_trial(model, genome, s, b, i, s.lam[b, i])
 
 
 @wp.kernel
@@ -475,9 +556,8 @@ def gn_trial_points(
     if not active(clock, b):
         return
     s = scratch
-    pt = _sample_point(images, subsets, predictor[b], _row_key(images, clock, purpose, b, i), b, m)
-    near = nearest_capsule(model, pt, s.t_seg_a, s.t_seg_b, s.t_radius, s.t_length, b, i)
-    s.t_loss[b, i, m] = wp.log(1.0 + wp.abs(near[2]) * images.inv_sigma[b])
+    s.t_loss[b, i, m] = _trial_term(model, images, subsets, predictor[b], _row_key(images, clock, purpose, b, i), s,
+                                    b, i, m)
 
 
 @wp.kernel
@@ -499,20 +579,81 @@ def gn_accept(
     if not active(clock, b):
         return
     s = scratch
-    G = genome.shape[2]
     n = s.t_loss.shape[2]
     acc = float(0.0)
     for m in range(n):
         acc += s.t_loss[b, i, m]
-    hits = collision_count(model, s.t_seg_a, s.t_seg_b, s.t_radius, s.t_length, b, i)
-    f_try = -(1.0 + model.epsilon * float(hits)) * acc / float(n)
-    if f_try > s.f_cur[b, i]:
-        for x in range(G):
-            genome[b, i, x] = s.trial[b, i, x]
-        s.lam[b, i] = s.lam[b, i] * 0.3
-    else:
-        s.lam[b, i] = s.lam[b, i] * 10.0
+    _accept(model, genome, s, b, i, s.f_cur[b, i], acc, n)
     wp.atomic_add(evals_out, b, wp.int64(2 * n))
+
+
+@wp.kernel
+def gn_rows(
+    # Model:
+    model: SkeletonModel,
+    images: Images,
+    clock: Clock,
+    # Data in:
+    subsets: wp.array3d[wp.int32],  # (B, Q, K) point indices of the predictors
+    predictor: wp.array[wp.int32],  # (B,) the current predictor
+    iterations: int,  # Levenberg-Marquardt steps per row
+    damping: float,  # lambda of the first step (relative to diag(H))
+    purpose: int,  # stream purpose of the extra points
+    row0: int,  # first row of this launch
+    # Data in/out:
+    genome: wp.array3d[float],  # (B, M, G)
+    scratch: GaussNewtonScratch,  # slot 0 of the per-point arrays, jidx, the normal equations, the poses
+    evals_out: wp.array[wp.int64],  # (B,) += pose-point evaluations done
+):
+    """One thread a row for the whole call (the CPU's variant, where a core runs a row's loop):
+    each step's stages in series, with the wide kernels' functions, the normal equations summed
+    a point at a time over the dofs of its Jacobian row (:func:`chain_dofs`). The sums run in
+    the same order and form the same products as ``gn_normal``'s, so the two variants give the
+    same steps bit for bit (``tests/test_gauss_newton.py``)."""
+    b, r = wp.tid()
+    i = r + row0
+    if not active(clock, b):
+        return
+    s = scratch
+    G = genome.shape[2]
+    D = G - 1
+    n = s.loss.shape[2]
+    q = predictor[b]
+    key = _row_key(images, clock, purpose, b, i)
+    s.lam[b, i] = damping
+    for it in range(iterations):
+        pose_with_axes(model, genome, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
+        for x in range(D):  # only a dof's entries with its ancestors are ever nonzero
+            s.rhs[b, i, x] = 0.0
+            a = x
+            while a >= 0:
+                s.normal[b, i, tri(x, a)] = 0.0
+                a = model.dof_parent[a]
+        acc = float(0.0)
+        for m in range(n):
+            _point_terms(model, images, subsets, q, key, genome, s, b, i, m, 0)
+            acc += s.loss[b, i, 0]
+            j = s.link[b, i, 0]
+            if j >= 0:
+                w = s.weight[b, i, 0]
+                d = s.dist[b, i, 0]
+                nz = chain_dofs(model, j, s.jidx, b, i)
+                for x in range(nz):  # each unordered pair of the row's dofs once
+                    rx = s.jidx[b, i, x]
+                    wx = w * s.jac[b, i, 0, rx]
+                    s.rhs[b, i, rx] = s.rhs[b, i, rx] + wx * d
+                    for y in range(x, nz):
+                        ry = s.jidx[b, i, y]
+                        t = tri(wp.max(rx, ry), wp.min(rx, ry))
+                        s.normal[b, i, t] = s.normal[b, i, t] + wx * s.jac[b, i, 0, ry]
+        hits = collision_count(model, s.seg_a, s.seg_b, s.radius, s.length, b, i)
+        f_cur = -(1.0 + model.epsilon * float(hits)) * acc / float(n)
+        _solve_trial(model, genome, s, b, i, s.lam[b, i])
+        acc_t = float(0.0)
+        for m in range(n):
+            acc_t += _trial_term(model, images, subsets, q, key, s, b, i, m)
+        _accept(model, genome, s, b, i, f_cur, acc_t, n)
+    wp.atomic_add(evals_out, b, wp.int64(2 * iterations * n))
 
 
 @wp.kernel

@@ -127,7 +127,7 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_search import eq1_ref, humanoid_cloud, joint_error  # noqa: E402
+from test_search import eq1_ref, humanoid_cloud, joint_error, sample_surface  # noqa: E402
 
 from warpose.search import SearchConfig, run_search  # noqa: E402
 from warpose.search import step as sstep  # noqa: E402
@@ -145,10 +145,10 @@ def _perturbed_rows(truth, M, rng, joint_sd, root_sd):
     return g
 
 
-def _local_setup(device, genomes, cloud, subset, steps, extra=0):
+def _local_setup(device, genomes, cloud, subset, steps, extra=0, skeleton="humanoid"):
     """A model and state of one image whose rows are ``genomes`` (M, G) and whose current
     predictor is ``subset`` (K,), with the clock letting one generation run."""
-    skel = load_skeleton("humanoid")
+    skel = load_skeleton(skeleton)
     M = len(genomes)
     cfg = SearchConfig(population=M, local_steps=steps, local_points=extra, predictor_size=len(subset),
                        variant="CHV")
@@ -283,3 +283,36 @@ def test_the_scratch_stored_rows_fastest_gives_the_same_steps(device):
         out.append(state.genome.numpy().copy())
     assert not np.array_equal(out[0][0, :M], g.astype(np.float32))  # the steps moved the rows
     np.testing.assert_array_equal(out[0], out[1])
+
+
+@pytest.mark.parametrize("name", ["humanoid", "spider"])
+def test_the_wide_and_the_one_thread_a_row_steps_agree(device, name):
+    """policy.wide_local: the six launches a step (a thread a row, a (row, point) or a (row,
+    dof); the GPU's) and one thread a row for the whole call (gn_rows; the CPU's) take the same
+    steps: bit for bit on the CPU (the same functions, the same order of every sum and product),
+    to float32 rounding on a GPU (whose compiler may fuse a multiply-add in one and not the
+    other), with the same evaluations counted."""
+    if name == "humanoid":
+        skel, truth, cloud = humanoid_cloud(seed=7, n=1500)
+    else:
+        skel = load_skeleton("spider")
+        truth = skel.random_genomes(np.random.default_rng(3), 1)[0]
+        cloud = sample_surface(skel, truth, 1500, np.random.default_rng(4))
+    rng = np.random.default_rng(8)
+    M = 10
+    g = _perturbed_rows(truth, M, rng, 0.08, 0.03)
+    subset = rng.choice(len(cloud), size=64, replace=False)
+    out, evals = [], []
+    for wide in (False, True):
+        skel, cfg, model, state = _local_setup(device, g, cloud, subset, 3, extra=32, skeleton=name)
+        policy = LaunchPolicy(device)
+        policy.wide_local = wide
+        sstep.local_search(model, state, policy, cfg)
+        out.append(state.genome.numpy().copy())
+        evals.append(int(state.evals.numpy()[0]))
+    assert not np.array_equal(out[0][0, :M], g.astype(np.float32))  # the steps moved the rows
+    assert evals[0] == evals[1] > 0
+    if wp.get_device(device).is_cpu:
+        np.testing.assert_array_equal(out[0], out[1])
+    else:
+        np.testing.assert_allclose(out[0], out[1], atol=1e-4)

@@ -51,6 +51,10 @@ class LaunchPolicy:
         refine_block_dim: threads per block of the elite's polish on the whole cloud.
         max_registers: register cap of the hill-climb on CUDA (``WARPOSE_MAX_REGISTERS``, 0: none).
         threads: CPU launches in parallel (1 on CUDA).
+        wide_local: the local search's step as six launches each as wide as its work
+            (``kernels.gauss_newton.gn_begin`` .. ``gn_accept``: a thread a row, a (row, point)
+            or a (row, dof); the GPU's), or else one thread a row for the whole call
+            (``gn_rows``: the CPU's, where a core runs a row's loop); the same results.
         use_graphs: capture and replay CUDA graphs (``WARPOSE_GRAPHS=0`` turns them off).
     """
 
@@ -60,6 +64,7 @@ class LaunchPolicy:
         self.refine_block_dim = 256
         self.max_registers = int(os.environ.get("WARPOSE_MAX_REGISTERS", 0)) if self.device.is_cuda else 0
         self.threads = cpu_threads() if self.device.is_cpu else 1
+        self.wide_local = bool(self.device.is_cuda)
         if use_graphs is None:
             use_graphs = os.environ.get("WARPOSE_GRAPHS", "1") != "0"
         self.use_graphs = bool(use_graphs) and self.device.is_cuda

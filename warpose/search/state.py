@@ -203,6 +203,7 @@ def local_scratch(B: int, R: int, L: int, E: int, G: int, device, *, n_sample: i
     n = max(1, int(n_sample))
     s.jac = wp.zeros((B, R, n, D), dtype=float, device=dev)
     s.link = wp.zeros((B, R, n), dtype=wp.int32, device=dev)
+    s.jidx = wp.zeros((B, R, D), dtype=wp.int32, device=dev)
     for name in ("weight", "dist", "loss", "t_loss"):
         setattr(s, name, wp.zeros((B, R, n), dtype=float, device=dev))
     s.lam = wp.zeros((B, R), dtype=float, device=dev)

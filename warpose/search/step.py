@@ -140,7 +140,7 @@ def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, c
     """The gradient local search of rows 0..rows-1 of ``genome`` (default the population's M)
     (:mod:`kernels.gauss_newton`): ``steps`` (default ``model.S_local``) Levenberg-Marquardt
     steps each on the current predictor's points and ``model.X_local`` points drawn from the
-    cloud."""
+    cloud; six wide launches a step, or one thread a row for the call (``policy.wide_local``)."""
     rows = model.M if rows is None else rows
     genome = state.genome if genome is None else genome
     steps = model.S_local if steps is None else steps
@@ -154,6 +154,11 @@ def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, c
 
     def launch(copy: int, r0: int, r1: int):
         R = r1 - r0
+        if not policy.wide_local:
+            wp.launch(kgn.gn_rows, dim=(model.B, R),
+                      inputs=[sk, im, clock, state.subsets, state.current, int(steps), float(cfg.local_damping), purpose,
+                              r0], outputs=[genome, sc, counters[copy]], device=d)
+            return
         for it in range(int(steps)):
             wp.launch(kgn.gn_begin, dim=(model.B, R), inputs=[sk, clock, genome, int(it == 0),
                                                                float(cfg.local_damping), r0], outputs=[sc], device=d)
