@@ -31,6 +31,7 @@ from ablation import config_of  # noqa: E402
 
 import warpose  # noqa: E402
 from warpose import synth  # noqa: E402
+from warpose.device import resolve_device  # noqa: E402
 from warpose.skeleton import load_skeleton  # noqa: E402
 
 GOOD = 0.16  # [m] the paper's humanoid figure at 1e9
@@ -68,10 +69,9 @@ def main(argv=None):
     skels = args.skeleton or ["humanoid", "spider"]
     budgets = args.budget or [1e7, 3e7, 1e8, 3e8, 1e9]
     rows = args.row or ["default", "faithful"]
-    import warp as wp
-
-    device = str(wp.get_device(args.device))
-    name = wp.get_device(args.device).name
+    dev = resolve_device(args.device)  # an unknown device: one line (DeviceError), exit 2
+    device, name = str(dev), dev.name
+    args.device = device
     out = {"device": device, "device_name": name, "images": args.images, "date": time.strftime("%Y-%m-%d"),
            "command": "python benchmarks/accuracy_curve.py " + " ".join(argv if argv is not None else sys.argv[1:]),
            "curves": []}

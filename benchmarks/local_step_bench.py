@@ -17,6 +17,7 @@ import numpy as np
 import warp as wp
 
 from warpose import synth
+from warpose.device import resolve_device
 from warpose.search import SearchConfig
 from warpose.search import step as sstep
 from warpose.search.launch import LaunchPolicy
@@ -36,7 +37,7 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=None, help="CPU launch threads (default: one a core)")
     a = ap.parse_args(argv)
     wp.config.quiet = True
-    wp.init()
+    a.device = str(resolve_device(a.device))  # an unknown device: one line (DeviceError), exit 2
     skel = load_skeleton(a.skeleton)
     rng = np.random.default_rng(0)
     truth = skel.rest_genome()

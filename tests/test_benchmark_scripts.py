@@ -26,6 +26,16 @@ def test_a_benchmark_given_an_unknown_skeleton_says_so_in_one_line(name):
     assert f"{name}.py: error: unknown skeleton 'no-such-skeleton'" in p.stderr, p.stderr[-2000:]
 
 
+@pytest.mark.parametrize("name", ["local_step_bench", "accuracy_curve"])
+def test_a_benchmark_given_an_unknown_device_says_so_in_one_line(name):
+    env = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    p = run([sys.executable, str(ROOT / "benchmarks" / f"{name}.py"), "--device", "no-such-device"],
+            timeout=120, capture_output=True, text=True, env=env, cwd=str(ROOT))
+    assert p.returncode == 2, (p.returncode, p.stderr[-2000:])
+    assert "Traceback" not in p.stderr, p.stderr[-2000:]
+    assert f"{name}.py: error: unknown device 'no-such-device'" in p.stderr, p.stderr[-2000:]
+
+
 def test_run_script_passes_the_exit_status_through_and_turns_a_refusal_into_status_2(capsys):
     with pytest.raises(SystemExit) as e:
         run_script(lambda argv: 3, [])
