@@ -35,6 +35,10 @@ n = (p - c) / |p - c|, and c moves with its link: by the root's translation and 
 by each ancestor's rotation entries about that ancestor's origin, by each ancestor's length
 along that ancestor's axis (through the child's attachment), and by its own length and
 radius along its own axis.
+
+One cohesive thing, and so one file (about 690 lines): the local search's step, its scratch,
+the articulated Jacobian, the stages of a step and their two drivers (the wide launches and
+``gn_rows``), which share every function so that both form the same sums bit for bit.
 """
 
 import warp as wp
