@@ -450,3 +450,54 @@ def test_hypotheses_are_distinct_sorted_and_do_not_change_the_result(device, rng
     assert res.evals <= 1.5e6
     back = warpose.InferResult.from_dict(json.loads(json.dumps(res.to_dict())))
     assert len(back.hypotheses) == len(hyp)
+
+
+# ---------------------------------------------------------------------------------------------
+# step(): the caller owns the swap
+
+
+class _ReplayLike:
+    """A launch policy that runs every generation eagerly but answers "a graph was replayed"
+    (``run`` returns False), as a CUDA policy does from the third generation of a kind on."""
+
+    def __init__(self, policy):
+        self._policy = policy
+
+    def __getattr__(self, name):
+        return getattr(self._policy, name)
+
+    def run(self, key, fn) -> bool:
+        fn()
+        return False
+
+
+@pytest.mark.parametrize("variant", ["CEV", "CHV"])
+def test_step_changes_no_host_state_and_the_caller_swaps(device, rng, variant):
+    """``step`` only launches: every field of the state holds the same object afterwards (so
+    replaying a captured graph of it is the same as calling it), the survivors are in the
+    ``_next`` buffers, and :meth:`Search.generation` swaps them (a genetic variant) whether
+    the policy says the generation ran or was replayed: the same search through a policy
+    that answers "replayed" every time gives the identical result."""
+    from dataclasses import fields
+
+    from warpose.search import step as st
+
+    skel, clouds = _spider_clouds(rng, [600])
+    cfg = SearchConfig(variant=variant, budget=4e5, population=16, seed=3)
+    srch = Search(skel, clouds, cfg, device)
+    srch.start()
+    s = srch.state
+    before = {f.name: getattr(s, f.name) for f in fields(s)}
+    st.step(srch.model, s, srch.policy, srch.cfg, srch.schedule.plan(0))
+    assert all(getattr(s, k) is v for k, v in before.items())
+    srch.generation(1)
+    genetic = srch.model.variant.genetic
+    assert (s.genome is before["genome_next"]) == genetic and (s.fitness is before["fitness_next"]) == genetic
+
+    plain = run_search(skel, clouds, cfg, device)
+    replay = Search(skel, clouds, cfg, device)
+    replay.policy = _ReplayLike(replay.policy)
+    out = replay.run()
+    np.testing.assert_array_equal(plain.genome, out.genome)
+    np.testing.assert_array_equal(plain.evals, out.evals)
+    assert plain.history == out.history

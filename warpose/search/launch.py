@@ -84,7 +84,9 @@ class LaunchPolicy:
         """Run ``fn`` (a function that only launches, whatever Python state it changes it
         changes the same way every time): eagerly, or through a CUDA graph captured for
         ``key`` (the kind of generation and the buffer parity). Returns whether ``fn`` itself
-        ran (False: a graph was replayed, and the caller repeats fn's Python-side changes)."""
+        ran (False: a graph was replayed). ``fn`` must leave the host's objects as they are
+        (:func:`warpose.search.step.step` does: its caller swaps the buffers), or a replay
+        would differ from a run."""
         if not self.use_graphs:
             fn()
             return True

@@ -151,11 +151,14 @@ class Search:
             wp.copy(s.elite_fitness, s.one_caps.exact)
 
     def generation(self, g: int) -> None:
-        """Generation g's launches (replayed from a CUDA graph where one was captured)."""
+        """Generation g's launches (replayed from a CUDA graph where one was captured), then
+        the swap of the population buffers (a genetic variant's), the one place it happens:
+        :func:`step.step` reads the population and writes the next one, whether it ran
+        eagerly or a graph of it was replayed. The graph's key holds the buffer parity."""
         m, s = self.model, self.state
         plan = self.schedule.plan(g)
-        ran = self.policy.run((plan, s.genome.ptr), lambda: st.step(m, s, self.policy, self.cfg, plan))
-        if not ran and m.variant.genetic:
+        self.policy.run((plan, s.genome.ptr), lambda: st.step(m, s, self.policy, self.cfg, plan))
+        if m.variant.genetic:
             s.swap()
 
     def stop_at(self, generations: int) -> None:

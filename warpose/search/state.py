@@ -3,7 +3,7 @@ fitness kernels (:class:`Capsules`). Every array carries the image axis B first.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import warp as wp
@@ -155,10 +155,18 @@ class SearchState:
     extra: dict = field(default_factory=dict)
 
     def swap(self) -> None:
-        """After selection: the gathered survivors become the population."""
+        """After a genetic generation (the caller's: :func:`warpose.search.step.step` does not
+        swap): the gathered survivors become the population."""
         self.genome, self.genome_next = self.genome_next, self.genome
         self.age, self.age_next = self.age_next, self.age
         self.fitness, self.fitness_next = self.fitness_next, self.fitness
+
+    def swapped(self) -> "SearchState":
+        """A view of this state as :meth:`swap` would leave it (the same arrays, the population
+        buffers exchanged), leaving this one as it is: what a generation's launches after
+        selection read."""
+        return replace(self, genome=self.genome_next, genome_next=self.genome, age=self.age_next,
+                       age_next=self.age, fitness=self.fitness_next, fitness_next=self.fitness)
 
     def read(self, name: str) -> np.ndarray:
         """A state array as NumPy (a device read: for results and tests, not inside the search)."""

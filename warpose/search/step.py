@@ -401,9 +401,17 @@ def advance(model: SearchModel, state: SearchState) -> None:
 
 
 def step(model: SearchModel, state: SearchState, policy: LaunchPolicy, cfg, plan: GenerationPlan) -> None:
-    """One generation's launches, no host reads. After a genetic generation the population
-    buffers have swapped (:meth:`SearchState.swap`); a caller replaying a captured graph of
-    this function swaps them itself."""
+    """One generation's launches, no host reads and no change to ``state`` on the host (the
+    same arrays stay in the same fields), so that replaying a captured graph of it is the
+    same as calling it.
+
+    A genetic generation works on the population in ``state.genome``, ``state.age`` and
+    ``state.fitness`` (offspring and hill-climbing change it in place) and selection writes
+    the survivors into ``state.genome_next``, ``state.age_next`` and ``state.fitness_next``
+    (the rest of the generation works on those, through :meth:`SearchState.swapped`); the caller
+    swaps the buffers afterwards (:meth:`SearchState.swap`, :meth:`Search.generation`),
+    whether this ran or a graph of it was replayed, as newton's solvers leave
+    ``state_0, state_1 = state_1, state_0`` to the loop."""
     v = model.variant
     if v.genetic:
         offspring(model, state, cfg)
@@ -414,7 +422,7 @@ def step(model: SearchModel, state: SearchState, policy: LaunchPolicy, cfg, plan
     hill_climb(model, state, policy)
     if v.genetic:
         select(model, state)
-        state.swap()
+        state = state.swapped()  # the survivors, for the rest of the generation (a view: the caller swaps)
     if cfg.elite:
         track_elite(model, state, policy, polish=cfg.polish_fraction > 0)
     if v.coevolved and plan.predictor_rounds:
