@@ -501,3 +501,32 @@ def test_step_changes_no_host_state_and_the_caller_swaps(device, rng, variant):
     np.testing.assert_array_equal(plain.genome, out.genome)
     np.testing.assert_array_equal(plain.evals, out.evals)
     assert plain.history == out.history
+
+
+def test_cpu_launch_threads_count_into_the_states_declared_counters(device, rng):
+    """The hill-climb and the local search cut by rows into CPU threads count into the
+    state's ``thread_evals`` ((threads - 1, B), allocated by ``make_state``; no dict grows),
+    which are added into ``evals`` and zeroed: 1 or 3 threads give the identical result and
+    count; a state made for fewer threads than the policy runs is refused."""
+    if device != "cpu":
+        pytest.skip("CPU launch threads")
+    from warpose.search import step as st
+    from warpose.search.launch import LaunchPolicy
+    from warpose.search.state import make_state
+
+    skel, clouds = _spider_clouds(rng, [600])
+    cfg = SearchConfig(budget=4e5, population=16, seed=3, local_steps=1)
+    outs = []
+    for n in (1, 3):
+        pol = LaunchPolicy("cpu")
+        pol.threads = n
+        srch = Search(skel, clouds, cfg, "cpu", policy=pol)
+        assert srch.state.thread_evals.shape == (n - 1, 1)
+        outs.append(srch.run())
+        assert not srch.state.thread_evals.numpy().any()
+    np.testing.assert_array_equal(outs[0].genome, outs[1].genome)
+    np.testing.assert_array_equal(outs[0].evals, outs[1].evals)
+    np.testing.assert_array_equal(outs[1].evals, outs[1].planned_evals)
+    small = make_state(srch.model, threads=1)
+    with pytest.raises(OptionError, match="launch threads"):
+        st.hill_climb(srch.model, small, pol)

@@ -179,12 +179,13 @@ def bench_hill_climb(device, configs, rng, log) -> list[dict]:
         clouds = [_scene_cloud(skel, 4096, rng)[0] for _ in range(B)]
         sc = _scorer(skel, clouds, device, M, rng)
         m, s = sc.model, sc.state
-        s.subsets = wp.array(np.stack([rng.integers(0, 4096, size=(1, K)) for _ in range(B)]).astype(np.int32),
-                             dtype=wp.int32, device=m.device)
-        s.current = wp.zeros(B, dtype=wp.int32, device=m.device)
-        s.steps = wp.array(np.full(B, S, dtype=np.int32), dtype=wp.int32, device=m.device)
+        subsets = wp.array(np.stack([rng.integers(0, 4096, size=(1, K)) for _ in range(B)]).astype(np.int32),
+                           dtype=wp.int32, device=m.device)
+        current = wp.zeros(B, dtype=wp.int32, device=m.device)
+        steps = wp.array(np.full(B, S, dtype=np.int32), dtype=wp.int32, device=m.device)
         fit = wp.zeros((B, M), dtype=float, device=m.device)
-        fn = lambda: st.hill_climb(m, s, sc.policy, rows=M, genome=sc.genome, fitness=fit, clock=s.forever)  # noqa: E731
+        fn = lambda: st.hill_climb(m, s, sc.policy, rows=M, genome=sc.genome, fitness=fit, clock=s.forever,  # noqa: E731
+                                   subsets=subsets, current=current, steps=steps)
         t = _time(fn, device, min_time=0.3, max_reps=50)
         evals = B * M * (S + 1) * K / t
         fpe = flops_per_eval(skel.n_links)

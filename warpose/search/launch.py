@@ -16,7 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
-__all__ = ["LaunchPolicy", "cpu_threads"]
+__all__ = ["LaunchPolicy", "cpu_threads", "launch_threads"]
 
 _POOLS: dict = {}
 
@@ -33,6 +33,13 @@ def cpu_threads() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:
         return max(1, os.cpu_count() or 1)
+
+
+def launch_threads(device) -> int:
+    """CPU launches in parallel on ``device``: :func:`cpu_threads` on the CPU, 1 on CUDA (the
+    default of :attr:`LaunchPolicy.threads`, and of the per-thread counters
+    :func:`warpose.search.state.make_state` allocates)."""
+    return cpu_threads() if wp.get_device(device).is_cpu else 1
 
 
 def _pool(n: int) -> ThreadPoolExecutor:
@@ -59,7 +66,7 @@ class LaunchPolicy:
         self.block_dim = int(block_dim or os.environ.get("WARPOSE_BLOCK_DIM", 32))
         self.refine_block_dim = 256
         self.max_registers = int(os.environ.get("WARPOSE_MAX_REGISTERS", 0)) if self.device.is_cuda else 0
-        self.threads = cpu_threads() if self.device.is_cpu else 1
+        self.threads = launch_threads(self.device)
         if use_graphs is None:
             use_graphs = os.environ.get("WARPOSE_GRAPHS", "1") != "0"
         self.use_graphs = bool(use_graphs) and self.device.is_cuda

@@ -90,7 +90,7 @@ class Search:
         slots = len(self.schedule.record_after) if self.schedule is not None else 0
         self.initial = None
         self.keep_population = bool(keep_population)
-        self.state: SearchState = make_state(m, history_slots=slots)
+        self.state: SearchState = make_state(m, history_slots=slots, threads=self.policy.threads)
         if initial is not None:
             initial = np.asarray(initial, dtype=np.float64)
             if initial.shape != (m.B, m.P, m.G):

@@ -11,7 +11,7 @@ from . import step as st
 from .config import SearchConfig
 from .launch import LaunchPolicy
 from .model import make_model
-from .state import Capsules, make_state
+from .state import Capsules, make_clock, make_state
 
 __all__ = ["Scorer"]
 
@@ -29,8 +29,8 @@ class Scorer:
         cfg = SearchConfig(variant="CHV", population=max(2, int(capacity)), predictor_size=1, n_trainers=2,
                            seed=int(seed))
         self.model = make_model(skel, [np.asarray(c, dtype=np.float64) for c in clouds], cfg, device)
-        self.state = make_state(self.model)
         self.policy = LaunchPolicy(self.model.device, block_dim=block_dim)
+        self.state = make_state(self.model, threads=self.policy.threads)
         self.capacity = int(capacity)
         m = self.model
         self.genome = wp.zeros((m.B, self.capacity, m.G), dtype=float, device=m.device)
@@ -83,13 +83,13 @@ class Scorer:
         """Score rows 0..n-1 on ``subset`` (B, K) point indices and hill-climb them ``steps``
         steps (the search's kernel, random streams of generation ``generation``); the rows are
         updated in place. Returns (genome (B, n, G), fitness (B, n)) float64."""
-        m, s = self.model, self.state
+        m, s, d = self.model, self.state, self.model.device
         sub = np.asarray(subset, dtype=np.int32)
-        s.subsets = wp.array(sub[:, None, :], dtype=wp.int32, device=m.device)
-        s.current = wp.zeros(m.B, dtype=wp.int32, device=m.device)
-        s.steps = wp.array(np.full(m.B, int(steps), dtype=np.int32), dtype=wp.int32, device=m.device)
-        s.forever.generation.assign(np.full(m.B, int(generation), dtype=np.int32))
-        fit = wp.zeros((m.B, self.capacity), dtype=float, device=m.device)
-        st.hill_climb(m, s, self.policy, rows=n, genome=self.genome, fitness=fit, clock=s.forever)
-        s.forever.generation.zero_()
+        clock = make_clock(m.B, np.iinfo(np.int32).max, d)
+        clock.generation.assign(np.full(m.B, int(generation), dtype=np.int32))
+        fit = wp.zeros((m.B, self.capacity), dtype=float, device=d)
+        st.hill_climb(m, s, self.policy, rows=n, genome=self.genome, fitness=fit, clock=clock,
+                      subsets=wp.array(sub[:, None, :], dtype=wp.int32, device=d),
+                      current=wp.zeros(m.B, dtype=wp.int32, device=d),
+                      steps=wp.array(np.full(m.B, int(steps), dtype=np.int32), dtype=wp.int32, device=d))
         return self.genome.numpy()[:, :n].astype(np.float64), fit.numpy()[:, :n].astype(np.float64)

@@ -3,7 +3,7 @@ fitness kernels (:class:`Capsules`). Every array carries the image axis B first.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import warp as wp
@@ -11,9 +11,11 @@ import warp as wp
 from ..errors import OptionError
 from ..kernels import batch as kbatch
 from ..kernels import gauss_newton as kgn
+from .launch import launch_threads
 from .model import SearchModel
 
-__all__ = ["Capsules", "SearchState", "make_state", "local_scratch", "as_int32", "FULL_CHUNK", "NO_FITNESS"]
+__all__ = ["Capsules", "SearchState", "make_state", "make_clock", "local_scratch", "as_int32", "FULL_CHUNK",
+           "NO_FITNESS"]
 
 FULL_CHUNK = 16  # points per thread of the full-cloud fitness (short chains: low latency on a GPU)
 NO_FITNESS = -3.0e38  # the elite's fitness before anything was scored on the full cloud
@@ -100,6 +102,10 @@ class SearchState:
         local: :class:`kernels.gauss_newton.GaussNewtonScratch` of max(M, A) rows.
     Counting and the clock:
         evals: (B,) int64 pose-point evaluations done (counted on the device).
+        thread_evals: (C, B) int64 evaluations counted by CPU launch threads 1..C of a
+            hill-climb or a local search (Warp's CPU atomics are not atomic across threads;
+            thread 0 counts into ``evals``), added into ``evals`` and zeroed after each launch;
+            C = the launch threads - 1 (0 on CUDA).
         clock: kernels.batch.Clock, generation (B,) int32 done and limit (B,) int32.
         steps: (B,) int32 hill-climbing steps of a generation; no_steps (B,) int32 zeros.
         forever: a Clock with no limit, for scoring after the last generation.
@@ -152,7 +158,7 @@ class SearchState:
     local: kgn.GaussNewtonScratch | None = None
     rounds: wp.array | None = None
     history_slots: int = 0
-    extra: dict = field(default_factory=dict)
+    thread_evals: wp.array | None = None
 
     def swap(self) -> None:
         """After a genetic generation (the caller's: :func:`warpose.search.step.step` does not
@@ -233,16 +239,19 @@ def as_int32(values, what: str) -> np.ndarray:
     return v.astype(np.int32)
 
 
-def _clock(B: int, limit, device) -> kbatch.Clock:
+def make_clock(B: int, limit, device) -> kbatch.Clock:
+    """A clock of B images at generation 0 with ``limit`` (an int or (B,)) generations."""
     c = kbatch.Clock()
     c.generation = wp.zeros(B, dtype=wp.int32, device=device)
     c.limit = wp.array(np.broadcast_to(np.asarray(limit, dtype=np.int32), (B,)).copy(), dtype=wp.int32, device=device)
     return c
 
 
-def make_state(model: SearchModel, *, history_slots: int = 1) -> SearchState:
+def make_state(model: SearchModel, *, history_slots: int = 1, threads: int | None = None) -> SearchState:
     """A zeroed state for ``model``; the clock's limits start at 0 (nothing runs until the
-    schedule sets them) and the elite at :data:`NO_FITNESS`."""
+    schedule sets them) and the elite at :data:`NO_FITNESS`. ``threads``: the most CPU
+    launches in parallel the state serves (:attr:`LaunchPolicy.threads`; default
+    :func:`warpose.search.launch.launch_threads` of the model's device)."""
     B, P, M, G, L = model.B, model.P, model.M, model.G, model.L
     K, Q, T = model.K, model.Q, model.T
     d = model.device
@@ -250,10 +259,11 @@ def make_state(model: SearchModel, *, history_slots: int = 1) -> SearchState:
     n_children = 2 * (Q // 2)
     z = lambda shape, dtype: wp.zeros(shape, dtype=dtype, device=d)  # noqa: E731
     A = model.A
+    C = max(0, (launch_threads(d) if threads is None else int(threads)) - 1)
     arb = {}
     if A > 0:
         arb = dict(arb_genome=z((B, A, G), float), arb_fitness=z((B, A), float),
-                   arb_caps=Capsules.zeros(B, A, L, nmax, d), arb_steps=z(B, wp.int32), arb_clock=_clock(B, 0, d))
+                   arb_caps=Capsules.zeros(B, A, L, nmax, d), arb_steps=z(B, wp.int32), arb_clock=make_clock(B, 0, d))
     return SearchState(
         genome=z((B, M, G), float), genome_next=z((B, M, G), float),
         age=z((B, M), wp.int32), age_next=z((B, M), wp.int32),
@@ -274,8 +284,8 @@ def make_state(model: SearchModel, *, history_slots: int = 1) -> SearchState:
         elite_fitness=wp.array(np.full((B, 1), NO_FITNESS, dtype=np.float32), dtype=float, device=d),
         polish_steps=z(B, wp.int32), polish_rate=z(B, wp.int32),
         history=z((B, max(1, history_slots)), float), history_count=z(B, wp.int32),
-        evals=z(B, wp.int64),
-        clock=_clock(B, 0, d), forever=_clock(B, np.iinfo(np.int32).max, d),
+        evals=z(B, wp.int64), thread_evals=z((C, B), wp.int64),
+        clock=make_clock(B, 0, d), forever=make_clock(B, np.iinfo(np.int32).max, d),
         steps=wp.array(np.full(B, model.S, dtype=np.int32), dtype=wp.int32, device=d),
         no_steps=z(B, wp.int32),
         rounds=z(B, wp.int32),

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from ..errors import OptionError
 from ..kernels import batch as kbatch
 from ..kernels import fitness as kfit
 from ..kernels import gauss_newton as kgn
@@ -96,11 +97,14 @@ def offspring(model: SearchModel, state: SearchState, cfg) -> None:
 
 def hill_climb(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, rows: int | None = None,
                genome=None, fitness=None, use_full: bool = False, score_first: bool = True, steps=None, clock=None,
-               purpose: int = krand.PURPOSE_CLIMB) -> None:
+               purpose: int = krand.PURPOSE_CLIMB, subsets=None, current=None) -> None:
     """Score rows 0..rows-1 of ``genome`` (default the population) on the current predictor
     (or the whole cloud; ``score_first=False``: ``fitness`` holds it already) and hill-climb
-    them ``steps[b]`` steps."""
+    them ``steps[b]`` steps. ``subsets`` (B, Q, K) int32 and ``current`` (B,) int32: the
+    predictors and the one used (default the state's)."""
     rows = model.M if rows is None else rows
+    subsets = state.subsets if subsets is None else subsets
+    current = state.current if current is None else current
     genome = state.genome if genome is None else genome
     fitness = state.fitness if fitness is None else fitness
     steps = state.steps if steps is None else steps
@@ -110,7 +114,7 @@ def hill_climb(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, 
 
     # CPU launches in parallel threads count into separate counters (Warp's CPU atomics are
     # not atomic across threads), added up afterwards
-    counters = [state.evals] + [_thread_counter(model, state, c) for c in range(1, len(parts))]
+    counters = _counters(state, len(parts))
     # every copy built and loaded here, before the launch threads start: building a kernel
     # parses its source, and Python 3.11's AST recursion counter is not thread-safe
     # (CPython issue 106905, "AST constructor recursion depth mismatch")
@@ -123,7 +127,7 @@ def hill_climb(model: SearchModel, state: SearchState, policy: LaunchPolicy, *, 
         wp.launch_tiled(
             kernels[copy],
             dim=(model.B, r1 - r0),
-            inputs=[model.skel, model.images, clock, state.subsets, state.current, int(use_full), int(score_first),
+            inputs=[model.skel, model.images, clock, subsets, current, int(use_full), int(score_first),
                     steps, int(purpose), int(r0)],
             outputs=[genome, fitness, counters[copy]],
             block_dim=block,
@@ -146,7 +150,7 @@ def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, c
     steps = model.S_local if steps is None else steps
     clock = state.clock if clock is None else clock
     parts = policy.split_rows(rows)
-    counters = [state.evals] + [_thread_counter(model, state, c) for c in range(1, len(parts))]
+    counters = _counters(state, len(parts))
     wp.load_module(kgn, device=model.device)  # before any thread launches it
     sk, im, sc, d = model.skel, model.images, state.local, model.device
     n, D = sc.loss.shape[2], model.G - 1
@@ -171,11 +175,14 @@ def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, c
         wp.launch(_add_counts, dim=model.B, inputs=[c], outputs=[state.evals], device=model.device)
 
 
-def _thread_counter(model: SearchModel, state: SearchState, copy: int) -> wp.array:
-    key = f"evals_{copy}"
-    if key not in state.extra:
-        state.extra[key] = wp.zeros(model.B, dtype=wp.int64, device=model.device)
-    return state.extra[key]
+def _counters(state: SearchState, parts: int) -> list:
+    """The (B,) evaluation counter of each of ``parts`` launch threads: ``state.evals``, then
+    the rows of ``state.thread_evals``."""
+    have = 0 if state.thread_evals is None else state.thread_evals.shape[0]
+    if parts - 1 > have:
+        raise OptionError(f"the search state counts for {have + 1} CPU launch threads, the launch policy runs {parts} "
+                          f"(make_state(..., threads=policy.threads))")
+    return [state.evals] + [state.thread_evals[c] for c in range(parts - 1)]
 
 
 @wp.kernel
