@@ -9,6 +9,7 @@ batching and failure policy for many inputs, is :mod:`warpose.jobs`'s.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, replace
 from typing import Iterator
 
@@ -22,11 +23,42 @@ from .memory import available_bytes, plan_chunks, plan_search, search_bytes, too
 from .record import PoseRecord
 from .result import InferResult
 from .search import VARIANTS, SearchConfig, run_search
+from .search.launch import LaunchPolicy
 from .skeleton import Skeleton, load_skeleton
 
 __all__ = ["infer", "infer_batch", "search_clouds", "search_chunks", "check_clouds", "Found", "Chunk", "search_result",
            "InferResult", "SearchConfig", "VARIANTS", "validate_cloud",
-           "write_atomic", "plan_chunks", "search_bytes", "available_bytes"]
+           "write_atomic", "plan_chunks", "search_bytes", "available_bytes", "launch_settings", "launch_policy"]
+
+
+def launch_settings() -> dict:
+    """The launch settings the environment asks for, read here at the edge and nowhere in the
+    search's core: ``block_dim`` from ``WARPOSE_BLOCK_DIM`` (threads per block of the
+    hill-climb and the predictor scoring on CUDA; it changes a CUDA search's fitness in the
+    last bits) and ``use_graphs`` False where ``WARPOSE_GRAPHS=0`` (CUDA graphs off; the
+    same results); None where unset (the policy's defaults: 32, on).
+
+    Raises:
+        OptionError: ``WARPOSE_BLOCK_DIM`` not a positive integer.
+    """
+    raw = os.environ.get("WARPOSE_BLOCK_DIM", "").strip()
+    block_dim = None
+    if raw:
+        try:
+            block_dim = int(raw)
+        except ValueError:
+            block_dim = 0
+        if block_dim <= 0:
+            raise OptionError(f"WARPOSE_BLOCK_DIM must be a positive integer (threads per block), got {raw!r}")
+    graphs = os.environ.get("WARPOSE_GRAPHS")
+    return {"block_dim": block_dim, "use_graphs": None if graphs is None else graphs.strip() != "0"}
+
+
+def launch_policy(device) -> LaunchPolicy:
+    """A fresh launch policy for one search on ``device`` with :func:`launch_settings` (the
+    door's searches use it, so ``WARPOSE_BLOCK_DIM`` and ``WARPOSE_GRAPHS`` work for the
+    API, the CLI, jobs and the tracker)."""
+    return LaunchPolicy(device, **launch_settings())
 
 
 def _config(config: SearchConfig | None, **overrides) -> SearchConfig:
@@ -198,6 +230,7 @@ def search_chunks(skeleton, clouds, config: SearchConfig, device=None, *, initia
     and searched without them, and a search that fails is its chunk's ``error``.
     """
     cfg = config.validate()
+    launch = launch_settings()  # the environment's, refused before any search
     skel = load_skeleton(skeleton)
     pts, sigma, names, errors = _checked(clouds, cfg, sources, streams)
     B = len(pts)
@@ -229,7 +262,8 @@ def search_chunks(skeleton, clouds, config: SearchConfig, device=None, *, initia
                                                  initial_elite=_rows(initial_elite, idx),
                                                  streams=None if streams is None else [list(streams)[i] for i in idx],
                                                  keep_population=keep_population, progress=progress,
-                                                 sources=None if sources is None else [names[i] for i in idx]))
+                                                 sources=None if sources is None else [names[i] for i in idx],
+                                                 launch=launch))
         except WarposeError as e:
             if not isolate:
                 raise
@@ -242,11 +276,13 @@ def _rows(a, idx: list):
 
 
 def _search_chunk(skel: Skeleton, pts: list, sigma: np.ndarray, cfg: SearchConfig, dev, *, initial, initial_age,
-                  initial_elite, streams, keep_population, progress, sources) -> list[Found]:
-    """One search of validated clouds (one chunk of the memory plan) and its results; the
-    poses of the results and of their hypotheses come from the search's batched kinematics."""
+                  initial_elite, streams, keep_population, progress, sources, launch: dict) -> list[Found]:
+    """One search of validated clouds (one chunk of the memory plan) and its results, launched
+    with ``launch`` (:func:`launch_settings`) by a policy of its own; the poses of the results
+    and of their hypotheses come from the search's batched kinematics."""
     out = run_search(skel, pts, cfg, dev, initial=initial, initial_age=initial_age, initial_elite=initial_elite,
-                     progress=progress, streams=streams, keep_population=keep_population, sigma=sigma)
+                     progress=progress, streams=streams, keep_population=keep_population, sigma=sigma,
+                     policy=LaunchPolicy(dev, **launch))
     searched = out.skeleton or skel
     poses = out.pose if out.pose is not None else searched.pose(out.genome)
     found = []

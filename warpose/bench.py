@@ -29,7 +29,7 @@ import numpy as np
 import warp as wp
 
 from . import __version__
-from .api import infer_batch
+from .api import infer_batch, launch_policy, launch_settings
 from .device import resolve_device
 from .errors import OptionError
 from .geometry64 import log_fitness
@@ -163,7 +163,7 @@ def _time(fn, device, *, min_time: float = 0.2, max_reps: int = 200) -> float:
 
 
 def _scorer(skel, clouds, device, M, rng):
-    sc = Scorer(skel, clouds, device, M)
+    sc = Scorer(skel, clouds, device, M, block_dim=launch_settings()["block_dim"])
     sc.upload(np.stack([skel.random_genomes(rng, M, c) for c in clouds]))
     return sc
 
@@ -205,7 +205,8 @@ def bench_step(device, batches, rng, log, *, population: int = 256) -> list[dict
     peak, _ = peak_flops(device)
     for B in batches:
         clouds = [_scene_cloud(skel, 10000, rng)[0] for _ in range(B)]
-        srch = Search(skel, clouds, SearchConfig(budget=1e9, population=population), device)
+        srch = Search(skel, clouds, SearchConfig(budget=1e9, population=population), device,
+                      policy=launch_policy(device))
         srch.start()
         sch = srch.schedule
         plain = [g for g in range(sch.generations) if sch.plan(g).refresh is False and sch.plan(g).record is False]

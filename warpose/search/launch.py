@@ -16,8 +16,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
-__all__ = ["LaunchPolicy", "cpu_threads", "launch_threads"]
+__all__ = ["LaunchPolicy", "cpu_threads", "launch_threads", "DEFAULT_BLOCK_DIM"]
 
+DEFAULT_BLOCK_DIM = 32  # threads per block of the hill-climb and the predictor scoring on CUDA (one warp)
 _POOLS: dict = {}
 
 
@@ -54,22 +55,25 @@ class LaunchPolicy:
     Attributes:
         device: the Warp device.
         block_dim: threads per block of the hill-climb and the predictor scoring on CUDA
-            (``WARPOSE_BLOCK_DIM``, default 32: one warp; Warp's CPU runs a block as one thread).
+            (default 32: one warp; Warp's CPU runs a block as one thread). It changes the
+            order of a block's sums, so a CUDA search's fitness in the last bits.
         refine_block_dim: threads per block of the elite's polish on the whole cloud.
         max_registers: register cap of the hill-climb on CUDA (``WARPOSE_MAX_REGISTERS``, 0: none).
         threads: CPU launches in parallel (1 on CUDA).
-        use_graphs: capture and replay CUDA graphs (``WARPOSE_GRAPHS=0`` turns them off).
+        use_graphs: capture and replay CUDA graphs (default on; the same results either way).
+
+    The settings come from the arguments alone: the environment's ``WARPOSE_BLOCK_DIM`` and
+    ``WARPOSE_GRAPHS`` are read at the edge, by :func:`warpose.api.launch_policy` (the door's
+    searches, the CLI's and ``warpose bench``), never here.
     """
 
     def __init__(self, device, *, block_dim: int | None = None, use_graphs: bool | None = None):
         self.device = wp.get_device(device)
-        self.block_dim = int(block_dim or os.environ.get("WARPOSE_BLOCK_DIM", 32))
+        self.block_dim = int(block_dim or DEFAULT_BLOCK_DIM)
         self.refine_block_dim = 256
         self.max_registers = int(os.environ.get("WARPOSE_MAX_REGISTERS", 0)) if self.device.is_cuda else 0
         self.threads = launch_threads(self.device)
-        if use_graphs is None:
-            use_graphs = os.environ.get("WARPOSE_GRAPHS", "1") != "0"
-        self.use_graphs = bool(use_graphs) and self.device.is_cuda
+        self.use_graphs = (True if use_graphs is None else bool(use_graphs)) and self.device.is_cuda
         self._graphs: dict = {}
         self._seen: set = set()
 

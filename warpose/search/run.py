@@ -337,7 +337,7 @@ class Search:
 
 def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initial: np.ndarray | None = None,
                initial_age=None, progress=None, streams=None, keep_population: bool = False,
-               initial_elite=None, sigma=None) -> SearchOutcome:
+               initial_elite=None, sigma=None, policy: LaunchPolicy | None = None) -> SearchOutcome:
     """Run one search per cloud, all images at once along the batch axis.
 
     Args:
@@ -358,6 +358,10 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
             returns nothing worse than it (a tracker passes the previous frame's pose).
         sigma: optional (B,) sigma of Eq. 1 of each cloud [m] when computed already
             (:func:`warpose.io.validate_cloud_sigma`); default computed here.
+        policy: optional :class:`LaunchPolicy` (a fresh one for this search: it holds the
+            graphs captured on its buffers); default ``LaunchPolicy(device)``'s defaults
+            (:func:`warpose.api.launch_policy` adds the environment's settings).
     """
     return Search(skel, clouds, cfg, device, initial=initial, initial_age=initial_age, streams=streams,
-                  keep_population=keep_population, initial_elite=initial_elite, sigma=sigma).run(progress)
+                  keep_population=keep_population, initial_elite=initial_elite, sigma=sigma,
+                  policy=policy).run(progress)
