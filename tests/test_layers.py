@@ -14,8 +14,9 @@ refuse what it must:
   error, wherever it is (no package catch-all);
 * the layers table lists the layers from the bottom up, and a layer may import only itself and
   layers of the rows above it (so "may import" points down; a layer may skip the layers between);
-* warpose's own modules are imported at module top, never inside a function (the one exception:
-  the package's lazy face, ``warpose.__getattr__``); inside a function only the heavy optional
+* warpose's own modules are imported at module top, never inside a function (the exceptions:
+  the lazy faces, ``warpose.__getattr__`` and those of the doc's list "Lazy faces (...)", whose
+  imports, the package's own aside, are edges of the graph); inside a function only the heavy optional
   packages are imported (and Warp's private modules, behind a version guard);
 * ``importlib.import_module`` (and ``__import__``) calls are edges of the graph too: of the
   module they name, or, with a computed name, of every warpose module named in the function;
@@ -49,9 +50,10 @@ DOC = ROOT / "docs" / "architecture.md"
 
 #: Warp's private modules, read behind a guard against other Warp versions (warpose.device, .kernel_cache).
 LAZY_OK_PREFIXES = ("warp._src",)
-#: The layers whose modules must run without Warp (the doc's "no Warp" layers), and metrics beside them.
+#: The layers whose modules must run without Warp (the doc's "no Warp" layers), and metrics and the
+#: search's settings (``SearchConfig``, behind the search package's lazy face) beside them.
 WARP_FREE_LAYERS = ("core", "outputs")
-WARP_FREE_MORE = ("warpose.metrics",)
+WARP_FREE_MORE = ("warpose.metrics", "warpose.search.config")
 #: The line bound of the doc's "File size" rule (about 500 lines), and the words that lift it:
 #: "one cohesive thing", then (in the same sentence) a colon and at least four words of what it holds.
 LINE_BOUND = 550
@@ -121,6 +123,10 @@ class House:
         self.entries = self._entries()
         self.heavy = _listed(doc, "Heavy optional packages")
         self.runner = {_module_name(e, package) for e in _listed(doc, "The search's runner")}
+        # packages whose ``__getattr__`` loads their modules lazily (PEP 562): the package's own
+        # face, and those of the doc's list "Lazy faces (...)"
+        faces = _listed(doc, "Lazy faces") if "Lazy faces (" in doc else set()
+        self.faces = {package} | {_module_name(e, package) for e in faces}
         self.imports = {m: self._imports(m) for m in self.modules}
         self.graph = {m: imp[0] for m, imp in self.imports.items()}
 
@@ -221,8 +227,8 @@ class House:
                 if name not in ("import_module", "__import__"):
                     continue
                 seen.add(id(node))
-                if module == self.package and fn == "__getattr__":
-                    continue  # the lazy face (PEP 562), as its from-imports
+                if module in self.faces and fn == "__getattr__":
+                    continue  # a lazy face (PEP 562), as its from-imports
                 arg = node.args[0] if node.args else None
                 if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
                     target = arg.value
@@ -249,7 +255,10 @@ class House:
                 for sub in ast.walk(node):
                     if isinstance(sub, (ast.Import, ast.ImportFrom)):
                         inner.append((node.name, sub))
-        inner_ids = {id(s) for _, s in inner}
+        # a lazy face's imports are edges of the graph (the package's own face aside: it loads
+        # the layers above it on purpose, ``warpose.infer`` and friends)
+        lazy = module in self.faces and module != self.package
+        inner_ids = {id(s) for fn, s in inner if not (lazy and fn == "__getattr__")}
         for node in ast.walk(tree):
             if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in inner_ids:
                 top.update(m for m in self._resolve(module, node) if m != module)
@@ -274,8 +283,8 @@ class House:
         bad = []
         for m in sorted(self.modules):
             for fn, node in self.imports[m][1]:
-                if m == self.package and fn == "__getattr__":
-                    continue  # the package's lazy face (PEP 562)
+                if m in self.faces and fn == "__getattr__":
+                    continue  # a lazy face (PEP 562)
                 names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
                 own = node.level > 0 if isinstance(node, ast.ImportFrom) else False
                 for n in names:
@@ -422,8 +431,8 @@ def test_every_module_imports(module):
 def test_the_modules_below_warp_run_without_it():
     free = sorted(m for m in MODULES if HOUSE.layer(m) in WARP_FREE_LAYERS
                   and m not in ("warpose.blender_addon",)) + list(WARP_FREE_MORE)
-    assert "warpose.io.clouds" in free and "warpose.view" in free and "warpose.search.config" not in free
-    code = ("import sys; import " + ", ".join(free) + "\n"
+    assert "warpose.io.clouds" in free and "warpose.view" in free and "warpose.search.step" not in free
+    code = ("import sys; import " + ", ".join(free) + "\nfrom warpose.search import SearchConfig, VARIANTS\n"
             "print(sorted(m for m in sys.modules if m == 'warp' or m.startswith('warp.')))")
     out = scaled_run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
                      env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=ROOT)
@@ -568,3 +577,18 @@ def test_the_checker_refuses_an_overlong_module_without_the_reason(tmp_path):
     assert [p.split(" has ")[0] for p in problems[:2]] == ["warpose.bare", "warpose.big"], problems
     assert problems[2:] == ["the oversized table lists warpose.low2, which is no longer over the bound or says "
                             "why it is one thing"]
+
+
+def test_the_checker_counts_a_listed_lazy_face_s_imports_as_edges(tmp_path):
+    """A package ``__getattr__`` that imports a module of its own (PEP 562) is allowed where the
+    doc lists the package as a lazy face, and its import is an edge of the graph; unlisted, it
+    is an import inside a function."""
+    face = ('from .config import X\n\n\ndef __getattr__(name):\n    from . import run\n\n'
+            '    return getattr(run, name)\n')
+    files = {"search/__init__.py": face, "search/run.py": "from .config import X\n"}
+    row = "| `search/run` | search | the loop |"
+    listed = _toy(tmp_path / "a", files, more=row, tables="Lazy faces (`search/__init__`) load modules on use.")
+    assert listed.graph["warpose.search"] == {"warpose.search.config", "warpose.search.run"}
+    assert all(not v for v in listed.problems().values()), listed.problems()
+    unlisted = _toy(tmp_path / "b", files, more=row)
+    assert unlisted.imports_in_functions() == ["warpose.search: __getattr__() imports ."]
