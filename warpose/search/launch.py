@@ -60,10 +60,14 @@ class LaunchPolicy:
         refine_block_dim: threads per block of the elite's polish on the whole cloud.
         max_registers: register cap of the hill-climb on CUDA (``WARPOSE_MAX_REGISTERS``, 0: none).
         threads: CPU launches in parallel (1 on CUDA).
+        wide_local: the local search's step as six launches each as wide as its work
+            (``kernels.gauss_newton.gn_begin`` .. ``gn_accept``: a thread a row, a (row, point)
+            or a (row, dof); the GPU's), or else one thread a row for the whole call
+            (``gn_rows``: the CPU's, where a core runs a row's loop); the same results.
         use_graphs: capture and replay CUDA graphs (default on; the same results either way).
 
     The settings come from the arguments alone: the environment's ``WARPOSE_BLOCK_DIM`` and
-    ``WARPOSE_GRAPHS`` are read at the edge, by :func:`warpose.api.launch_policy` (the door's
+    ``WARPOSE_GRAPHS`` are read at the edge, by :func:`warpose.api.launch_settings` (the door's
     searches, the CLI's and ``warpose bench``), never here.
     """
 
@@ -73,6 +77,7 @@ class LaunchPolicy:
         self.refine_block_dim = 256
         self.max_registers = int(os.environ.get("WARPOSE_MAX_REGISTERS", 0)) if self.device.is_cuda else 0
         self.threads = launch_threads(self.device)
+        self.wide_local = bool(self.device.is_cuda)
         self.use_graphs = (True if use_graphs is None else bool(use_graphs)) and self.device.is_cuda
         self._graphs: dict = {}
         self._seen: set = set()
