@@ -53,13 +53,13 @@ def main(argv=None):
     for steps, extra in SETTINGS:
         cfg = SearchConfig(population=a.rows, local_steps=steps, local_points=extra, predictor_size=64, variant="CHV")
         model = make_model(skel, [cloud], cfg, a.device)
-        state = make_state(model)
-        s = np.zeros((1, model.Q, model.K), dtype=np.int32)
-        s[0, :] = sub
-        state.subsets.assign(s)
         policy = LaunchPolicy(a.device)
         if a.threads is not None:
             policy.threads = max(1, int(a.threads))
+        state = make_state(model, threads=policy.threads)  # a counter for each launch thread
+        s = np.zeros((1, model.Q, model.K), dtype=np.int32)
+        s[0, :] = sub
+        state.subsets.assign(s)
         times = []
         for r in range(a.repeat + 1):
             state.genome.assign(g[None].astype(np.float32))

@@ -29,7 +29,7 @@ import numpy as np
 import warp as wp
 
 from . import __version__
-from .api import infer_batch
+from .api import infer_batch, launch_policy, launch_settings
 from .device import resolve_device
 from .errors import OptionError
 from .geometry64 import log_fitness
@@ -163,7 +163,7 @@ def _time(fn, device, *, min_time: float = 0.2, max_reps: int = 200) -> float:
 
 
 def _scorer(skel, clouds, device, M, rng):
-    sc = Scorer(skel, clouds, device, M)
+    sc = Scorer(skel, clouds, device, M, block_dim=launch_settings()["block_dim"])
     sc.upload(np.stack([skel.random_genomes(rng, M, c) for c in clouds]))
     return sc
 
@@ -179,12 +179,13 @@ def bench_hill_climb(device, configs, rng, log) -> list[dict]:
         clouds = [_scene_cloud(skel, 4096, rng)[0] for _ in range(B)]
         sc = _scorer(skel, clouds, device, M, rng)
         m, s = sc.model, sc.state
-        s.subsets = wp.array(np.stack([rng.integers(0, 4096, size=(1, K)) for _ in range(B)]).astype(np.int32),
-                             dtype=wp.int32, device=m.device)
-        s.current = wp.zeros(B, dtype=wp.int32, device=m.device)
-        s.steps = wp.array(np.full(B, S, dtype=np.int32), dtype=wp.int32, device=m.device)
+        subsets = wp.array(np.stack([rng.integers(0, 4096, size=(1, K)) for _ in range(B)]).astype(np.int32),
+                           dtype=wp.int32, device=m.device)
+        current = wp.zeros(B, dtype=wp.int32, device=m.device)
+        steps = wp.array(np.full(B, S, dtype=np.int32), dtype=wp.int32, device=m.device)
         fit = wp.zeros((B, M), dtype=float, device=m.device)
-        fn = lambda: st.hill_climb(m, s, sc.policy, rows=M, genome=sc.genome, fitness=fit, clock=s.forever)  # noqa: E731
+        fn = lambda: st.hill_climb(m, s, sc.policy, rows=M, genome=sc.genome, fitness=fit, clock=s.forever,  # noqa: E731
+                                   subsets=subsets, current=current, steps=steps)
         t = _time(fn, device, min_time=0.3, max_reps=50)
         evals = B * M * (S + 1) * K / t
         fpe = flops_per_eval(skel.n_links)
@@ -204,7 +205,8 @@ def bench_step(device, batches, rng, log, *, population: int = 256) -> list[dict
     peak, _ = peak_flops(device)
     for B in batches:
         clouds = [_scene_cloud(skel, 10000, rng)[0] for _ in range(B)]
-        srch = Search(skel, clouds, SearchConfig(budget=1e9, population=population), device)
+        srch = Search(skel, clouds, SearchConfig(budget=1e9, population=population), device,
+                      policy=launch_policy(device))
         srch.start()
         sch = srch.schedule
         plain = [g for g in range(sch.generations) if sch.plan(g).refresh is False and sch.plan(g).record is False]

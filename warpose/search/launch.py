@@ -16,8 +16,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
-__all__ = ["LaunchPolicy", "cpu_threads"]
+__all__ = ["LaunchPolicy", "cpu_threads", "launch_threads", "DEFAULT_BLOCK_DIM"]
 
+DEFAULT_BLOCK_DIM = 32  # threads per block of the hill-climb and the predictor scoring on CUDA (one warp)
 _POOLS: dict = {}
 
 
@@ -35,6 +36,13 @@ def cpu_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def launch_threads(device) -> int:
+    """CPU launches in parallel on ``device``: :func:`cpu_threads` on the CPU, 1 on CUDA (the
+    default of :attr:`LaunchPolicy.threads`, and of the per-thread counters
+    :func:`warpose.search.state.make_state` allocates)."""
+    return cpu_threads() if wp.get_device(device).is_cpu else 1
+
+
 def _pool(n: int) -> ThreadPoolExecutor:
     if n not in _POOLS:
         _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="warpose-cpu")
@@ -47,7 +55,8 @@ class LaunchPolicy:
     Attributes:
         device: the Warp device.
         block_dim: threads per block of the hill-climb and the predictor scoring on CUDA
-            (``WARPOSE_BLOCK_DIM``, default 32: one warp; Warp's CPU runs a block as one thread).
+            (default 32: one warp; Warp's CPU runs a block as one thread). It changes the
+            order of a block's sums, so a CUDA search's fitness in the last bits.
         refine_block_dim: threads per block of the elite's polish on the whole cloud.
         max_registers: register cap of the hill-climb on CUDA (``WARPOSE_MAX_REGISTERS``, 0: none).
         threads: CPU launches in parallel (1 on CUDA).
@@ -55,19 +64,21 @@ class LaunchPolicy:
             (``kernels.gauss_newton.gn_begin`` .. ``gn_accept``: a thread a row, a (row, point)
             or a (row, dof); the GPU's), or else one thread a row for the whole call
             (``gn_rows``: the CPU's, where a core runs a row's loop); the same results.
-        use_graphs: capture and replay CUDA graphs (``WARPOSE_GRAPHS=0`` turns them off).
+        use_graphs: capture and replay CUDA graphs (default on; the same results either way).
+
+    The settings come from the arguments alone: the environment's ``WARPOSE_BLOCK_DIM`` and
+    ``WARPOSE_GRAPHS`` are read at the edge, by :func:`warpose.api.launch_settings` (the door's
+    searches, the CLI's and ``warpose bench``), never here.
     """
 
     def __init__(self, device, *, block_dim: int | None = None, use_graphs: bool | None = None):
         self.device = wp.get_device(device)
-        self.block_dim = int(block_dim or os.environ.get("WARPOSE_BLOCK_DIM", 32))
+        self.block_dim = int(block_dim or DEFAULT_BLOCK_DIM)
         self.refine_block_dim = 256
         self.max_registers = int(os.environ.get("WARPOSE_MAX_REGISTERS", 0)) if self.device.is_cuda else 0
-        self.threads = cpu_threads() if self.device.is_cpu else 1
+        self.threads = launch_threads(self.device)
         self.wide_local = bool(self.device.is_cuda)
-        if use_graphs is None:
-            use_graphs = os.environ.get("WARPOSE_GRAPHS", "1") != "0"
-        self.use_graphs = bool(use_graphs) and self.device.is_cuda
+        self.use_graphs = (True if use_graphs is None else bool(use_graphs)) and self.device.is_cuda
         self._graphs: dict = {}
         self._seen: set = set()
 
@@ -89,7 +100,9 @@ class LaunchPolicy:
         """Run ``fn`` (a function that only launches, whatever Python state it changes it
         changes the same way every time): eagerly, or through a CUDA graph captured for
         ``key`` (the kind of generation and the buffer parity). Returns whether ``fn`` itself
-        ran (False: a graph was replayed, and the caller repeats fn's Python-side changes)."""
+        ran (False: a graph was replayed). ``fn`` must leave the host's objects as they are
+        (:func:`warpose.search.step.step` does: its caller swaps the buffers), or a replay
+        would differ from a run."""
         if not self.use_graphs:
             fn()
             return True

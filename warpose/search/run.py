@@ -90,7 +90,7 @@ class Search:
         slots = len(self.schedule.record_after) if self.schedule is not None else 0
         self.initial = None
         self.keep_population = bool(keep_population)
-        self.state: SearchState = make_state(m, history_slots=slots)
+        self.state: SearchState = make_state(m, history_slots=slots, threads=self.policy.threads)
         if initial is not None:
             initial = np.asarray(initial, dtype=np.float64)
             if initial.shape != (m.B, m.P, m.G):
@@ -151,11 +151,14 @@ class Search:
             wp.copy(s.elite_fitness, s.one_caps.exact)
 
     def generation(self, g: int) -> None:
-        """Generation g's launches (replayed from a CUDA graph where one was captured)."""
+        """Generation g's launches (replayed from a CUDA graph where one was captured), then
+        the swap of the population buffers (a genetic variant's), the one place it happens:
+        :func:`step.step` reads the population and writes the next one, whether it ran
+        eagerly or a graph of it was replayed. The graph's key holds the buffer parity."""
         m, s = self.model, self.state
         plan = self.schedule.plan(g)
-        ran = self.policy.run((plan, s.genome.ptr), lambda: st.step(m, s, self.policy, self.cfg, plan))
-        if not ran and m.variant.genetic:
+        self.policy.run((plan, s.genome.ptr), lambda: st.step(m, s, self.policy, self.cfg, plan))
+        if m.variant.genetic:
             s.swap()
 
     def stop_at(self, generations: int) -> None:
@@ -334,7 +337,7 @@ class Search:
 
 def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initial: np.ndarray | None = None,
                initial_age=None, progress=None, streams=None, keep_population: bool = False,
-               initial_elite=None, sigma=None) -> SearchOutcome:
+               initial_elite=None, sigma=None, policy: LaunchPolicy | None = None) -> SearchOutcome:
     """Run one search per cloud, all images at once along the batch axis.
 
     Args:
@@ -355,6 +358,10 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
             returns nothing worse than it (a tracker passes the previous frame's pose).
         sigma: optional (B,) sigma of Eq. 1 of each cloud [m] when computed already
             (:func:`warpose.io.validate_cloud_sigma`); default computed here.
+        policy: optional :class:`LaunchPolicy` (a fresh one for this search: it holds the
+            graphs captured on its buffers); default ``LaunchPolicy(device)``'s defaults
+            (:func:`warpose.api.launch_policy` adds the environment's settings).
     """
     return Search(skel, clouds, cfg, device, initial=initial, initial_age=initial_age, streams=streams,
-                  keep_population=keep_population, initial_elite=initial_elite, sigma=sigma).run(progress)
+                  keep_population=keep_population, initial_elite=initial_elite, sigma=sigma,
+                  policy=policy).run(progress)
