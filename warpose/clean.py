@@ -34,9 +34,12 @@ The cloud is in warpose's world frame (Z up, meters, camera at the origin lookin
 5. ``cluster``: DBSCAN (open3d ``cluster_dbscan``); the largest cluster is kept with the
    clusters near it (``cluster_join``): the person, limbs in front of the body included.
 
-open3d is imported at the top of :func:`clean_cloud`'s outlier and cluster steps, the only ones
-that need it. One cohesive thing, and so one file (about 540 lines): the clean-up pipeline and
-its own RANSAC, whose steps share the subject's box and the plane rules above.
+:func:`prepare_cloud` is a depth frame's cloud to search: back-projected, then cleaned (the
+tracker's frames; ``warpose infer``'s files go through :func:`clean_cloud` with their ``source``
+too). open3d is imported at the top of :func:`clean_cloud`'s outlier and cluster steps, the only
+ones that need it. One cohesive thing, and so one file (about 560 lines): the clean-up pipeline
+and its own RANSAC, whose steps share the subject's box and the plane rules above, and its one
+entry from a depth frame.
 """
 
 from __future__ import annotations
@@ -47,9 +50,9 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .errors import InputError, OptionError
-from .io import validate_points
+from .io import depth_to_points, validate_points
 
-__all__ = ["CleanConfig", "clean_cloud", "voxel_downsample", "ransac_plane"]
+__all__ = ["CleanConfig", "clean_cloud", "prepare_cloud", "voxel_downsample", "ransac_plane"]
 
 
 @dataclass(frozen=True)
@@ -440,7 +443,8 @@ def _person_clusters(pts: np.ndarray, labels: np.ndarray, join: float) -> list:
     return ids[kept].tolist()
 
 
-def clean_cloud(points, config: CleanConfig | None = None, *, report: dict | None = None) -> np.ndarray:
+def clean_cloud(points, config: CleanConfig | None = None, *, report: dict | None = None,
+                source: str | None = None) -> np.ndarray:
     """Remove the background (floor, walls, clutter, outliers) around one person.
 
     Args:
@@ -452,6 +456,7 @@ def clean_cloud(points, config: CleanConfig | None = None, *, report: dict | Non
             RANSAC found: unit ``normal`` (z >= 0) and ``offset`` d of the plane
             ``normal . p + d = 0``, ``inliers``, ``fraction`` of the step's input, ``tilt_deg``
             from world Z, ``extent`` [m], and ``kind``: "floor", "wall" or "kept").
+        source: what an error names first (``SOURCE: ...``: a file, a frame); None: nothing.
 
     Returns:
         (M, 3) float64 kept points [m]; voxel centroids when ``voxel_size`` > 0.
@@ -460,6 +465,11 @@ def clean_cloud(points, config: CleanConfig | None = None, *, report: dict | Non
         InputError: bad points, or a step left no point (the message names the step).
         OptionError: ``config`` is not a :class:`CleanConfig`.
     """
+    if source is not None:
+        try:
+            return clean_cloud(points, config, report=report)
+        except InputError as e:
+            raise InputError(f"{source}: {e}") from None
     cfg = CleanConfig() if config is None else config
     if not isinstance(cfg, CleanConfig):
         raise OptionError(f"config must be a CleanConfig, got {type(cfg).__name__}")
@@ -537,3 +547,11 @@ def clean_cloud(points, config: CleanConfig | None = None, *, report: dict | Non
     if isinstance(report, dict):
         report.update(rep)
     return pts
+
+
+def prepare_cloud(depth: np.ndarray, intrinsics, clean_config: CleanConfig | None = None, *, source: str = "frame",
+                  report: dict | None = None) -> np.ndarray:
+    """A depth frame's world cloud [m]: the depth back-projected (:func:`warpose.io.depth_to_points`),
+    then cleaned with ``clean_config`` (None: not cleaned); an error names ``source``."""
+    pts = depth_to_points(depth, intrinsics, source=source)
+    return pts if clean_config is None else clean_cloud(pts, clean_config, report=report, source=source)

@@ -79,11 +79,11 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from .api import InferResult, check_clouds, search_clouds, search_result, write_atomic
-from .clean import clean_cloud
+from .clean import prepare_cloud
 from .device import resolve_device
 from .errors import InputError, OptionError
 from .extras import require
-from .io import check_output_folder, depth_to_points, read_json, to_json
+from .io import check_output_folder, read_json, to_json
 from .jobs.lock import output_lock
 from .jobs.manifest import setting_differences
 from .plot import track_plot
@@ -623,7 +623,7 @@ def track(frames: Iterable, skeleton="humanoid", *, config: TrackConfig | None =
     Args:
         frames: world clouds (N, 3) [m], one per frame, in order (cleaned already); or a
             :class:`~warpose.sequence.Recording` or anything :func:`~warpose.sequence.open_recording`
-            opens (its frames are back-projected, not cleaned: see :func:`prepare_cloud`).
+            opens (its frames are back-projected, not cleaned: see :func:`warpose.clean.prepare_cloud`).
         skeleton: a Skeleton, preset name or file.
         config: a :class:`TrackConfig`; ``overrides`` replace its fields (``budget=1e7``...) or
             those of its search (``variant="CEL"``, ``population=64``, ``seed=1``...; ``budget`` is
@@ -696,21 +696,6 @@ def _clouds_of(frames, fps: float):
         return
     for t, c in enumerate(frames):
         yield t, c, t / float(fps), None
-
-
-def prepare_cloud(depth: np.ndarray, intrinsics, clean_config=None, *, source: str = "frame",
-                  report: dict | None = None) -> np.ndarray:
-    """A frame's world cloud: the depth back-projected (:func:`warpose.io.depth_to_points`), then
-    cleaned with ``clean_config`` (a :class:`~warpose.clean.CleanConfig`; None: not cleaned)."""
-
-    pts = depth_to_points(depth, intrinsics, source=source)
-    if clean_config is None:
-        return pts
-
-    try:
-        return clean_cloud(pts, clean_config, report=report)
-    except InputError as e:
-        raise InputError(f"{source}: {e}") from None
 
 
 # --------------------------------------------------------------------------- the job

@@ -237,10 +237,7 @@ def load_input(inp: Input, options: LoadOptions, intrinsics: IntrinsicsFinder) -
         raise InputError(f"{path}: unknown input type {suffix!r} (expected .png, {', '.join(POINT_CLOUD_EXTENSIONS)})")
     if options.cleans(path):
         report = {}
-        try:
-            points = clean_cloud(points, options.clean_config, report=report)
-        except InputError as e:
-            raise InputError(f"{path}: {e}") from None
+        points = clean_cloud(points, options.clean_config, report=report, source=str(path))
         pixels = None
     extra = {"clean_config": asdict(options.clean_config) if report is not None else None}
     if intr is not None:
