@@ -4,6 +4,8 @@ A job that records its settings (``warpose infer --out``) writes the record befo
 result and, on a rerun in the same folder, compares its settings with the recorded ones before
 any work: a resume with other settings would mix results of two runs in one folder, so it is
 refused naming each difference (or, with ``force``, the inputs are redone with the new ones).
+The track job's record (``track-run.json``, :mod:`warpose.jobs.track`) is written and read by
+the same functions (:func:`write_record`, :func:`read_settings`, :func:`setting_differences`).
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ from ..io import read_json, to_json, write_atomic
 from ..search.config import canonical_variant
 from .outputs import Outputs
 
-__all__ = ["RUN_MANIFEST", "RUN_FORMAT", "run_settings", "check_manifest", "write_manifest", "setting_differences"]
+__all__ = ["RUN_MANIFEST", "RUN_FORMAT", "run_settings", "check_manifest", "write_manifest", "setting_differences",
+           "write_record", "read_settings"]
 
 RUN_MANIFEST = "warpose-run.json"  # the settings of the results in an output folder
 RUN_FORMAT = "warpose-run/1"
@@ -116,15 +119,7 @@ def check_manifest(out: Path, settings: dict, *, force: bool, log=None) -> bool:
     if not path.is_file():
         return False
     try:
-        old = read_json(path, "run record")
-        if not isinstance(old, dict) or old.get("format") != RUN_FORMAT:
-            raise InputError(f"{path}: not a warpose run record (expected \"format\": \"{RUN_FORMAT}\")")
-        recorded = old.get("settings")
-        if not isinstance(recorded, dict) or not recorded:
-            raise InputError(f"{path}: the run record holds no settings, so nothing says how the folder's results "
-                             "were made")
-    except RecursionError:
-        err = InputError(f"{path}: cannot read the folder's run record (nested too deep)")
+        recorded = read_settings(path)
     except InputError as e:
         err = e
     else:
@@ -148,6 +143,29 @@ def check_manifest(out: Path, settings: dict, *, force: bool, log=None) -> bool:
 
 def write_manifest(out: Path, settings: dict) -> Path:
     """Record ``settings`` in ``out`` (:data:`RUN_MANIFEST`), atomically."""
-    path = Path(out) / RUN_MANIFEST
-    record = {"format": RUN_FORMAT, "settings": settings, "warpose_version": __version__}
-    return write_atomic(path, to_json(record, source=str(path)))
+    return write_record(Path(out) / RUN_MANIFEST, RUN_FORMAT, settings, warpose_version=__version__)
+
+
+def write_record(path: Path, fmt: str, settings: dict, **more) -> Path:
+    """A run record at ``path``, atomically: ``{"format": fmt, "settings": settings, **more}``
+    (:data:`RUN_MANIFEST` of a job's folder; the track job's ``track-run.json``)."""
+    return write_atomic(path, to_json({"format": fmt, "settings": settings, **more}, source=str(path)))
+
+
+def read_settings(path: Path, what: str = "run record", fmt: str = RUN_FORMAT) -> dict:
+    """The settings a run record at ``path`` holds (:func:`write_record`'s), ``what`` naming it.
+
+    Raises:
+        InputError: the record cannot be read, is not of format ``fmt`` or holds no settings,
+            naming the file.
+    """
+    try:
+        old = read_json(path, what)
+    except RecursionError:
+        raise InputError(f"{path}: cannot read the folder's {what} (nested too deep)") from None
+    if not isinstance(old, dict) or old.get("format") != fmt:
+        raise InputError(f"{path}: not a warpose {what} (expected \"format\": \"{fmt}\")")
+    recorded = old.get("settings")
+    if not isinstance(recorded, dict) or not recorded:
+        raise InputError(f"{path}: the {what} holds no settings, so nothing says how the folder's results were made")
+    return recorded
