@@ -125,7 +125,8 @@ def test_blender_plays_a_track_with_each_frames_bone_positions(tmp_path):
     from warpose.camera import Intrinsics
     from warpose.search import SearchConfig
     from warpose.synth_sequence import SequenceSpec, write_sequence
-    from warpose.track import TrackConfig, read_track, run_track
+    from warpose.jobs.track import run_track
+    from warpose.track import TrackConfig, read_track
 
     data = tmp_path / "rec"
     write_sequence("spider", SequenceSpec(frames=6, key_every=6, motion=0.2, turn=0.3, wander=0.08), data, seed=7,

@@ -281,9 +281,9 @@ def test_readers_that_only_look_ignore_a_deep_file(tmp_path):
 def test_a_deep_track_record_is_refused_on_resume(tmp_path, monkeypatch):
     """track-run.json of a track folder nested 200,000 deep: run_track refuses it in words (and
     says --force) before any frame, leaving the folder as it was."""
-    from warpose import track as wtrack
+    from warpose.jobs import track as wtrack
     from warpose.io import write_depth_png
-    from warpose.track import run_track
+    from warpose.jobs.track import run_track
 
     def no_frame(*a, **k):
         raise AssertionError("a frame was prepared or searched before the record was checked")

@@ -27,7 +27,8 @@ from warpose.metrics import joint_error, joint_error_sym, recovery
 from warpose.search import SearchConfig
 from warpose.sequence import open_recording
 from warpose.synth_sequence import SequenceSpec, make_trajectory, render_sequence, write_sequence
-from warpose.track import TrackConfig, Tracker, read_track, run_track, track, track_batch
+from warpose.jobs.track import run_track
+from warpose.track import TrackConfig, Tracker, read_track, track, track_batch
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -496,7 +497,7 @@ def test_the_jsonl_resumes_after_a_kill_and_ends_equal_to_an_uninterrupted_run(j
 def test_a_kill_between_the_state_and_its_line_or_mid_line_resumes_too(job, tmp_path, monkeypatch):
     """The two unlucky places: after the state file of frame t but before its line (the line
     is in the state file), and with a line cut off part-way (it is dropped and redone)."""
-    import warpose.track as wt
+    import warpose.jobs.track as wt
 
     data, out, args = job
     whole = [_stable(x) for x in (out / "track.jsonl").read_text().splitlines()]

@@ -22,7 +22,8 @@ from warpose.errors import InputError, OptionError  # noqa: E402
 from warpose.search import SearchConfig  # noqa: E402
 from warpose.sequence import MAX_FPS, MIN_FPS, open_recording, recording_name  # noqa: E402
 from warpose.synth_sequence import SequenceSpec, write_sequence  # noqa: E402
-from warpose.track import DEVICE_BUDGETS, TrackConfig, Tracker, recording_folders, run_track  # noqa: E402
+from warpose.jobs.track import recording_folders, run_track  # noqa: E402
+from warpose.track import DEVICE_BUDGETS, TrackConfig, Tracker  # noqa: E402
 
 TINY = ["--skeleton", "spider", "--budget", "3e5", "--full-budget", "3e5", "--population", "16", "--device", "cpu",
         "--clean", "off", "--no-usd", "--no-video", "--no-plot"]
@@ -145,6 +146,28 @@ def test_another_recording_into_a_folder_says_so_not_other_settings(tmp_path):
     assert "other settings" not in line
     assert _snapshot(tmp_path / "OUT") == before
     api_refuses(OptionError, run_track, [tmp_path / "two"], tmp_path / "OUT", **API, names=["another recording"])
+
+
+def test_the_track_record_is_jobs_manifests_and_a_foreign_or_empty_one_is_refused(tmp_path):
+    """track-run.json is written and read by jobs.manifest (write_record, read_settings): the
+    format, the settings and their hash; a record of another format, or without settings, is
+    refused naming the file and --force, before any frame, and the folder is left as it was."""
+    from warpose.jobs.manifest import read_settings
+    from warpose.jobs.track import RUN_FORMAT
+
+    _rec(tmp_path / "rec")
+    run_track([tmp_path / "rec"], tmp_path / "OUT", **API)
+    path = tmp_path / "OUT" / "track-run.json"
+    rec = json.loads(path.read_text())
+    assert list(rec) == ["format", "settings", "hash"] and rec["format"] == RUN_FORMAT == "warpose-track-run/1"
+    assert read_settings(path, "track record", RUN_FORMAT) == rec["settings"]
+    for bad, why in (({**rec, "format": "warpose-run/1"}, "not a warpose track record"),
+                     ({**rec, "settings": {}}, "the track record holds no settings")):
+        path.write_text(json.dumps(bad))
+        before = _snapshot(tmp_path / "OUT")
+        api_refuses(InputError, run_track, [tmp_path / "rec"], tmp_path / "OUT", **API,
+                    names=[str(path), why, "--force"])
+        assert _snapshot(tmp_path / "OUT") == before
 
 
 @pytest.mark.parametrize("damage", ["garbage", "cut", "empty"])
@@ -272,7 +295,7 @@ def test_the_first_frames_full_search_shows_its_progress(tmp_path):
 
 
 def _cloud(rec: Path) -> np.ndarray:
-    from warpose.track import prepare_cloud
+    from warpose.clean import prepare_cloud
 
     r = open_recording(rec)
     return prepare_cloud(r.frame(0).depth, r.intrinsics)

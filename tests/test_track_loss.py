@@ -314,7 +314,8 @@ def test_the_re_initialisations_full_search_is_seeded_from_the_track(monkeypatch
 
 
 def test_the_state_file_keeps_the_loss_tests_count_and_the_last_good_pose(tmp_path):
-    from warpose.track import TrackState, load_state, save_state
+    from warpose.jobs.track import load_state, save_state
+    from warpose.track import TrackState
 
     st = TrackState(frame=7, population=np.zeros((4, 3)), age=np.arange(4), best=np.ones(3), window=[-0.1, -0.2],
                     centroid=np.array([0.0, 0.1, 2.0]), anchor=-0.1, evidence=2, good=np.full(3, 0.5),

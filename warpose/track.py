@@ -42,221 +42,38 @@ the clouds checked, the memory planned, the results built as ``infer``'s are):
   recording are searched together along the kernels' batch axis (one search for the tracked
   frames, one for those that need a full search).
 
-:func:`run_track` is the job behind ``warpose track``: recordings in (:mod:`warpose.sequence`),
-clean-up per frame as ``warpose infer`` does (:func:`warpose.clean.clean_cloud`), and per
-recording a folder of outputs:
-
-    track.jsonl      one result per line (an InferResult's JSON with a "track" record:
-                     frame, time, mode start|track|reinit, lost, fitness of the tracked
-                     search, reference, threshold, suspect, probe_fitness, evidence,
-                     reinit_reason, seconds), appended and flushed as frames finish
-    track-state.npz  the carried population after the last finished frame (for a resume)
-    track-run.json   the settings the lines were made with (a resume must match them)
-    track.usda       one SkelAnimation with a time sample per frame at the recording's rate,
-                     the capsules and the cloud per frame as time-sampled Points
-    track.mp4        the depth with the projected skeleton, one video frame per frame
-    track.png        fitness and seconds per frame over the recording
-
-A killed run is resumed by running the same command again: the finished lines are kept, the
-state file gives the next frame its population, and the run ends with the lines an
-uninterrupted run writes (the timing fields aside).
+The on-disk track job behind ``warpose track`` (folders, resume, outputs) is
+:func:`warpose.jobs.track.run_track`; this module keeps nothing on disk.
 """
 
 from __future__ import annotations
 
-import hashlib
-import io as _io
-import json
-import math
 import os
 import sys as _sys
 import time
-import zipfile
-from dataclasses import asdict, dataclass, field, fields, replace
-from pathlib import Path
+from dataclasses import dataclass, field, replace
 from typing import Iterable, Iterator
 
 import numpy as np
 
-from .api import InferResult, check_clouds, search_clouds, search_result, write_atomic
+from .api import InferResult, check_clouds, search_clouds, search_result
 from .clean import prepare_cloud
 from .device import resolve_device
 from .errors import InputError, OptionError
-from .extras import require
-from .io import check_output_folder, read_json, to_json
-from .jobs.lock import output_lock
-from .jobs.manifest import setting_differences
-from .plot import track_plot
+from .io import to_json
 from .result import read_track
-from .search import VARIANT_TABLE, SearchConfig
 from .search.model import cloud_sigma
 from .search.score import Scorer
-from .sequence import Recording, open_recording, recording_name
+from .sequence import Recording, open_recording
 from .skeleton import Skeleton, load_skeleton
+from .track_config import DEVICE_BUDGETS, PAPER_FULL_BUDGET, PROBE_BUDGETS, TrackConfig, budget_note, with_overrides
 from .track_loss import fresh_population, loss_threshold, probe_beats, probe_loses, reason_text, reinit_population
-from .usd import export_usd
-from .video import write_track_video
 
-__all__ = ["TrackConfig", "TrackState", "FrameResult", "Tracker", "track", "track_batch", "run_track",
-           "prepare_cloud", "read_track", "recording_folders", "TRACK_STREAM", "STATE_FORMAT", "RUN_FORMAT",
-           "DEVICE_BUDGETS", "PAPER_FULL_BUDGET", "PROBE_BUDGETS", "USD_POINTS", "budget_note"]
+__all__ = ["TrackConfig", "TrackState", "FrameResult", "Tracker", "track", "track_batch", "read_track", "prepare_cloud",
+           "TRACK_STREAM", "PROBE_STREAM", "DEVICE_BUDGETS", "PAPER_FULL_BUDGET", "PROBE_BUDGETS", "budget_note"]
 
 TRACK_STREAM = 0x7EAC  # third word of the fresh individuals' generator
 PROBE_STREAM = 1 << 40  # frame t's probe (a short search from scratch) searches on stream PROBE_STREAM + t
-STATE_FORMAT = "warpose-track-state/1"
-RUN_FORMAT = "warpose-track-run/1"
-MODES = ("start", "track", "reinit")
-#: The budgets a :class:`TrackConfig` left at None gets on each kind of device: on a GPU a full
-#: search gets the paper's single-image budget; the CPU's is sized for a CPU (the humanoid's
-#: first frame in about 20 s on two cores, where 1e9 took over 15 minutes).
-DEVICE_BUDGETS = {"cuda": {"budget": 1e7, "full_budget": 1e9}, "cpu": {"budget": 1e7, "full_budget": 1e8}}
-
-
-#: Most cloud points per frame in track.usda by default (``run_track(usd_points=...)``, ``--usd-points``).
-USD_POINTS = 4096
-
-#: A probe left at None gets this many tracked frames' budgets.
-PROBE_BUDGETS = 5
-
-
-#: The full search's budget of the paper (a single image's), the GPU's default.
-PAPER_FULL_BUDGET = DEVICE_BUDGETS["cuda"]["full_budget"]
-
-
-def budget_note(config: "TrackConfig", device) -> str | None:
-    """The line ``warpose track`` prints on stderr when a CPU run takes the CPU's smaller full
-    search by default (``config.full_budget`` None): ``CPU: full searches at 1e8; pass
-    --full-budget 1e9 for the paper's budget``. None on a GPU or with a budget given."""
-    if config.full_budget is not None or _device_kind(device) != "cpu":
-        return None
-    cpu = DEVICE_BUDGETS["cpu"]["full_budget"]
-    if cpu >= PAPER_FULL_BUDGET:
-        return None
-    return f"CPU: full searches at {cpu:.0e}; pass --full-budget {PAPER_FULL_BUDGET:.0e} for the paper's budget".replace(
-        "e+0", "e")
-
-
-def _device_kind(device) -> str:
-    """``cuda`` or ``cpu`` for a Warp device or a device name."""
-    cuda = getattr(device, "is_cuda", None)
-    return "cuda" if (cuda if cuda is not None else str(device).startswith("cuda")) else "cpu"
-
-
-@dataclass(frozen=True)
-class TrackConfig:
-    """Settings of a tracker.
-
-    Attributes:
-        search: the search's settings (variant, population, seed, operators; its ``budget``
-            is not used: ``budget`` and ``full_budget`` are).
-        budget: evaluations per tracked frame (None: the device's default, 1e7;
-            :data:`DEVICE_BUDGETS`).
-        full_budget: evaluations of a full search: the first frame and a lost one (None: the
-            device's default, 1e9 on a GPU, the paper's single-image budget, and 1e8 on the CPU).
-        fresh_fraction: share of the carried population replaced by fresh random individuals
-            each frame (0.1).
-        loss_factor: a frame is lost when its fitness is below ``loss_factor`` x the reference
-            (fitness is <= 0, so 1.5 means half as bad again); ``math.inf`` never re-searches.
-        loss_window: good frames since the last full search whose fitness median and MAD are the
-            loss test's level (:mod:`warpose.track_loss`).
-        loss_mad: the loss test's robust margin in scaled MADs: a frame is suspect below
-            ``median - max(loss_mad x 1.4826 x MAD, (loss_factor - 1) x |median|, loss_floor)`` (4).
-        loss_floor: the loss test's least margin in Eq. 1's units (1e-3): a track near the
-            cloud's noise floor (fitness -1e-4) is not suspect at every small dip.
-        loss_frames: consecutive suspect frames that re-initialise without a probe's verdict (3:
-            a hard frame, and the frames its disturbed population takes to come back, do not);
-            a probe that beats the track re-initialises at once, and one no better than the track
-            clears the frame (a hard frame: it joins the window, the count resets).
-        probe_budget: evaluations of the short search from scratch that a suspect frame gets
-            (its fitness ``loss_factor`` times better than the track's: the track is lost);
-            None: ``PROBE_BUDGETS`` (5) x ``budget``, at most ``full_budget``; 0: no probe (only
-            ``loss_frames`` suspect frames re-initialise).
-        reinit_cloud_starts: share of a re-initialisation's (and a probe's) starts from scratch
-            whose root is read from the cloud (:func:`warpose.search.starts.cloud_starts`).
-        temporal_weight: weight of the temporal term (0: off; see the module docstring).
-        temporal_candidates: hypotheses of the population the temporal term chooses among.
-        track_steps: hill-climb steps per individual and generation in a tracked frame (None:
-            the search's ``hill_climb_steps``): more steps make fewer, longer generations for
-            the same budget. Measured on an H200 (README, Tracking), 16, 32 and 64 steps track
-            at the same frame rate: a tracked frame's time is not its generation count.
-    """
-
-    search: SearchConfig = field(default_factory=SearchConfig)
-    budget: float | None = None
-    full_budget: float | None = None
-    fresh_fraction: float = 0.1
-    loss_factor: float = 1.5
-    loss_window: int = 10
-    loss_mad: float = 4.0
-    loss_frames: int = 3
-    loss_floor: float = 1e-3
-    probe_budget: float | None = None
-    reinit_cloud_starts: float = 0.25
-    temporal_weight: float = 0.0
-    temporal_candidates: int = 16
-    track_steps: int | None = None
-
-    def validate(self) -> "TrackConfig":
-        def number(x):
-            return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool) and not math.isnan(x)
-
-        def integer(x, lo):
-            return isinstance(x, (int, np.integer)) and not isinstance(x, bool) and x >= lo
-
-        search = self.search.validate()
-        if not search.variant_spec.searches:  # Static: no population to carry from a frame to the next
-            ok = [v for v, spec in VARIANT_TABLE.items() if spec.searches]
-            raise OptionError(f"variant {search.variant} does not search, so it cannot track; track with "
-                              f"{', '.join(ok[:-1])} or {ok[-1]}")
-        for name in ("budget", "full_budget", "probe_budget"):
-            if getattr(self, name) is not None and not (name == "probe_budget" and self.probe_budget == 0):
-                try:  # None: the device's default (for_device); the search's own budget rules
-                    replace(search, budget=getattr(self, name)).validate()
-                except OptionError as e:
-                    raise OptionError(f"{name.replace('_', ' ')}: {e}") from None
-        checks = [
-            (number(self.fresh_fraction) and 0.0 <= self.fresh_fraction < 1.0,
-             f"fresh fraction must be in [0, 1), got {self.fresh_fraction!r}"),
-            (number(self.loss_factor) and self.loss_factor > 1.0,
-             f"loss factor must be a number above 1 (math.inf: never re-search), got {self.loss_factor!r}"),
-            (integer(self.loss_window, 1), f"loss window must be an integer >= 1 frame, got {self.loss_window!r}"),
-            (number(self.loss_mad) and math.isfinite(self.loss_mad) and self.loss_mad >= 0,
-             f"loss MAD factor must be a number >= 0, got {self.loss_mad!r}"),
-            (integer(self.loss_frames, 1), f"loss frames must be an integer >= 1 frame, got {self.loss_frames!r}"),
-            (number(self.loss_floor) and math.isfinite(self.loss_floor) and self.loss_floor >= 0,
-             f"loss floor must be a number >= 0 (Eq. 1's units), got {self.loss_floor!r}"),
-            (number(self.reinit_cloud_starts) and 0.0 <= self.reinit_cloud_starts <= 1.0,
-             f"re-initialisation cloud starts must be a share in [0, 1], got {self.reinit_cloud_starts!r}"),
-            (number(self.temporal_weight) and math.isfinite(self.temporal_weight) and self.temporal_weight >= 0,
-             f"temporal weight must be a number >= 0, got {self.temporal_weight!r}"),
-            (integer(self.temporal_candidates, 0) and self.temporal_candidates <= search.population,
-             f"temporal candidates must be an integer in 0..population ({search.population}), "
-             f"got {self.temporal_candidates!r}"),
-            (self.track_steps is None or integer(self.track_steps, 1),
-             f"track steps must be an integer >= 1 (or None: the search's), got {self.track_steps!r}"),
-        ]
-        for ok, msg in checks:
-            if not ok:
-                raise OptionError(msg)
-        return self if search is self.search else replace(self, search=search)
-
-    def for_device(self, device) -> "TrackConfig":
-        """This config with a budget left at None set to the device's default
-        (:data:`DEVICE_BUDGETS`: a CPU gets budgets sized for a CPU)."""
-        d = DEVICE_BUDGETS[_device_kind(device)]
-        budget = d["budget"] if self.budget is None else self.budget
-        full = d["full_budget"] if self.full_budget is None else self.full_budget
-        return replace(self, budget=budget, full_budget=full,
-                       probe_budget=min(PROBE_BUDGETS * budget, full) if self.probe_budget is None else self.probe_budget)
-
-    def n_fresh(self) -> int:
-        """Rows replaced by fresh individuals each tracked frame."""
-        return int(math.ceil(self.fresh_fraction * self.search.population)) if self.fresh_fraction > 0 else 0
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["loss_factor"] = None if math.isinf(self.loss_factor) else float(self.loss_factor)
-        return d
 
 
 @dataclass
@@ -634,7 +451,7 @@ def track(frames: Iterable, skeleton="humanoid", *, config: TrackConfig | None =
     Raises:
         OptionError: an unknown override or a bad setting (a variant that does not search).
     """
-    tr = Tracker(skeleton, _track_config(config, overrides), device=device)  # settings refused here, not at next()
+    tr = Tracker(skeleton, with_overrides(config, overrides), device=device)  # settings refused here, not at next()
     return (tr.step([cloud], times=[when], sources=[name] if name else None)[0]
             for t, cloud, when, name in _clouds_of(frames, fps))
 
@@ -644,7 +461,7 @@ def track_batch(recordings: list, skeleton="humanoid", *, config: TrackConfig | 
     """Track several recordings at once along the kernels' batch axis, yielding per step the
     list of the :class:`FrameResult` of every recording that has a frame at that step (in
     recording order; ``FrameResult.recording`` says whose). Arguments as :func:`track`."""
-    cfg = _track_config(config, overrides)
+    cfg = with_overrides(config, overrides)
     if not isinstance(recordings, (list, tuple)) or not recordings:
         raise InputError("recordings: give a non-empty list of recordings")
     tr = Tracker(skeleton, cfg, device=device, recordings=len(recordings))
@@ -670,21 +487,6 @@ def _steps(tr: Tracker, its: list) -> Iterator[list[FrameResult]]:
             yield tr.step(got, recordings=who, times=when, sources=names)
 
 
-def _track_config(config: TrackConfig | None, overrides: dict) -> TrackConfig:
-    """``config`` (default :class:`TrackConfig`) with ``overrides`` set, each a field of the
-    tracker's or of its search's (:class:`~warpose.search.SearchConfig`), validated."""
-    cfg = config or TrackConfig()
-    own, of_search = {f.name for f in fields(TrackConfig)}, {f.name for f in fields(SearchConfig)}
-    unknown = sorted(set(overrides) - own - of_search)
-    if unknown:
-        raise OptionError(f"unknown tracker option {', '.join(unknown)}: give a field of TrackConfig or SearchConfig")
-    kw = {k: v for k, v in overrides.items() if k in own}
-    search_kw = {k: v for k, v in overrides.items() if k not in own}
-    if search_kw:
-        kw["search"] = replace(kw.get("search", cfg.search), **search_kw)
-    return replace(cfg, **kw).validate()
-
-
 def _clouds_of(frames, fps: float):
     """(t, cloud, time, name) of a recording or an iterable of clouds."""
 
@@ -696,324 +498,6 @@ def _clouds_of(frames, fps: float):
         return
     for t, c in enumerate(frames):
         yield t, c, t / float(fps), None
-
-
-# --------------------------------------------------------------------------- the job
-
-
-def _state_arrays(s: TrackState) -> dict:
-    return {"frame": np.int64(s.frame), "population": s.population, "age": s.age, "best": s.best,
-            "window": np.asarray(s.window, dtype=np.float64), "centroid": s.centroid,
-            "anchor": np.float64(np.nan if s.anchor is None else s.anchor), "evidence": np.int64(s.evidence),
-            "good": s.best if s.good is None else s.good,
-            "good_centroid": s.centroid if s.good_centroid is None else s.good_centroid}
-
-
-def save_state(path: Path, state: TrackState, last_line: str, settings_hash: str) -> None:
-    """The tracker's state after frame ``state.frame - 1`` and that frame's line, atomically."""
-
-
-    buf = _io.BytesIO()
-    np.savez(buf, format=np.array(STATE_FORMAT), settings=np.array(settings_hash), last_line=np.array(last_line),
-             **_state_arrays(state))
-    write_atomic(path, buf.getvalue())
-
-
-def load_state(path: Path) -> tuple[TrackState, str, str]:
-    """(state, last line, settings hash) of a state file.
-
-    Raises:
-        InputError: not a tracker state file.
-    """
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if str(z["format"]) != STATE_FORMAT:
-                raise ValueError("not a warpose tracker state")
-            st = TrackState(frame=int(z["frame"]), population=z["population"].astype(np.float64),
-                            age=z["age"].astype(np.int64), best=z["best"].astype(np.float64),
-                            window=[float(x) for x in z["window"]], centroid=z["centroid"].astype(np.float64),
-                            anchor=None if np.isnan(float(z["anchor"])) else float(z["anchor"]),
-                            evidence=int(z["evidence"]), good=z["good"].astype(np.float64),
-                            good_centroid=z["good_centroid"].astype(np.float64))
-            return st, str(z["last_line"]), str(z["settings"])
-    except (OSError, ValueError, KeyError, EOFError, TypeError, IndexError, zipfile.BadZipFile) as e:
-        # a cut or corrupt file (BadZipFile): refused, not guessed at; the lines stay as they are
-        raise InputError(f"{path}: cannot read the tracker state ({type(e).__name__}: {e}); --force to start the "
-                         "track over") from None
-
-
-class _Output:
-    """The files of one recording's track (see the module docstring) and its resume."""
-
-    def __init__(self, folder: Path, settings: dict, *, force: bool):
-        self.folder = Path(folder)
-        self.jsonl = self.folder / "track.jsonl"
-        self.state_path = self.folder / "track-state.npz"
-        self.run_path = self.folder / "track-run.json"
-        self.settings = settings
-        self.hash = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
-        self.force = force
-        self.lines: list[str] = []
-
-    def resume(self) -> TrackState | None:
-        """The state to continue from (None: start at frame 0); trims a cut-off last line."""
-
-        self.folder.mkdir(parents=True, exist_ok=True)
-        if self.force or not self.run_path.is_file():
-            for p in (self.jsonl, self.state_path):
-                if p.exists():
-                    p.unlink()
-            write_atomic(self.run_path, to_json({"format": RUN_FORMAT, "settings": self.settings, "hash": self.hash},
-                                                source=str(self.run_path)))
-            return None
-        try:
-            rec = read_json(self.run_path, "track record")
-            old = rec["settings"]
-        except InputError as e:
-            raise InputError(f"{e}; --force to start over") from None
-        except (KeyError, TypeError) as e:
-            raise InputError(f"{self.run_path}: cannot read the track's record ({e}); --force to start over") from None
-        if old != json.loads(json.dumps(self.settings)):
-            rec_old = old.get("recording") if isinstance(old, dict) else None
-            was = rec_old.get("source") if isinstance(rec_old, dict) else None
-            if was != self.settings["recording"]["source"]:
-                raise OptionError(f"{self.folder} holds the track of another recording ({was}); use another --out, "
-                                  "or --force to replace it")
-            diffs = setting_differences(old, self.settings) if isinstance(old, dict) else ["no settings recorded"]
-            raise OptionError(f"{self.folder} holds a track of other settings ({'; '.join(diffs)}); use another "
-                              "--out, the same settings, or --force to start the track over")
-        raw = []
-        if self.jsonl.exists():
-            read_track(self.jsonl)  # every complete line must be a tracked frame
-            text = self.jsonl.read_text()
-            raw = [x for x in text.split("\n")[:-1] if x.strip()]  # the last piece: "" or a line cut off part-way
-            if not text.endswith("\n") and text:
-
-                write_atomic(self.jsonl, "".join(x + "\n" for x in raw))  # drop the cut-off line
-        self.lines = raw
-        if not self.state_path.is_file():
-            if raw:
-                raise InputError(f"{self.jsonl}: {len(raw)} frames but no {self.state_path.name} to continue from; "
-                                 "--force to start the track over")
-            return None
-        st, last, h = load_state(self.state_path)
-        if h != self.hash:
-            raise InputError(f"{self.state_path}: state of other settings; --force to start the track over")
-        if st.frame == len(raw) + 1:  # killed between the state and its line: the line is in the state
-            self.append(last)
-        elif st.frame != len(raw):
-            raise InputError(f"{self.folder}: {len(raw)} lines in {self.jsonl.name} but the state is after frame "
-                             f"{st.frame - 1}; --force to start the track over")
-        return st
-
-    def append(self, line: str) -> None:
-        with open(self.jsonl, "a") as f:
-            f.write(line + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        self.lines.append(line)
-
-    def finish_frame(self, fr: FrameResult, state: TrackState) -> None:
-        line = fr.line()
-        save_state(self.state_path, state, line, self.hash)  # first: a kill after it still has the line
-        self.append(line)
-
-
-def _settings(rec, skel: Skeleton, cfg: TrackConfig, clean_cfg, dev, frames: int | None) -> dict:
-    sdef = json.dumps(skel.to_dict(), sort_keys=True)
-    return {"recording": rec.describe(), "skeleton": skel.name,
-            "skeleton_sha256": hashlib.sha256(sdef.encode()).hexdigest(), "track": cfg.to_dict(),
-            "clean": asdict(clean_cfg) if clean_cfg is not None else None,
-            "device": "cuda" if getattr(dev, "is_cuda", False) else "cpu", "frames": frames}
-
-
-def run_track(inputs: list, out, skeleton="humanoid", config: TrackConfig | None = None, *, device=None,
-              clean_config=None, intrinsics=None, depth_scale=None, fps=None, frames: int | None = None,
-              force: bool = False, usd: bool = True, video: bool = True, plot: bool = True, usd_points: int = USD_POINTS,
-              progress=None, log=None, search_progress=None) -> list[dict]:
-    """Track recordings into output folders (``warpose track``; see the module docstring).
-
-    Args:
-        inputs: recordings (anything :func:`~warpose.sequence.open_recording` opens).
-        out: the output folder; with several recordings one sub-folder per recording (its name).
-        skeleton, config, device: as for :class:`Tracker` (budgets left at None: the device's).
-        clean_config: a :class:`~warpose.clean.CleanConfig` for each frame's cloud, or None.
-        intrinsics, depth_scale, fps: as for :func:`~warpose.sequence.open_recording`.
-        frames: track only the first ``frames`` frames of each recording.
-        force: start over, discarding what the folders hold.
-        usd, video, plot: write ``track.usda``, ``track.mp4`` (needs the video extra), ``track.png``.
-        usd_points: most points of each frame's cloud in the USD file (0: all).
-        progress: callable(done, total, frames_per_second) after every step.
-        log: callable(message) for notes (and the output phases: the USD, the video).
-        search_progress: callable(label, evals, budget) during a full search (:class:`Tracker`'s
-            ``progress``): the first frame's too.
-
-    Returns:
-        One summary dict per recording (folder, frames, outputs, mean fitness, re-inits, fps).
-    """
-
-    cfg = (config or TrackConfig()).validate()
-    skel = load_skeleton(skeleton)
-    if frames is not None and not (isinstance(frames, int) and frames >= 1):
-        raise OptionError(f"frames must be an integer >= 1, got {frames!r}")
-    if not (isinstance(usd_points, int) and usd_points >= 0):
-        raise OptionError(f"usd_points must be an integer >= 0, got {usd_points!r}")
-    if video:
-
-        require("video", "the track video (track.mp4; --no-video to go without)")
-    recs = [open_recording(x, intrinsics=intrinsics, depth_scale=depth_scale, fps=fps) for x in inputs]
-    out = Path(out)
-    check_output_folder(out)
-    with output_lock(out):  # one run writes in a folder at a time (jobs.lock)
-        folders = recording_folders(recs, out)
-        tracker = Tracker(skel, cfg, device=device, recordings=len(recs), progress=search_progress)
-        dev = tracker.device
-        if log:
-            log(f"budgets on {'the CPU' if _device_kind(dev) == 'cpu' else 'the GPU'}: {tracker.config.full_budget:.3g} "
-                f"evaluations for a full search (the first frame), {tracker.config.budget:.3g} a tracked frame")
-        outs, states = [], []
-        for rec, folder in zip(recs, folders):
-            o = _Output(folder, {**_settings(rec, tracker.skeleton, tracker.config, clean_config, dev, frames),
-                                 "usd_points": usd_points}, force=force)  # it changes track.usda: a resume must match
-            st = o.resume()
-            outs.append(o)
-            states.append(st if st is not None else TrackState())
-        tracker.states = states
-        totals = [min(r.n_frames, frames) if frames else r.n_frames for r in recs]
-        if log:
-            for o, st, n in zip(outs, states, totals):
-                if st.frame:
-                    log(f"{o.folder}: resuming at frame {st.frame} of {n}")
-        clouds: list[dict] = [dict() for _ in recs]  # frame -> cloud for the USD, of this run's frames
-        its = [iter(r.frames(start=st.frame)) for r, st in zip(recs, states)]
-        t_start, done_total = time.perf_counter(), sum(s.frame for s in states)
-        grand = sum(totals)
-        step_frames = 0
-        while True:
-            batch, who, times, names_ = [], [], [], []
-            for r, (rec, st) in enumerate(zip(recs, states)):
-                if st.frame >= totals[r]:
-                    continue
-                fr = next(its[r])
-                batch.append(prepare_cloud(fr.depth, rec.intrinsics, clean_config, source=fr.name))
-                who.append(r)
-                times.append(fr.time)
-                names_.append(fr.name)
-            if not batch:
-                break
-            res = tracker.step(batch, recordings=who, times=times, sources=names_)
-            for fr in res:
-                outs[fr.recording].finish_frame(fr, tracker.states[fr.recording])
-                clouds[fr.recording][fr.frame] = _subsample(fr.points, usd_points)
-            step_frames += len(res)
-            done_total += len(res)
-            if progress is not None:
-                el = time.perf_counter() - t_start
-                progress(done_total, grand, step_frames / el if el > 0 else 0.0)
-        summaries = []
-        for r, (rec, o) in enumerate(zip(recs, outs)):
-            summaries.append(_finish(rec, o, clouds[r], totals[r], tracker.skeleton, clean_config, usd=usd, video=video,
-                                     plot=plot, usd_points=usd_points, log=log, redo=bool(clouds[r])))
-        el = time.perf_counter() - t_start
-        for s in summaries:
-            s["frames_per_second"] = step_frames / el if step_frames and el > 0 else None
-            s["frames_this_run"] = step_frames
-        return summaries
-
-
-def recording_folders(inputs: list, out) -> list[Path]:
-    """The output folder of each recording (``warpose track``, with or without ``--ray``):
-    ``out`` itself for one recording, else ``out/NAME``, NAME the recording's
-    :func:`~warpose.sequence.recording_name` (its resolved path's last component, one safe path
-    component: never ``..``, ``.``, empty, a ``/`` or a control character). A NAME several
-    recordings share becomes ``NAME_1``, ``NAME_2``, ... in input order, skipping any name that
-    another recording has as its own (``p/x``, ``q/x``, ``x_1`` give ``x_2``, ``x_3``, ``x_1``),
-    names compared without case: collision-free, and the same for the same inputs.
-
-    Args:
-        inputs: the recordings: paths or patterns, :class:`~warpose.sequence.Recording` objects or arrays.
-        out: the output folder.
-
-    Raises:
-        InputError: a folder would lie outside ``out`` (a link there leading elsewhere).
-    """
-    out = Path(out)
-    if len(inputs) == 1:
-        return [out]
-    names = [recording_name(x.source, x.kind) if isinstance(x, Recording) else
-             "array" if isinstance(x, np.ndarray) else recording_name(x) for x in inputs]
-    count: dict = {}
-    for n in names:
-        count[n.lower()] = count.get(n.lower(), 0) + 1
-    taken = {n.lower() for n in names if count[n.lower()] == 1}
-    final, k = [], {}
-    for n in names:
-        if count[n.lower()] > 1:
-            while True:
-                k[n.lower()] = k.get(n.lower(), 0) + 1
-                cand = f"{n}_{k[n.lower()]}"
-                if cand.lower() not in taken:
-                    break
-            taken.add(cand.lower())
-            n = cand
-        final.append(n)
-    base = Path(os.path.normpath(os.path.abspath(out)))
-    folders = []
-    for n in final:
-        folder = out / n
-        assert n not in ("", ".", "..") and "/" not in n and os.sep not in n, n  # recording_name's promise
-        assert Path(os.path.normpath(os.path.abspath(folder))).parent == base, folder
-        if not folder.resolve().is_relative_to(out.resolve()):
-            raise InputError(f"{folder}: leads outside the output folder {out} (a link?); remove it or use another --out")
-        folders.append(folder)
-    return folders
-
-
-def _subsample(points: np.ndarray, n: int) -> np.ndarray:
-    """At most n points (every k-th, so the same cloud gives the same subset); n = 0: all."""
-    p = np.asarray(points)
-    if n == 0 or len(p) <= n:
-        return p
-    return p[:: int(math.ceil(len(p) / n))][:n]
-
-
-def _finish(rec, o: _Output, clouds: dict, total: int, skel: Skeleton, clean_config, *, usd, video, plot, usd_points,
-            log, redo: bool = True) -> dict:
-    """The track's USD, video and plot from its lines (frames of an earlier run re-read and
-    cleaned for the USD's cloud). Without ``redo`` (this run tracked no frame of it) an output
-    already there is kept."""
-
-    rows = [json.loads(x) for x in o.lines]
-    results = [InferResult.from_dict(d, source=f"{o.jsonl}:{i + 1}") for i, d in enumerate(rows)]
-    outputs = [str(o.jsonl)]
-    keep = {name: not redo and (o.folder / name).is_file() for name in ("track.usda", "track.mp4", "track.png")}
-    usd, video, plot = usd and not keep["track.usda"], video and not keep["track.mp4"], plot and not keep["track.png"]
-    outputs += [str(o.folder / name) for name, kept in keep.items() if kept]
-    if usd and results:
-        if log:
-            again = sum(i not in clouds for i in range(len(results)))
-            log(f"{o.folder}: writing track.usda ({len(results)} frames"
-                + (f", {again} of an earlier run read and cleaned again)" if again else ")"))
-        pts = []
-        for i in range(len(results)):
-            if i not in clouds:
-                fr = rec.frame(i)
-                clouds[i] = _subsample(prepare_cloud(fr.depth, rec.intrinsics, clean_config, source=fr.name), usd_points)
-            pts.append(clouds[i])
-        outputs.append(str(export_usd(results, o.folder / "track.usda", points=pts, fps=rec.fps)))
-    if video and results:
-        if log:
-            log(f"{o.folder}: writing track.mp4 ({len(results)} frames)")
-
-        outputs.append(str(write_track_video(o.folder / "track.mp4", rec, results, fps=rec.fps)))
-    if plot and results:
-
-        outputs.append(str(track_plot(o.folder / "track.png", rows, title=f"{rec.name}: {skel.name}")))
-    modes = [d["track"]["mode"] for d in rows]
-    fit = np.array([d["fitness"] for d in rows], dtype=np.float64)
-    return {"folder": str(o.folder), "recording": rec.source, "frames": len(rows), "of": total, "outputs": outputs,
-            "mean_fitness": float(fit.mean()) if len(fit) else None, "reinits": modes.count("reinit"),
-            "reinit_frames": [d["track"]["frame"] for d in rows if d["track"]["mode"] == "reinit"]}
 
 
 class _CallableModule(type(os)):

@@ -1,4 +1,4 @@
-"""``warpose track``: a pose per frame of depth recordings (the work is :func:`warpose.track.run_track`)."""
+"""``warpose track``: a pose per frame of depth recordings (the work is :func:`warpose.jobs.track.run_track`)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ from pathlib import Path
 from ..distributed import DEFAULT_RETRIES
 from ..distributed.track import track_recordings
 from ..errors import InputError
-from ..track import DEVICE_BUDGETS, PAPER_FULL_BUDGET, USD_POINTS, TrackConfig, budget_note, run_track
+from ..jobs.track import USD_POINTS, run_track
+from ..track_config import DEVICE_BUDGETS, PAPER_FULL_BUDGET, TrackConfig, budget_note
 from .common import (EXIT_FAILED_INPUTS, EXIT_OK, Reporter, add_clean_options, add_common, add_ray_options,
                      budget_arg, clean_config, fmt_evals, json_text, load_skeleton_arg, nonneg_int, positive_float,
                      positive_int, ray_inputs, resolve_device_arg, search_config, seed_arg)
@@ -96,7 +97,7 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
 
 
 def track_config(args) -> TrackConfig:
-    """The validated :class:`~warpose.track.TrackConfig` of the options: :data:`TRACK` (the
+    """The validated :class:`~warpose.track_config.TrackConfig` of the options: :data:`TRACK` (the
     tracker's defaults, those of its search too) with the options given set; a setting the
     CLI has no option for keeps TRACK's.
 

@@ -1,8 +1,8 @@
 """``warpose track --ray``: recordings tracked over a Ray cluster, one recording a worker.
 
 Each recording is one item of :func:`~warpose.distributed.job.map_items`: a
-:class:`~warpose.distributed.worker.CallWorker` runs :func:`warpose.track.run_track` on it alone,
-into the folder the plain ``warpose track`` gives it (:func:`warpose.track.recording_folders`,
+:class:`~warpose.distributed.worker.CallWorker` runs :func:`warpose.jobs.track.run_track` on it alone,
+into the folder the plain ``warpose track`` gives it (:func:`warpose.jobs.track.recording_folders`,
 one naming for both: the output folder itself for one recording, else a sub-folder named after
 the recording). A recording tracks the same alone or among others (its frames' random streams
 are its own), so the lines equal the plain run's; a rerun resumes each recording where its
@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from ..errors import OptionError
 from ..extras import require
 from ..io import check_output_folder
-from ..track import TrackConfig, recording_folders, run_track
+from ..jobs.track import recording_folders, run_track
+from ..track_config import TrackConfig
 from .cluster import check_address
 from .job import DEFAULT_RETRIES, JobSummary, map_items
 from .storage import is_uri, local_path
@@ -46,10 +47,10 @@ def track_recordings(inputs: list, out, skeleton="humanoid", config: TrackConfig
     Args:
         inputs: recordings (folders, glob patterns, .bag or .npy files) as ``warpose track`` takes them.
         out: the output folder (a sub-folder a recording where there are several).
-        skeleton, config: as :func:`warpose.track.run_track`'s.
+        skeleton, config: as :func:`warpose.jobs.track.run_track`'s.
         address, device, workers, retries, num_cpus, progress, log: as
             :func:`~warpose.distributed.infer_dataset`'s.
-        options: the other keyword arguments of :func:`warpose.track.run_track` (clean_config,
+        options: the other keyword arguments of :func:`warpose.jobs.track.run_track` (clean_config,
             intrinsics, depth_scale, fps, frames, force, usd, video, plot, usd_points).
 
     Returns:

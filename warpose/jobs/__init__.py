@@ -14,6 +14,8 @@ that track a sequence or spread a job over machines.
 * :mod:`.run`: :func:`run_inputs`, :class:`JobResult`, the batching and failure policy;
 * :mod:`.budget`: the default budget of each kind of device (:func:`default_budget`) and the
   least a search takes (:func:`check_budget`), checked before any work.
+* :mod:`.track`: :func:`run_track`, the track job of ``warpose track`` (recordings into
+  folders, resumable), on :class:`warpose.track.Tracker`.
 """
 
 from .budget import DEVICE_BUDGETS, PAPER_BUDGET, budget_note, check_budget, default_budget, minimum_budget
@@ -33,6 +35,7 @@ from .lock import LOCK_FILE, FolderInUseError, output_lock
 from .manifest import RUN_MANIFEST, check_manifest, run_settings, setting_differences, write_manifest
 from .outputs import Outputs, output_paths, result_problem, write_outputs
 from .run import DEFAULT_CUDA_BATCH, JobResult, default_batch_size, plan_batches, run_inputs, with_config
+from .track import recording_folders, run_track
 
 __all__ = [
     "Input",
@@ -42,6 +45,8 @@ __all__ = [
     "Outputs",
     "JobResult",
     "run_inputs",
+    "run_track",
+    "recording_folders",
     "write_outputs",
     "output_paths",
     "expand_inputs",
