@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from warpose.clean import CleanConfig, clean_cloud, voxel_downsample
+from warpose.clean import CleanConfig, clean_cloud, prepare_cloud, voxel_downsample
 from warpose.errors import InputError, OptionError
 
 BODY, FLOOR, WALL, OUTLIER = 0, 1, 2, 3
@@ -285,6 +285,36 @@ def test_empty_result_raises_input_error_naming_the_step(rng):
     floor_only = np.c_[rng.uniform(-2, 2, 3000), rng.uniform(1, 4, 3000), np.zeros(3000)]
     with pytest.raises(InputError, match=r"after step 'floor'"):
         clean_cloud(floor_only, only(remove_floor=True))
+
+
+def test_a_source_names_the_file_or_frame_first_and_the_report_is_filled_all_the_same(rng):
+    """``clean_cloud(source=...)`` (jobs' files, the tracker's frames): the same refusal with the
+    source first, the report filled as without it."""
+    far = rng.uniform(-1, 1, size=(500, 3)) + [0.0, 10.0, 0.0]
+    report = {}
+    with pytest.raises(InputError, match=r"^x/0003_depth\.png: points to clean: background removal left no points "
+                                         r"after step 'range'"):
+        clean_cloud(far, report=report, source="x/0003_depth.png")
+    assert report["range"] == 500 and report["kept"] == 0
+    near = rng.uniform(-0.3, 0.3, size=(400, 3)) + [0.0, 2.0, 1.0]
+    cfg = only(min_range=1.0, max_range=3.0, voxel_size=0.05)
+    np.testing.assert_array_equal(clean_cloud(near, cfg, source="frame 3"), clean_cloud(near, cfg))
+
+
+def test_prepare_cloud_is_the_depth_back_projected_then_cleaned():
+    """A depth frame's cloud to search (the tracker's and the track job's): the back-projection
+    alone without a clean-up config, else that cleaned; an empty clean-up names the frame."""
+    from warpose.camera import Intrinsics
+    from warpose.io import depth_to_points
+
+    intr = Intrinsics.from_fov(40, 30, 57.0, 48.0)
+    depth = np.full((30, 40), 2.0)
+    depth[:5] = 0.0  # no reading
+    np.testing.assert_array_equal(prepare_cloud(depth, intr), depth_to_points(depth, intr))
+    cfg = only(voxel_size=0.05)
+    np.testing.assert_array_equal(prepare_cloud(depth, intr, cfg), clean_cloud(depth_to_points(depth, intr), cfg))
+    with pytest.raises(InputError, match=r"^frame 7: points to clean: .* after step 'range'"):
+        prepare_cloud(depth, intr, only(max_range=1.0), source="frame 7")
 
 
 def test_bad_points_and_bad_config_are_refused():
