@@ -42,7 +42,8 @@ the clouds checked, the memory planned, the results built as ``infer``'s are):
   recording are searched together along the kernels' batch axis (one search for the tracked
   frames, one for those that need a full search).
 
-The on-disk track job behind ``warpose track`` (folders, resume, outputs) is
+Its settings are :class:`~warpose.track_config.TrackConfig` (and the device budgets beside it,
+re-exported here). The on-disk track job behind ``warpose track`` (folders, resume, outputs) is
 :func:`warpose.jobs.track.run_track`; this module keeps nothing on disk.
 """
 

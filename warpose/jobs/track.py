@@ -1,9 +1,10 @@
 """The track job: recordings tracked into folders on disk, resumable (``warpose track``).
 
-:func:`run_track` is the job behind ``warpose track`` (and each worker's of ``--ray``): recordings
-in (:mod:`warpose.sequence`), each frame prepared as ``warpose infer`` prepares a depth image
-(:func:`warpose.clean.prepare_cloud`), tracked by :class:`warpose.track.Tracker` (the recordings
-along its batch axis), and per recording a folder of outputs (:func:`recording_folders`):
+:func:`run_track` is the job behind ``warpose track`` (and, with ``--ray``, each worker's):
+recordings in (:mod:`warpose.sequence`), each frame prepared as ``warpose infer`` prepares a
+depth image (:func:`warpose.clean.prepare_cloud`), tracked by :class:`warpose.track.Tracker`
+(the recordings along its batch axis), and per recording a folder of outputs
+(:func:`recording_folders`):
 
     track.jsonl      one result per line (an InferResult's JSON with a "track" record:
                      frame, time, mode start|track|reinit, lost, fitness of the tracked
@@ -20,9 +21,9 @@ A killed run is resumed by running the same command again: the finished lines ar
 state file gives the next frame its population, and the run ends with the lines an
 uninterrupted run writes (the timing fields aside).
 
-The run record (``track-run.json``) is :mod:`warpose.jobs.manifest`'s (:func:`~warpose.jobs.manifest.write_record`,
-:func:`~warpose.jobs.manifest.read_settings`, :func:`~warpose.jobs.manifest.setting_differences`);
-the folder is held by :func:`warpose.jobs.lock.output_lock` while the job writes in it.
+The run record (``track-run.json``) is :mod:`warpose.jobs.manifest`'s (``write_record``,
+``read_settings``, ``setting_differences``); the folder is held by
+:func:`warpose.jobs.lock.output_lock` while the job writes in it.
 """
 
 from __future__ import annotations
