@@ -171,16 +171,6 @@ class FrameResult:
 # --------------------------------------------------------------------------- the tracker
 
 
-def _poses(skel: Skeleton, genomes: list) -> list:
-    """The float64 :class:`~warpose.skel.model.Pose` of each genome (G,), in one batched
-    forward kinematics (its Python loop over the links costs milliseconds a call)."""
-    if not genomes:
-        return []
-    p = skel.pose(np.stack([np.asarray(g, dtype=np.float64) for g in genomes]))
-    return [type(p)(p.origin[i], p.rotation[i], p.length[i], p.radius[i], p.root_pos[i], p.root_quat[i])
-            for i in range(len(genomes))]
-
-
 @dataclass
 class _Run:
     """One image's search outcome, unpacked (``evals`` grows with the frame's other searches)."""
@@ -397,7 +387,8 @@ class Tracker:
         seconds = time.perf_counter() - t0
         chosen = [self._temporal(runs[i], pts[i], self.states[idx[i]].best) for i in range(n)]
         moved = [i for i in range(n) if not np.array_equal(chosen[i][0], runs[i].genome)]  # the temporal term's pick
-        poses = dict(zip(moved, _poses(runs[0].skeleton, [chosen[i][0] for i in moved])))  # one batched FK
+        fk = runs[0].skeleton.pose(np.stack([chosen[i][0] for i in moved]).astype(np.float64)) if moved else None
+        poses = {i: fk.at(k) for k, i in enumerate(moved)}  # one batched forward kinematics (Pose.at its rows)
         out = []
         for i in range(n):
             st = self.states[idx[i]]
