@@ -186,3 +186,23 @@ def test_a_budget_no_cloud_takes_is_refused_before_any_input_is_read_or_folder_m
     with pytest.raises(OptionError, match="any search of spider"):
         next(run_inputs([missing], SKEL, with_config(CFG, budget=1e3), tmp_path / "out", device="cpu"))
     assert not (tmp_path / "out").exists()
+
+
+def test_a_clean_up_that_leaves_nothing_names_the_input_file(tmp_path):
+    """load_input cleans through clean_cloud(source=...): the refusal names the file first, the
+    step after it, once (the message the tracker's frames get too, through clean.prepare_cloud)."""
+    from warpose.clean import CleanConfig
+    from warpose.errors import InputError
+    from warpose.jobs import IntrinsicsFinder, load_input
+
+    path = tmp_path / "far.npy"
+    np.save(path, np.random.default_rng(0).uniform(-1, 1, size=(200, 3)) + [0.0, 10.0, 0.0])
+    opts = LoadOptions(clean="on", clean_config=CleanConfig(max_range=5.0))
+    with pytest.raises(InputError) as e:
+        load_input(Input.file(path), opts, IntrinsicsFinder(None))
+    assert str(e.value).startswith(f"{path}: points to clean: background removal left no points after step 'range'")
+    assert str(e.value).count(str(path)) == 1
+    keep_all = CleanConfig(max_range=20.0, voxel_size=0.0, outlier_neighbors=0, keep_largest_cluster=False,
+                           remove_floor=False, remove_walls=False)
+    kept = load_input(Input.file(path), LoadOptions(clean="on", clean_config=keep_all), IntrinsicsFinder(None))
+    assert len(kept.points) == 200 and kept.clean_report["kept"] == 200
