@@ -32,6 +32,7 @@ def main(argv=None):
     ap.add_argument("--seeds", default="0-9")
     ap.add_argument("--budget", type=float, default=1e8)
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--per-joint", action="store_true", help="also each joint's error [m], in the skeleton's order")
     a = ap.parse_args(argv)
     skel = load_skeleton("humanoid")
     sym = skel.joint_symmetries()
@@ -50,6 +51,9 @@ def main(argv=None):
         js = float(min(np.mean(np.linalg.norm(r.joint_positions[p] - truth, axis=1)) for p in sym))
         good.append(j <= 0.15)
         print(f"{sd:4d} {j:9.3f} {js:7.3f} {r.fitness:9.4f} {dt:6.1f}", flush=True)
+        if a.per_joint:
+            e = np.linalg.norm(r.joint_positions - truth, axis=1)
+            print("     " + ", ".join(f"{n} {x:.2f}" for n, x in zip(skel.joint_names, e)), flush=True)
     print(f"{sum(good)} of {len(good)} seeds within 0.15 m")
 
 
