@@ -87,8 +87,8 @@ def test_results_equal_the_plain_run_and_the_summary_says_who_did_what(data, tmp
     assert s.ok and len(s.done) == len(data["files"]) and not s.skipped and s.passes == 1
     _assert_equal_to_plain(data, tmp_path / "out")
     assert (tmp_path / "out" / "warpose-run.json").is_file()
-    assert [r.index for r in s.items] == list(range(len(data["files"])))
-    assert all(r.fitness is not None and r.worker for r in s.done)
+    assert [r.input.label for r in s.items] == list(map(str, data["files"]))  # one JobResult an input, in order
+    assert all(r.result.fitness is not None and r.worker and r.tries == 1 for r in s.done)
     # the progress bar: items done, items per second, per-worker throughput; the table at the end
     assert seen[-1].finished == seen[-1].total == len(data["files"]) and seen[-1].rate > 0
     assert "items/s" in seen[-1].line() and sum(seen[-1].workers.values()) == len(data["files"])
@@ -104,7 +104,7 @@ def test_results_equal_the_plain_run_and_the_summary_says_who_did_what(data, tmp
     said = []
     third = infer_dataset(data["files"], "humanoid", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES,
                           log=said.append)
-    assert [r.name + "_result.json" for r in third.done] == [cut.name]
+    assert [r.input.name + "_result.json" for r in third.done] == [cut.name]
     assert len(third.skipped) == len(data["files"]) - 1
     assert any(cut.name in m and "redone" in m for m in said), said
     _assert_equal_to_plain(data, tmp_path / "out")
@@ -114,7 +114,7 @@ def test_results_without_an_output_folder_come_back_in_the_summary(data):
     s = infer_dataset(data["files"][:2], "humanoid", config=CFG, device="cpu", outputs=NO_FILES)
     want = _results(data["plain"])
     for r in s.items:
-        _same(json.loads(r.result), want[f"{r.name}_result.json"], varies=("seconds",))
+        _same(r.result.to_dict(), want[f"{r.input.name}_result.json"], varies=("seconds",))
 
 
 class FailsOnce(SearchWorker):
@@ -156,7 +156,7 @@ def test_a_worker_that_raises_or_dies_mid_job_has_its_batch_run_again(data, tmp_
     assert s.ok, s.text()
     assert len(s.done) == len(data["files"])
     names = writes.read_text().split()
-    assert sorted(names) == sorted(r.name for r in s.items), "every item written once"
+    assert sorted(names) == sorted(r.input.name for r in s.items), "every item written once"
     _assert_equal_to_plain(data, tmp_path / "out")
 
 
@@ -215,8 +215,8 @@ def test_resume_after_an_interrupted_job(data, tmp_path):
     stamps = {n: (out / n).stat().st_mtime_ns for n in finished}
     s = infer_dataset(data["files"], "humanoid", config=CFG, out=out, device="cpu", outputs=NO_FILES)
     assert s.ok
-    skipped = {f"{r.name}_result.json" for r in s.skipped}
-    assert finished <= skipped | {f"{r.name}_result.json" for r in s.done}
+    skipped = {f"{r.input.name}_result.json" for r in s.skipped}
+    assert finished <= skipped | {f"{r.input.name}_result.json" for r in s.done}
     assert len(skipped) >= 2 and len(s.done) + len(s.skipped) == len(data["files"])
     for n in skipped & finished:
         assert (out / n).stat().st_mtime_ns == stamps[n], f"{n} was written again"

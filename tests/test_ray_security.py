@@ -165,7 +165,7 @@ def test_a_pickled_input_in_a_ray_dataset_is_refused_and_never_runs(warpose_ray,
     assert not marker.exists()
     ds = ray.data.from_items([{"name": "evil", "input": payload}, {"name": "good", "input": _npy_bytes(cloud)}])
     s = infer_dataset(ds, "spider", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES)
-    by = {r.name: r for r in s.items}
+    by = {r.input.name: r for r in s.items}
     assert by["evil"].status == "failed" and "pickle" in by["evil"].error and "evil" in by["evil"].error
     assert by["good"].status == "done"  # NPY bytes (read without pickles) are an input
     assert not marker.exists()
@@ -183,7 +183,7 @@ def test_a_pickled_input_in_a_parquet_file_is_refused_and_never_runs(warpose_ray
     s = infer_dataset(ds, "spider", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES)
     assert len(s.failed) == 3 and not s.done
     for r in s.failed:
-        assert "pickle" in r.error and r.name in r.error
+        assert "pickle" in r.error and r.input.name in r.error
     assert not marker.exists()
     assert files_under(tmp_path / "out") in ([], ["warpose-run.json"])
 

@@ -118,38 +118,51 @@ def run(args, rep: Reporter) -> int:
     jobs = run_inputs(inputs, skel, cfg, args.out, force=args.force, batch_size=args.batch_size, device=dev, load=load,
                       outputs=outputs, settings=run_settings(skel, cfg, dev, load, outputs), log=rep.info,
                       progress=lambda label, done, total: rep.bar(label, done, total))
-    done, failures, batch = [], [], None
-    for job in jobs:
-        if job.batch is not None and job.batch != batch:  # a search has ended
-            rep.end_bar()
-            batch = job.batch
-        if job.status == "failed":
-            failures.append({"input": job.input.label, "error": job.error})
-            if len(inputs) == 1:  # a single input: its error is the one line main prints
-                raise InputError(job.error)
-            rep.info(f"warpose: error: {job.error}")
-        elif job.status == "skipped":
-            done.append({"input": job.input.label, "result": str(job.result_path), "skipped": True})
-        else:
-            r, ld = job.result, job.loaded
-            for note in job.notes:
-                rep.info(f"{job.input.label}: {note}")
-            meta = {"input": job.input.label, "result": str(job.result_path),
-                    "outputs": [str(p) for p in job.outputs.values()], "fitness": r.fitness, "evals": r.evals,
-                    "points": r.n_points, "seconds": r.seconds}
-            if ld.clean_report is not None:
-                meta["clean"] = ld.clean_report
-            if ld.intrinsics_from is not None:
-                meta["intrinsics"] = ld.intrinsics_from
-            done.append(meta)
-            rep.out(f"{job.input.label}: fitness {r.fitness:.4f}, {r.evals:.3g} evaluations, {r.n_points} points "
-                    f"-> {job.result_path}")
+    done, failures = report_results(jobs, rep, single=len(inputs) == 1)
     if args.json:
         print(json_text({"results": done, "failed": failures}))
     if failures:
         rep.info(f"warpose: {len(failures)} input(s) failed, {len(done)} done")
         return EXIT_FAILED_INPUTS
     return EXIT_OK
+
+
+def report_results(jobs, rep: Reporter, *, single: bool) -> tuple[list, list]:
+    """Say what became of each input (:class:`~warpose.jobs.JobResult` records, of
+    :func:`~warpose.jobs.run_inputs` or of a Ray job): a line a result on stdout, each failure on
+    stderr (a single input's raised: its one line is the error), a progress bar ended where a
+    search has; and return (done, failures) for ``--json``. A distributed job's record also
+    says which ``worker`` searched it."""
+    done, failures, batch = [], [], None
+    for job in jobs:
+        if job.batch is not None and job.batch != batch:  # a search has ended
+            rep.end_bar()
+            batch = job.batch
+        label = job.input.label
+        if job.status == "failed":
+            failures.append({"input": label, "error": job.error})
+            if single:  # a single input: its error is the one line main prints
+                raise InputError(job.error)
+            rep.info(f"warpose: error: {job.error}")
+        elif job.status == "skipped" or job.result is None:
+            done.append({"input": label, "result": str(job.result_path), "skipped": True})
+        else:
+            r, ld = job.result, job.loaded
+            for note in job.notes:
+                rep.info(f"{label}: {note}")
+            meta = {"input": label, "result": str(job.result_path),
+                    "outputs": [str(p) for p in job.outputs.values()], "fitness": r.fitness, "evals": r.evals,
+                    "points": r.n_points, "seconds": r.seconds}
+            if job.worker is not None:
+                meta["worker"] = job.worker
+            if ld is not None and ld.clean_report is not None:
+                meta["clean"] = ld.clean_report
+            if ld is not None and ld.intrinsics_from is not None:
+                meta["intrinsics"] = ld.intrinsics_from
+            done.append(meta)
+            rep.out(f"{label}: fitness {r.fitness:.4f}, {r.evals:.3g} evaluations, {r.n_points} points "
+                    f"-> {job.result_path}")
+    return done, failures
 
 
 def _storage_options(text: str | None) -> dict:
@@ -181,27 +194,7 @@ def _run_ray(args, rep: Reporter, skel, cfg, load, outputs) -> int:
                             force=args.force, storage_options=_storage_options(args.storage_options),
                             retries=args.retries, progress=progress, log=rep.info)
     rep.end_bar()
-    done, failures = [], []
-    for r in summary.items:
-        if r.status == "failed":
-            failures.append({"input": r.label, "error": r.error})
-            if single:
-                raise InputError(r.error)
-            rep.info(f"warpose: error: {r.error}")
-        elif r.status == "skipped":
-            done.append({"input": r.label, "result": r.result_path, "skipped": True})
-        else:
-            for note in r.notes:
-                rep.info(f"{r.label}: {note}")
-            meta = {"input": r.label, "result": r.result_path, "outputs": list(r.outputs.values()),
-                    "fitness": r.fitness, "evals": r.evals, "points": r.points, "seconds": r.seconds,
-                    "worker": r.worker}
-            if r.clean is not None:
-                meta["clean"] = r.clean
-            if r.intrinsics_from is not None:
-                meta["intrinsics"] = r.intrinsics_from
-            done.append(meta)
-            rep.out(f"{r.label}: fitness {r.fitness:.4f}, {r.evals:.3g} evaluations, {r.points} points -> {r.result_path}")
+    done, failures = report_results(summary.items, rep, single=single)
     rep.info(summary.table())
     rep.info(summary.text().splitlines()[0])
     if args.json:

@@ -174,7 +174,7 @@ def _run_ray(args, rep: Reporter, skel, cfg, clean_cfg) -> int:
                                log=rep.info)
     rep.end_bar()
     done = [r.value for r in summary.items if r.status == "done"]
-    failures = [{"input": r.label, "error": r.error} for r in summary.failed]
+    failures = [{"input": r.input.label, "error": r.error} for r in summary.failed]
     if len(args.inputs) == 1 and failures:
         raise InputError(failures[0]["error"])
     for f in failures:

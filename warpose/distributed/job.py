@@ -34,17 +34,22 @@ import time
 import uuid
 import warnings
 from contextlib import ExitStack
-from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Callable
 
+import numpy as np
+
 from ..errors import InputError, OptionError, WarposeError
 from ..extras import require
+from ..io import loads_json
 from ..jobs import (
     DEFAULT_CUDA_BATCH,
+    INPUT_EXTENSIONS,
     RUN_MANIFEST,
     Input,
     IntrinsicsFinder,
+    JobResult,
+    Loaded,
     LoadOptions,
     Outputs,
     check_manifest,
@@ -52,200 +57,20 @@ from ..jobs import (
     output_lock,
     run_settings,
 )
+from ..result import InferResult
 from ..search.config import SearchConfig
 from ..skeleton import Skeleton, load_skeleton
 from ..usd import export_results
 from .cluster import WorkerPlan, check_address, connect, job_context, plan_workers
 from .rows import encode_input
 from .storage import RESULT_SUFFIX, Location, expand_remote, is_uri, local_path
+from .summary import JobSummary, Progress, WorkerStats
 from .worker import CallWorker, SearchWorker, WorkerSpec, drop_ledger, ledger_errors, finished, row_key
 
-__all__ = ["infer_dataset", "map_items", "JobSummary", "ItemRecord", "WorkerStats", "Progress", "DEFAULT_RETRIES"]
+__all__ = ["infer_dataset", "map_items", "JobSummary", "WorkerStats", "Progress", "DEFAULT_RETRIES"]
 
 #: Tries of a batch beyond the first (Ray's reruns of a dead worker's batch, and the driver's passes).
 DEFAULT_RETRIES = 2
-
-
-@dataclass
-class ItemRecord:
-    """What a distributed job did with one input.
-
-    Attributes:
-        index: its place among the inputs (-1 for a row of a user's dataset).
-        name: what its outputs are named after; ``label`` how messages name it (path or URI).
-        status: ``done`` (searched and written by this job), ``skipped`` (its result was in the
-            output folder before the job) or ``failed``.
-        error: why it failed (one line naming it), else None.
-        outputs: {kind: path or URI} of its files (the result file first).
-        fitness, evals, points, seconds: of its search (done and skipped), else None;
-            ``seconds`` is its batch's wall-clock time.
-        worker: who searched it; ``tries``: the passes it took (1 unless a batch was rerun).
-        result: the result file's text where the job wrote no files (``out`` None), else None.
-        notes: files left out (a package that could not be imported).
-        clean, intrinsics_from: what the clean-up removed, where the camera came from.
-        value: :func:`map_items`' value of the item.
-    """
-
-    index: int
-    name: str
-    label: str
-    status: str
-    error: str | None = None
-    outputs: dict = field(default_factory=dict)
-    fitness: float | None = None
-    evals: float | None = None
-    points: int | None = None
-    seconds: float | None = None
-    worker: str | None = None
-    tries: int = 1
-    result: str | None = None
-    notes: list = field(default_factory=list)
-    clean: dict | None = None
-    intrinsics_from: str | None = None
-    value: object = field(default=None, repr=False)
-
-    @property
-    def result_path(self) -> str | None:
-        return self.outputs.get("result")
-
-
-@dataclass
-class WorkerStats:
-    """Throughput of one worker over a job.
-
-    Attributes:
-        worker: host, process and GPU of the worker; ``device`` its Warp device.
-        items: inputs it searched (done or failed in the search); ``batches`` how many batches.
-        busy: seconds it spent in its batches [s].
-    """
-
-    worker: str
-    device: str
-    items: int = 0
-    batches: int = 0
-    busy: float = 0.0
-
-    @property
-    def items_per_second(self) -> float:
-        return self.items / self.busy if self.busy > 0 else 0.0
-
-
-@dataclass
-class Progress:
-    """The state of a running job, for a progress bar.
-
-    Attributes:
-        done, skipped, failed: inputs so far; ``total`` all of them (None: a user's dataset).
-        seconds: since the work began [s]; ``workers`` {worker: items it finished}.
-    """
-
-    done: int
-    skipped: int
-    failed: int
-    total: int | None
-    seconds: float
-    workers: dict
-
-    @property
-    def finished(self) -> int:
-        return self.done + self.skipped + self.failed
-
-    @property
-    def rate(self) -> float:
-        """Inputs searched per second (skipped ones not counted)."""
-        return self.done / self.seconds if self.seconds > 0 else 0.0
-
-    def line(self, width: int = 24, what: str = "items") -> str:
-        """One line: items done (after a bar of ``width`` characters, none for 0), items per
-        second, and each worker's items per second."""
-        frac = (self.finished / self.total if self.total else 1.0) if self.total is not None else None
-        head = f"{self.finished}/{self.total}" if self.total is not None else f"{self.finished}"
-        if frac is not None and width > 0:
-            fill = int(round(min(1.0, frac) * width))
-            head = f"[{'#' * fill}{'.' * (width - fill)}] {head}"
-        tail = f", {self.failed} failed" if self.failed else ""
-        per = ", ".join(f"{w}: {n / self.seconds:.2f}/s" if self.seconds > 0 else f"{w}: 0/s"
-                        for w, n in sorted(self.workers.items()))
-        return f"{what} {head}{tail}, {self.rate:.2f} {what}/s" + (f" ({per})" if per else "")
-
-
-@dataclass
-class JobSummary:
-    """The end of a distributed job.
-
-    Attributes:
-        items: one :class:`ItemRecord` an input, in input order.
-        workers: one :class:`WorkerStats` a worker that ran a batch.
-        seconds: wall-clock time of the work [s] (Ray's start not counted).
-        plan: the workers asked for (how many, of which device).
-        passes: passes over the dataset (1 unless inputs of failed batches were run again).
-        out: the output folder (path or URI), or None.
-        log: the workers' messages (clean-up, intrinsics notes), in the order they came.
-        stage: the USD stage of every result written, or None.
-    """
-
-    items: list
-    workers: list
-    seconds: float
-    plan: WorkerPlan | None
-    passes: int = 1
-    out: str | None = None
-    log: list = field(default_factory=list)
-    stage: str | None = None
-
-    def _status(self, s):
-        return [r for r in self.items if r.status == s]
-
-    @property
-    def done(self) -> list:
-        return self._status("done")
-
-    @property
-    def skipped(self) -> list:
-        return self._status("skipped")
-
-    @property
-    def failed(self) -> list:
-        return self._status("failed")
-
-    @property
-    def ok(self) -> bool:
-        return not self.failed
-
-    def failures(self) -> list:
-        """[(label, why)] of the failed inputs."""
-        return [(r.label, r.error) for r in self.failed]
-
-    def text(self) -> str:
-        """What the job did, in one line, and what failed and why, one line each."""
-        lines = [f"{len(self.done)} done, {len(self.skipped)} skipped (done before), {len(self.failed)} failed "
-                 f"of {len(self.items)} input(s) in {self.seconds:.1f} s on {len(self.workers)} worker(s)"
-                 + (f", {self.passes} passes" if self.passes > 1 else "")]
-        lines += [f"failed: {why}" for _, why in self.failures()]
-        return "\n".join(lines)
-
-    def table(self) -> str:
-        """The per-worker throughput table (text)."""
-        head = ("worker", "device", "items", "batches", "busy s", "items/s")
-        rows = [(w.worker, w.device, str(w.items), str(w.batches), f"{w.busy:.1f}", f"{w.items_per_second:.3f}")
-                for w in sorted(self.workers, key=lambda w: w.worker)]
-        total = sum(w.items for w in self.workers)
-        rows.append(("all", "", str(total), str(sum(w.batches for w in self.workers)), f"{self.seconds:.1f}",
-                     f"{total / self.seconds:.3f}" if self.seconds > 0 else "0"))
-        widths = [max(len(r[i]) for r in [head] + rows) for i in range(len(head))]
-        fmt = lambda r: "  ".join(c.ljust(widths[i]) if i < 2 else c.rjust(widths[i]) for i, c in enumerate(r))
-        return "\n".join([fmt(head), fmt(tuple("-" * w for w in widths))] + [fmt(r) for r in rows])
-
-    def to_dict(self) -> dict:
-        keys = ("index", "name", "label", "status", "error", "outputs", "fitness", "evals", "points", "seconds",
-                "worker", "tries", "notes")
-        return {
-            "items": [{k: getattr(r, k) for k in keys} for r in self.items],
-            "workers": [{"worker": w.worker, "device": w.device, "items": w.items, "batches": w.batches,
-                         "busy_seconds": w.busy, "items_per_second": w.items_per_second} for w in self.workers],
-            "seconds": self.seconds, "passes": self.passes, "out": self.out, "stage": self.stage,
-            "plan": None if self.plan is None else {"workers": self.plan.workers, "device": self.plan.device},
-        }
 
 
 class _Kind:
@@ -422,7 +247,7 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
         finally:
             conn.close()
         if outputs.stage and loc is not None:
-            paths = [r.result_path for r in summary.items if r.status != "failed" and r.result_path]
+            paths = [str(r.result_path) for r in summary.items if r.status != "failed" and r.result_path]
             if paths:
                 summary.stage = str(export_results(paths, loc.local / outputs.stage))
                 say(f"USD stage of {len(paths)} frame(s): {summary.stage}")
@@ -479,7 +304,7 @@ def _execute(source, spec: WorkerSpec, plan: WorkerPlan, worker_cls, batch: int,
             row["index"] = i
     loc = spec.out
     before = loc.results() if (loc is not None and not spec.force and spec.fn is None) else set()
-    records: dict = {}  # key -> ItemRecord
+    records: dict = {}  # key -> JobResult
     order: list = []
     stats: dict = {}
     seen_batches: set = set()
@@ -487,7 +312,7 @@ def _execute(source, spec: WorkerSpec, plan: WorkerPlan, worker_cls, batch: int,
     n_missing = len(missing)
     for k, (pattern, why) in enumerate(missing):
         key = f"\0missing{k}"
-        records[key] = ItemRecord(index=-1, name=pattern, label=pattern, status="failed", error=f"{pattern}: {why}")
+        records[key] = JobResult(Input(name=pattern, error=why), "failed", error=f"{pattern}: {why}")
         order.append(key)
     pending = {}
     if not dataset:
@@ -496,8 +321,8 @@ def _execute(source, spec: WorkerSpec, plan: WorkerPlan, worker_cls, batch: int,
             order.append(key)
             if row["name"] in before and "input" in row and finished(loc, row["name"], spec.skeleton,
                                                                       spec.config.budget, warn=say):
-                records[key] = ItemRecord(index=row["index"], name=row["name"], label=row["label"], status="skipped",
-                                          outputs={"result": loc.name_of(row["name"] + RESULT_SUFFIX)})
+                records[key] = JobResult(record_input(row["name"], row["label"]), "skipped",
+                                         outputs={"result": loc.name_of(row["name"] + RESULT_SUFFIX)})
                 say(f"{row['label']}: already done ({loc.name_of(row['name'] + RESULT_SUFFIX)}); --force to redo")
             else:
                 pending[key] = row
@@ -577,24 +402,22 @@ def _execute(source, spec: WorkerSpec, plan: WorkerPlan, worker_cls, batch: int,
         why = notes[-1][1] if notes else lost_why.get(key, "its worker died on every try")
         where = f" on {notes[-1][0]}" if notes else ""
         label = row.get("label") or row.get("name") or key
-        records[key] = ItemRecord(index=int(row.get("index", -1)), name=str(row.get("name", key)), label=str(label),
-                                  status="failed", tries=tries.get(key, 1),
-                                  error=f"{label}: failed on every try ({tries.get(key, 1)} pass(es)){where}: {why}")
+        records[key] = JobResult(record_input(str(row.get("name", key)), str(label)), "failed", tries=tries.get(key, 1),
+                                 error=f"{label}: failed on every try ({tries.get(key, 1)} pass(es)){where}: {why}")
         counts["failed"] += 1
     if dataset:  # blocks left out that no worker noted (its reads failed): named, not taken for no rows
         noted = {why for notes in errors.values() for _, why in notes}
         for k, why in enumerate(dict.fromkeys(dropped)):
             if not any(n and n in why for n in noted):
                 key = f"\0read{k}"
-                records[key] = ItemRecord(index=-1, name=f"(dataset read {k + 1})", label="the dataset",
-                                          status="failed", error=f"the dataset: a block of its rows failed "
-                                                                 f"and was left out ({why})")
+                records[key] = JobResult(Input(name=f"(dataset read {k + 1})"), "failed",
+                                         error=f"the dataset: a block of its rows failed and was left out ({why})")
                 order.append(key)
                 counts["failed"] += 1
     report()
     items = [records[k] for k in order if k in records]
     if dataset:
-        items.sort(key=lambda r: r.name)
+        items.sort(key=lambda r: r.input.name)
     return JobSummary(items=items, workers=list(stats.values()), seconds=seconds, plan=plan, passes=passes,
                       out=None if loc is None else loc.uri, log=logs)
 
@@ -625,20 +448,41 @@ def _take(rec, value, records, order, pending, before, counts, tries, loc, logs,
         # in the folder before the job: skipped; else an earlier try of this job wrote it: done
         status = "skipped" if key in before else "done"
         rec["searched"] = False
-    r = ItemRecord(index=int(rec.get("index", -1)), name=str(rec.get("name") or key),
-                   label=str(rec.get("label") or key), status=status, error=rec.get("error"),
-                   outputs=rec.get("outputs") or {}, fitness=rec.get("fitness"), evals=rec.get("evals"),
-                   points=rec.get("points"), seconds=rec.get("seconds"), worker=rec.get("worker"),
-                   tries=tries.get(key, 1), result=rec.get("result"), notes=rec.get("notes") or [],
-                   clean=rec.get("clean"), intrinsics_from=rec.get("intrinsics_from"))
-    if value is not None and len(value):
-        r.value = pickle.loads(value)
+    inp = record_input(str(rec.get("name") or key), str(rec.get("label") or key))
+    result = _result_of(rec.get("result"), inp.label) if status != "failed" else None
+    loaded = None
+    if status == "done":  # what the worker read of the input (its points stay there)
+        loaded = Loaded(points=np.empty((0, 3)), intrinsics_from=rec.get("intrinsics_from"), clean_report=rec.get("clean"))
+    r = JobResult(inp, status, result=result, loaded=loaded, outputs=rec.get("outputs") or {}, error=rec.get("error"),
+                  notes=rec.get("notes") or [], worker=rec.get("worker"), tries=tries.get(key, 1),
+                  value=pickle.loads(value) if value is not None and len(value) else None)
     if key not in order:
         order.append(key)
     records[key] = r
     pending.pop(key, None)
     counts[status] += 1
     return key
+
+
+def record_input(name: str, label: str) -> Input:
+    """The :class:`~warpose.jobs.Input` a driver's record names: the URI it was read from (an
+    object store's) or its file (a label with a folder or an input's extension), else the
+    input is known by its name (a cloud, a row of a user's dataset without a file)."""
+    if is_uri(label) and not label.startswith("file://"):
+        return Input(name=name, source=label, title=PurePosixPath(label).name)
+    if label and label != name and ("/" in label or os.sep in label or Path(label).suffix.lower() in INPUT_EXTENSIONS):
+        return Input(name=name, path=Path(label))
+    return Input(name=name)
+
+
+def _result_of(text, label: str) -> InferResult | None:
+    """The result a worker sent back as its file's text (None where none came, or it does not read)."""
+    if not text:
+        return None
+    try:
+        return InferResult.from_dict(loads_json(text, f"{label}: result"), source=f"{label}: result")
+    except InputError:
+        return None
 
 
 def _warpose_cause(e: BaseException):

@@ -12,10 +12,11 @@
   retries the batch (bounded); before it does, the worker notes why in the job's ledger, a small
   named actor, so the driver can say why a batch failed every try.
 
-Record fields (what the driver reads back): ``index``, ``name``, ``label``, ``status`` (done,
-skipped, failed), ``error``, ``result`` (the result file's text), ``outputs`` ({kind: path or
-URI}), ``notes``, ``log`` (messages of the batch), ``clean``, ``intrinsics_from``, ``worker``,
-``device``, ``batch`` (worker-local batch id), ``batch_seconds`` and ``batch_items``.
+Record fields (what the driver reads back and makes a :class:`warpose.jobs.JobResult` of):
+``index``, ``name``, ``label``, ``status`` (done, skipped, failed), ``error``, ``result`` (the
+result file's text), ``outputs`` ({kind: path or URI}), ``notes``, ``log`` (messages of the
+batch), ``clean``, ``intrinsics_from``, ``worker``, ``device``, ``batch`` (worker-local batch
+id), ``batch_seconds``, ``batch_items``; a :class:`CallWorker`'s ``seconds``.
 """
 
 from __future__ import annotations
@@ -35,7 +36,6 @@ import numpy as np
 
 from ..device import resolve_device
 from ..errors import InputError, WarposeError
-from ..io import loads_json
 from ..jobs import Input, LoadOptions, Outputs, result_problem, run_inputs, write_manifest, write_outputs
 from ..jobs.manifest import RUN_MANIFEST
 from ..kernel_cache import compile_kernels
@@ -155,18 +155,6 @@ def row_key(row: dict) -> str:
     return str(row.get("index"))
 
 
-def _summary(text: str | None) -> dict:
-    """The fields of a result file's text the driver reports (fitness, evaluations, points, seconds)."""
-    try:
-        d = loads_json(text, "result") if text else {}
-    except InputError:
-        return {}
-    if not isinstance(d, dict):
-        return {}
-    return {"fitness": d.get("fitness"), "evals": d.get("evals"), "points": d.get("n_points"),
-            "seconds": d.get("seconds")}
-
-
 def _rows(batch) -> list[dict]:
     """The rows of a Ray Data batch (a dict of columns) as dicts of plain values."""
     cols = {k: list(v) for k, v in batch.items()}
@@ -270,7 +258,7 @@ class SearchWorker(_Worker):
                 if spec.out is not None and not spec.force and finished(spec.out, inp.name, spec.skeleton,
                                                                         spec.config.budget):
                     rec.update(status="skipped", outputs={"result": spec.out.name_of(inp.name + RESULT_SUFFIX)},
-                               **_summary(spec.out.read_text(inp.name + RESULT_SUFFIX)))
+                               result=spec.out.read_text(inp.name + RESULT_SUFFIX))
                     continue
                 try:
                     inp = self.stage(inp, row, fetcher)
@@ -291,8 +279,7 @@ class SearchWorker(_Worker):
                         ld.extra["intrinsics"]["from"] = fetcher.unstage(ld.extra["intrinsics"].get("from"))
                     ld.intrinsics_from = fetcher.unstage(ld.intrinsics_from)
                     outputs, text = self.write(jr, Path(tmp))
-                    rec.update(status="done", result=text if spec.out is None else None, outputs=outputs,
-                               **_summary(text),
+                    rec.update(status="done", result=text, outputs=outputs,
                                notes=[fetcher.unstage(n) for n in jr.notes], clean=ld.clean_report,
                                intrinsics_from=ld.intrinsics_from)
             if records:

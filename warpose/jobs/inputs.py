@@ -87,7 +87,10 @@ class Input:
 
     @property
     def label(self) -> str:
-        """How messages name the input: its path, else its name."""
+        """How messages name the input: its path, else its source where that is a URI (a file
+        of an object store, read by a distributed job's worker), else its name."""
+        if self.path is None and self.source and "://" in str(self.source):
+            return str(self.source)
         return str(self.path) if self.path is not None else self.name
 
     @property

@@ -80,6 +80,12 @@ class JobResult:
         notes: files left out (a package that could not be imported).
         batch: the number of the batch it was searched in; the inputs of one batch share its
             wall-clock ``result.seconds``.
+        worker, tries: where a distributed job ran it (:mod:`warpose.distributed`), who searched
+            it and the passes it took (1 unless its batch was run again); None and 1 in one
+            process. There ``outputs`` are strings (paths, or URIs of a remote folder) and
+            ``loaded`` holds what the worker read of the input but its points.
+        value: what the callable of :func:`warpose.distributed.map_items` returned for the
+            item, else None.
     """
 
     input: Input
@@ -91,13 +97,16 @@ class JobResult:
     notes: list = field(default_factory=list)
     batch: int | None = None
     exception: WarposeError | None = field(default=None, repr=False)
+    worker: str | None = None
+    tries: int = 1
+    value: object = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
         return self.status != "failed"
 
     @property
-    def result_path(self) -> Path | None:
+    def result_path(self) -> Path | str | None:
         return self.outputs.get("result")
 
     @property
