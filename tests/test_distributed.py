@@ -21,7 +21,7 @@ ray = pytest.importorskip("ray", reason="the ray extra is not installed")
 pytest.importorskip("ray.data", reason="Ray Data is not installed (pip install 'ray[data]')")
 
 from warpose import cli  # noqa: E402
-from warpose.distributed import SearchWorker, infer_dataset, parse_address  # noqa: E402
+from warpose.distributed import Cluster, SearchWorker, infer_dataset, parse_address  # noqa: E402
 from warpose.distributed.storage import Location  # noqa: E402
 from warpose.errors import OptionError  # noqa: E402
 from warpose.jobs import Outputs  # noqa: E402
@@ -32,6 +32,8 @@ CFG = SearchConfig(budget=6e5, population=32, seed=SEED)
 FLAGS = ["--budget", "6e5", "--population", "32", "--seed", str(SEED), "--device", "cpu", "--no-picture", "--no-usd",
          "--quiet"]
 NO_FILES = Outputs(picture=False, usd=False)
+#: The workers of every job here: CPU cores of the module's local Ray instance.
+CPU = Cluster(device="cpu")
 #: What may differ between two runs of the same search (the wall clock, and where the input was read).
 VARIES = ("seconds", "source")
 
@@ -82,7 +84,7 @@ def _assert_equal_to_plain(data, folder):
 
 def test_results_equal_the_plain_run_and_the_summary_says_who_did_what(data, tmp_path):
     seen = []
-    s = infer_dataset(data["files"], "humanoid", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES,
+    s = infer_dataset(data["files"], "humanoid", config=CFG, out=tmp_path / "out", cluster=CPU, outputs=NO_FILES,
                       progress=seen.append)
     assert s.ok and len(s.done) == len(data["files"]) and not s.skipped and s.passes == 1
     _assert_equal_to_plain(data, tmp_path / "out")
@@ -96,13 +98,13 @@ def test_results_equal_the_plain_run_and_the_summary_says_who_did_what(data, tmp
     table = s.table()
     assert "items/s" in table and all(w.worker in table for w in s.workers)
     # a rerun skips every finished input, without searching
-    again = infer_dataset(data["files"], "humanoid", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES)
+    again = infer_dataset(data["files"], "humanoid", config=CFG, out=tmp_path / "out", cluster=CPU, outputs=NO_FILES)
     assert len(again.skipped) == len(data["files"]) and not again.done and not again.workers
     # a result file cut part-way (a killed writer, a full disk) is no finished result: redone, with a word
     cut = sorted((tmp_path / "out").glob("*_result.json"))[0]
     cut.write_text(cut.read_text()[:200])
     said = []
-    third = infer_dataset(data["files"], "humanoid", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES,
+    third = infer_dataset(data["files"], "humanoid", config=CFG, out=tmp_path / "out", cluster=CPU, outputs=NO_FILES,
                           log=said.append)
     assert [r.input.name + "_result.json" for r in third.done] == [cut.name]
     assert len(third.skipped) == len(data["files"]) - 1
@@ -111,7 +113,7 @@ def test_results_equal_the_plain_run_and_the_summary_says_who_did_what(data, tmp
 
 
 def test_results_without_an_output_folder_come_back_in_the_summary(data):
-    s = infer_dataset(data["files"][:2], "humanoid", config=CFG, device="cpu", outputs=NO_FILES)
+    s = infer_dataset(data["files"][:2], "humanoid", config=CFG, cluster=CPU, outputs=NO_FILES)
     want = _results(data["plain"])
     for r in s.items:
         _same(r.result.to_dict(), want[f"{r.input.name}_result.json"], varies=("seconds",))
@@ -145,7 +147,7 @@ def test_a_worker_that_raises_or_dies_mid_job_has_its_batch_run_again(data, tmp_
     ray.shutdown()  # the workers read the variables from a fresh instance
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        s = infer_dataset(data["files"], "humanoid", config=CFG, out=tmp_path / "out", device="cpu",
+        s = infer_dataset(data["files"], "humanoid", config=CFG, out=tmp_path / "out", cluster=CPU,
                           outputs=NO_FILES, worker_cls=FailsOnce)
     finally:
         for k in ("WARPOSE_TEST_MARKER", "WARPOSE_TEST_WRITES", "WARPOSE_TEST_MODE"):
@@ -177,8 +179,8 @@ def test_bad_inputs_and_a_batch_failing_every_try_are_reported_with_why_and_the_
     twin.write_bytes(data["files"][0].read_bytes())
     inputs = [*map(str, data["files"]), str(bad), str(tmp_path / "missing.ply"), str(tmp_path / "none-*.ply"),
               str(twin)]
-    s = infer_dataset(inputs, "humanoid", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES,
-                      worker_cls=FailsOn0002, retries=1)
+    s = infer_dataset(inputs, "humanoid", config=CFG, out=tmp_path / "out", outputs=NO_FILES,
+                      worker_cls=FailsOn0002, cluster=Cluster(device="cpu", retries=1))
     why = dict(s.failures())
     assert set(why) == {str(bad), str(tmp_path / "missing.ply"), str(tmp_path / "none-*.ply"),
                         str(data["files"][2]), str(twin)}, s.text()
@@ -208,12 +210,12 @@ def test_resume_after_an_interrupted_job(data, tmp_path):
             raise Interrupt  # as Ctrl-C in the middle of the job
 
     with pytest.raises(Interrupt):
-        infer_dataset(data["files"], "humanoid", config=CFG, out=out, device="cpu", outputs=NO_FILES,
+        infer_dataset(data["files"], "humanoid", config=CFG, out=out, cluster=CPU, outputs=NO_FILES,
                       progress=stop_after_two)
     finished = set(_results(out))
     assert 2 <= len(finished) < len(data["files"])
     stamps = {n: (out / n).stat().st_mtime_ns for n in finished}
-    s = infer_dataset(data["files"], "humanoid", config=CFG, out=out, device="cpu", outputs=NO_FILES)
+    s = infer_dataset(data["files"], "humanoid", config=CFG, out=out, cluster=CPU, outputs=NO_FILES)
     assert s.ok
     skipped = {f"{r.input.name}_result.json" for r in s.skipped}
     assert finished <= skipped | {f"{r.input.name}_result.json" for r in s.done}
@@ -224,7 +226,7 @@ def test_resume_after_an_interrupted_job(data, tmp_path):
 
 
 def test_output_to_a_file_uri(data, tmp_path):
-    s = infer_dataset(data["files"][:3], "humanoid", config=CFG, out=f"file://{tmp_path}/uri-out", device="cpu",
+    s = infer_dataset(data["files"][:3], "humanoid", config=CFG, out=f"file://{tmp_path}/uri-out", cluster=CPU,
                       outputs=NO_FILES)
     assert s.ok and all(r.result_path.startswith(str(tmp_path / "uri-out")) for r in s.done)
     want = _results(data["plain"])
@@ -265,7 +267,7 @@ def _s3_results(client, prefix: str) -> dict:
 
 def test_output_to_s3_and_inputs_from_s3(data, s3, tmp_path):
     files = data["files"][:3]
-    s = infer_dataset(files, "humanoid", config=CFG, out="s3://warpose/run1", device="cpu",
+    s = infer_dataset(files, "humanoid", config=CFG, out="s3://warpose/run1", cluster=CPU,
                       outputs=Outputs(picture=False, usd=False, cloud=True), storage_options=s3["options"])
     assert s.ok and len(s.done) == 3
     got, keys = _s3_results(s3["client"], "run1/")
@@ -276,13 +278,13 @@ def test_output_to_s3_and_inputs_from_s3(data, s3, tmp_path):
         _same(got[k], want[k])
         assert got[k]["source"] == f"s3://warpose/run1/{k[:-len('_result.json')]}_cloud.ply"  # the uploaded cloud
     # a rerun lists the bucket once and skips everything
-    again = infer_dataset(files, "humanoid", config=CFG, out="s3://warpose/run1", device="cpu",
+    again = infer_dataset(files, "humanoid", config=CFG, out="s3://warpose/run1", cluster=CPU,
                           outputs=Outputs(picture=False, usd=False, cloud=True), storage_options=s3["options"])
     assert len(again.skipped) == 3 and not again.done
     # inputs read from the bucket (the depth PNG with its intrinsics.json beside it)
     for f in [files[0], data["files"][5], data["files"][5].parent / "intrinsics.json"]:
         s3["client"].upload_file(str(f), "warpose", f"in/{f.name}")
-    s = infer_dataset("s3://warpose/in/", "humanoid", config=CFG, out=tmp_path / "from-s3", device="cpu",
+    s = infer_dataset("s3://warpose/in/", "humanoid", config=CFG, out=tmp_path / "from-s3", cluster=CPU,
                       outputs=NO_FILES, storage_options=s3["options"])
     assert s.ok and len(s.done) == 2, s.text()
     got = _results(tmp_path / "from-s3")
@@ -296,7 +298,7 @@ def test_output_to_s3_and_inputs_from_s3(data, s3, tmp_path):
 
 def test_a_users_ray_dataset(data, tmp_path):
     ds = ray.data.from_items([{"path": str(f)} for f in data["files"][:2]])
-    s = infer_dataset(ds, "humanoid", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES)
+    s = infer_dataset(ds, "humanoid", config=CFG, out=tmp_path / "out", cluster=CPU, outputs=NO_FILES)
     assert s.ok and len(s.done) == 2
     want, got = _results(data["plain"]), _results(tmp_path / "out")
     assert sorted(got) == sorted(f.stem + "_result.json" for f in data["files"][:2])
@@ -309,7 +311,7 @@ def test_a_dataset_of_file_contents_read_by_ray_data(data, tmp_path):
     the workers: the depth PNG finds the intrinsics.json beside its path."""
     files = [data["files"][1], data["files"][5]]
     ds = ray.data.read_binary_files([str(f) for f in files], include_paths=True)
-    s = infer_dataset(ds, "humanoid", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES)
+    s = infer_dataset(ds, "humanoid", config=CFG, out=tmp_path / "out", cluster=CPU, outputs=NO_FILES)
     assert s.ok and len(s.done) == 2, s.text()
     want, got = _results(data["plain"]), _results(tmp_path / "out")
     assert sorted(got) == sorted(f.stem + "_result.json" for f in files)
@@ -331,9 +333,16 @@ def test_the_command_line(data, tmp_path, capsys):
                      *FLAGS, "--json"]) == 1
     report = json.loads(capsys.readouterr().out)
     assert [f["input"] for f in report["failed"]] == [str(tmp_path / "gone.ply")] and report["workers"]
+    # the plain run's lines (one reporting code for both paths), and the worker that searched it
+    assert [sorted(r) for r in report["results"]] == [sorted(["input", "result", "outputs", "fitness", "evals", "points",
+                                                             "seconds", "worker"])]
+    assert report["results"][0]["input"] == files[0] and report["results"][0]["worker"]
 
 
 def test_addresses_and_options_are_checked_before_any_work(tmp_path, capsys):
+    with pytest.raises(OptionError, match="give 0 or more"):
+        Cluster(device="cpu", retries=-1).check()
+    assert Cluster(retries=0).check().retries == 0
     assert parse_address(None) is None and parse_address("local") is None
     assert parse_address("auto") == "auto" and parse_address("ray://head:10001") == "ray://head:10001"
     with pytest.raises(OptionError, match="HOST:PORT"):

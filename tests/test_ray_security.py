@@ -26,7 +26,7 @@ pytest.importorskip("ray.data", reason="Ray Data is not installed (pip install '
 
 from faultkit import API_FAST, FAST, api_refuses, files_under, lock_holder, one_line_error, spider_scene, timeout_s, warpose_cli  # noqa: E402,F401
 from warpose.camera import Intrinsics  # noqa: E402
-from warpose.distributed import infer_dataset  # noqa: E402
+from warpose.distributed import Cluster, infer_dataset  # noqa: E402
 from warpose.distributed.cluster import LOCAL_HOST, connect, parse_address, probe_address  # noqa: E402
 from warpose.distributed.job import _input_rows  # noqa: E402
 from warpose.distributed.rows import decode_input, encode_input, input_kind  # noqa: E402
@@ -164,7 +164,7 @@ def test_a_pickled_input_in_a_ray_dataset_is_refused_and_never_runs(warpose_ray,
     payload = pickle.dumps(_Boom(marker))
     assert not marker.exists()
     ds = ray.data.from_items([{"name": "evil", "input": payload}, {"name": "good", "input": _npy_bytes(cloud)}])
-    s = infer_dataset(ds, "spider", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES)
+    s = infer_dataset(ds, "spider", config=CFG, out=tmp_path / "out", cluster=Cluster(device="cpu"), outputs=NO_FILES)
     by = {r.input.name: r for r in s.items}
     assert by["evil"].status == "failed" and "pickle" in by["evil"].error and "evil" in by["evil"].error
     assert by["good"].status == "done"  # NPY bytes (read without pickles) are an input
@@ -180,7 +180,7 @@ def test_a_pickled_input_in_a_parquet_file_is_refused_and_never_runs(warpose_ray
         pq.write_table(pa.table({"name": [f"evil{proto}"], "input": [pickle.dumps(_Boom(marker), protocol=proto)]}),
                        tmp_path / f"rows{proto}.parquet")
     ds = ray.data.read_parquet(str(tmp_path), file_extensions=["parquet"])
-    s = infer_dataset(ds, "spider", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES)
+    s = infer_dataset(ds, "spider", config=CFG, out=tmp_path / "out", cluster=Cluster(device="cpu"), outputs=NO_FILES)
     assert len(s.failed) == 3 and not s.done
     for r in s.failed:
         assert "pickle" in r.error and r.input.name in r.error
@@ -196,7 +196,7 @@ def test_a_parquet_column_of_rays_own_pickled_objects_fails_in_words_and_never_r
     ray.data.from_items([{"name": "evil", "input": _Boom(marker)}]).write_parquet(str(tmp_path / "pq"))
     assert not marker.exists()
     ds = ray.data.read_parquet(str(tmp_path / "pq"))
-    s = infer_dataset(ds, "spider", config=CFG, out=tmp_path / "out", device="cpu", outputs=NO_FILES)
+    s = infer_dataset(ds, "spider", config=CFG, out=tmp_path / "out", cluster=Cluster(device="cpu"), outputs=NO_FILES)
     assert not s.ok and not s.done and len(s.failed) == 1
     assert "dataset" in s.failed[0].error and "unpickl" in s.failed[0].error.lower()
     assert not marker.exists()
@@ -256,7 +256,7 @@ def test_the_driver_sends_inputs_as_npz_never_as_a_pickle(tmp_path):
 
 def test_a_local_ray_instance_started_by_warpose_listens_on_loopback_only(warpose_ray, cloud, tmp_path):
     # a job first, so that Ray Data's worker actors are up too
-    s = infer_dataset([Input.cloud("c", cloud)], "spider", config=CFG, device="cpu", outputs=NO_FILES)
+    s = infer_dataset([Input.cloud("c", cloud)], "spider", config=CFG, cluster=Cluster(device="cpu"), outputs=NO_FILES)
     assert s.ok and len(s.done) == 1
     listening = _listening()
     procs = _descendants(os.getpid())
@@ -405,5 +405,5 @@ def test_infer_over_ray_into_a_folder_another_run_holds_is_refused_before_ray_st
     before = files_under(out)
     monkeypatch.setattr(ray, "init", no_ray)
     api_refuses(FolderInUseError, infer_dataset, [str(cloud)], "spider", config=SearchConfig(budget=3e5, population=16),
-                out=out, device="cpu", names=[str(out), f"pid {holder.pid}"])
+                out=out, cluster=Cluster(device="cpu"), names=[str(out), f"pid {holder.pid}"])
     assert files_under(out) == before

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..distributed import DEFAULT_RETRIES, Progress, infer_dataset, is_uri, local_path
+from ..distributed import DEFAULT_RETRIES, Cluster, Progress, infer_dataset, is_uri, local_path
 from ..errors import InputError, OptionError
 from ..io import loads_json
 from ..jobs import (
@@ -189,10 +189,10 @@ def _run_ray(args, rep: Reporter, skel, cfg, load, outputs) -> int:
         rep.bar(p.line(width=0), p.finished, p.total or p.finished,
                 force=p.total is not None and p.finished == p.total)
 
-    summary = infer_dataset(args.inputs, skel, config=cfg, out=args.out, address=args.ray, device=args.device,
-                            workers=args.workers, batch_size=args.batch_size, load=load, outputs=outputs,
-                            force=args.force, storage_options=_storage_options(args.storage_options),
-                            retries=args.retries, progress=progress, log=rep.info)
+    cluster = Cluster(address=args.ray, device=args.device, workers=args.workers, retries=args.retries)
+    summary = infer_dataset(args.inputs, skel, config=cfg, out=args.out, cluster=cluster, batch_size=args.batch_size,
+                            load=load, outputs=outputs, force=args.force,
+                            storage_options=_storage_options(args.storage_options), progress=progress, log=rep.info)
     rep.end_bar()
     done, failures = report_results(summary.items, rep, single=single)
     rep.info(summary.table())

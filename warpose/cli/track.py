@@ -8,7 +8,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from ..distributed import DEFAULT_RETRIES
+from ..distributed import DEFAULT_RETRIES, Cluster
 from ..distributed.track import track_recordings
 from ..errors import InputError
 from ..jobs.track import USD_POINTS, run_track
@@ -164,8 +164,8 @@ def _run_ray(args, rep: Reporter, skel, cfg, clean_cfg) -> int:
     """``warpose track --ray``: :func:`warpose.distributed.track.track_recordings`, one recording a
     worker; a line per recording, the per-worker table, what failed and why."""
     t0 = time.perf_counter()
-    summary = track_recordings(args.inputs, args.out, skel, cfg, address=args.ray, device=args.device,
-                               workers=args.workers, retries=args.retries, clean_config=clean_cfg,
+    cluster = Cluster(address=args.ray, device=args.device, workers=args.workers, retries=args.retries)
+    summary = track_recordings(args.inputs, args.out, skel, cfg, cluster=cluster, clean_config=clean_cfg,
                                intrinsics=args.intrinsics, depth_scale=args.depth_scale, fps=args.fps,
                                frames=args.frames, force=args.force, usd=not args.no_usd, video=not args.no_video,
                                plot=not args.no_plot, usd_points=args.usd_points,

@@ -22,12 +22,12 @@ Ray is the optional extra ``warpose[ray]`` (``pip install 'warpose[ray]'``), imp
 the functions that need it: importing this package does not import Ray.
 """
 
-from .cluster import LOCAL, WorkerPlan, connect, looks_like_address, parse_address, plan_workers
+from .cluster import LOCAL, Cluster, WorkerPlan, connect, looks_like_address, parse_address, plan_workers
 from .job import DEFAULT_RETRIES, infer_dataset, map_items
 from .storage import Location, is_uri, local_path
 from .summary import JobSummary, Progress, WorkerStats
 from .worker import CallWorker, SearchWorker, WorkerSpec
 
 __all__ = ["infer_dataset", "map_items", "JobSummary", "WorkerStats", "Progress", "SearchWorker",
-           "CallWorker", "WorkerSpec", "WorkerPlan", "Location", "connect", "plan_workers", "parse_address",
+           "CallWorker", "WorkerSpec", "Cluster", "WorkerPlan", "Location", "connect", "plan_workers", "parse_address",
            "looks_like_address", "is_uri", "local_path", "LOCAL", "DEFAULT_RETRIES"]

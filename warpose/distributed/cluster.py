@@ -28,7 +28,7 @@ from typing import Callable
 from ..errors import OptionError
 from ..extras import require
 
-__all__ = ["connect", "plan_workers", "WorkerPlan", "job_context", "parse_address", "looks_like_address",
+__all__ = ["Cluster", "DEFAULT_RETRIES", "connect", "plan_workers", "WorkerPlan", "job_context", "parse_address", "looks_like_address",
            "probe_address", "check_address", "LOCAL", "LOCAL_HOST", "PROBE_SECONDS"]
 
 #: The address that starts a local Ray instance (also what ``--ray`` alone means).
@@ -41,6 +41,8 @@ PROBE_SECONDS = 5.0
 _ADDRESS = re.compile(r"^(ray://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.\-]+):(\d+)$")
 _LOCAL_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # "0": Ray takes the loopback address for this node's IP
 _HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+#: Tries of a batch beyond the first (Ray's reruns of a dead worker's batch, and the driver's passes).
+DEFAULT_RETRIES = 2
 
 
 def _hint(text) -> str:
@@ -268,6 +270,38 @@ def connect(address: str | None = None, *, num_cpus: int | None = None, num_gpus
     except (RuntimeError, ValueError) as e:
         raise OptionError(f"--ray {addr or LOCAL}: cannot start or join Ray ({' '.join(str(e).split())})") from None
     return Connection(started=True)
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """Where a distributed job runs and how hard it tries (``--ray``, ``--device``, ``--workers``,
+    ``--retries``): what :func:`~warpose.distributed.infer_dataset`, :func:`~warpose.distributed.map_items`
+    and :func:`~warpose.distributed.track.track_recordings` take as ``cluster``.
+
+    Attributes:
+        address: None starts a local Ray instance listening on 127.0.0.1 only (or uses this
+            process's), ``auto`` joins the cluster running here, ``HOST:PORT`` /
+            ``ray://HOST:PORT`` that one (probed first: one where nothing answers fails in
+            seconds).
+        device: ``cuda`` (one worker a GPU) or ``cpu`` (one worker a CPU core); default cuda
+            where the cluster has GPUs.
+        workers: how many workers (default: every GPU, else every CPU core of the cluster).
+        num_cpus: CPUs of a local Ray instance started here (default: every core).
+        retries: tries of a failed batch beyond the first (Ray's and the driver's, bounded).
+    """
+
+    address: str | None = None
+    device: str | None = None
+    workers: int | None = None
+    num_cpus: int | None = None
+    retries: int = DEFAULT_RETRIES
+
+    def check(self) -> "Cluster":
+        """Itself, once its retries are 0 or more and its address answers (in seconds), before any work."""
+        if int(self.retries) < 0:
+            raise OptionError(f"retries {self.retries}: give 0 or more")
+        check_address(self.address)
+        return self
 
 
 @dataclass(frozen=True)

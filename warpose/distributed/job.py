@@ -61,16 +61,13 @@ from ..result import InferResult
 from ..search.config import SearchConfig
 from ..skeleton import Skeleton, load_skeleton
 from ..usd import export_results
-from .cluster import WorkerPlan, check_address, connect, job_context, plan_workers
+from .cluster import DEFAULT_RETRIES, Cluster, WorkerPlan, connect, job_context, plan_workers
 from .rows import encode_input
 from .storage import RESULT_SUFFIX, Location, expand_remote, is_uri, local_path
 from .summary import JobSummary, Progress, WorkerStats
 from .worker import CallWorker, SearchWorker, WorkerSpec, drop_ledger, ledger_errors, finished, row_key
 
-__all__ = ["infer_dataset", "map_items", "JobSummary", "WorkerStats", "Progress", "DEFAULT_RETRIES"]
-
-#: Tries of a batch beyond the first (Ray's reruns of a dead worker's batch, and the driver's passes).
-DEFAULT_RETRIES = 2
+__all__ = ["infer_dataset", "map_items", "JobSummary", "WorkerStats", "Progress", "Cluster", "DEFAULT_RETRIES"]
 
 
 class _Kind:
@@ -158,10 +155,9 @@ def _num_blocks(n: int, batch: int, workers: int) -> int:
 
 
 def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig | None = None, out=None,
-                  address: str | None = None, device: str | None = None, workers: int | None = None,
-                  batch_size: int | None = None, load: LoadOptions | None = None, outputs: Outputs | None = None,
-                  force: bool = False, storage_options: dict | None = None, retries: int = DEFAULT_RETRIES,
-                  record_settings: bool = True, worker_cls=SearchWorker, num_cpus: int | None = None,
+                  cluster: Cluster | None = None, batch_size: int | None = None, load: LoadOptions | None = None,
+                  outputs: Outputs | None = None, force: bool = False, storage_options: dict | None = None,
+                  record_settings: bool = True, worker_cls=SearchWorker,
                   progress: Callable[[Progress], None] | None = None,
                   log: Callable[[str], None] | None = None) -> JobSummary:
     """Infer the pose of every input over a Ray cluster and write each result where ``out`` says.
@@ -179,37 +175,34 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
         config: the search's settings (default :class:`~warpose.search.SearchConfig`).
         out: the output folder: a path, ``file:///...`` or an ``fsspec`` URI of
             :data:`~warpose.distributed.storage.OUTPUT_PROTOCOLS` (``s3://...``; not ``memory://``);
-            None writes nothing (each item's result text comes back in the summary).
-        address: None starts a local Ray instance listening on 127.0.0.1 only (or uses this
-            process's), ``auto`` joins the cluster running here, ``HOST:PORT`` /
-            ``ray://HOST:PORT`` that one (probed first: one where nothing answers fails in
-            seconds).
-        device: ``cuda`` (one worker a GPU) or ``cpu`` (one worker a CPU core); default cuda
-            where the cluster has GPUs.
-        workers: how many workers (default: every GPU, else every CPU core of the cluster).
+            None writes nothing (each item's result comes back in the summary, as its
+            :class:`~warpose.jobs.JobResult`'s ``result``).
+        cluster: where it runs and how hard it tries (:class:`~warpose.distributed.cluster.Cluster`:
+            the address, the workers' device and number, a local instance's CPUs, the
+            retries; default a local Ray instance, one worker a GPU or a CPU core).
         batch_size: inputs a worker searches at once (default 16 on CUDA, 1 on the CPU; each
             batch is cut to fit the device's memory by :mod:`warpose.memory`).
         load, outputs: how inputs are read and which files each gets (as ``warpose infer``).
         force: redo inputs whose result exists, and a folder whose recorded settings differ.
         storage_options: options of the remote file systems (credentials, an endpoint:
             ``{"client_kwargs": {"endpoint_url": ...}}``).
-        retries: tries of a failed batch beyond the first (Ray's and the driver's, bounded).
         record_settings: keep the run record (``warpose-run.json``) in ``out`` and compare it
             on a rerun, as ``warpose infer`` does.
         worker_cls: the actor class (a subclass of :class:`SearchWorker`).
-        num_cpus: CPUs of a local Ray instance started here (default: every core).
         progress: callable(:class:`Progress`) as results come in.
         log: callable(str) for notes (skips, the workers' clean-up and intrinsics notes).
 
     Returns:
-        The :class:`JobSummary` (every input's record; a failed input is no exception).
+        The :class:`JobSummary`: every input's :class:`~warpose.jobs.JobResult`, as
+        :func:`warpose.jobs.run_inputs` yields them, with the ``worker`` that searched it and the
+        ``tries`` it took (a failed input is no exception).
 
     Raises:
         MissingExtraError: Ray (or the file system of a URI) is not installed.
         WarposeError: a bad setting, address or output folder, before any work.
     """
     require("ray", "distributed inference (warpose.distributed, --ray)")
-    check_address(address)  # one where nothing answers fails in seconds, before any work
+    cluster = (cluster or Cluster()).check()  # an address where nothing answers fails in seconds, before any work
     skel = load_skeleton(skeleton) if not isinstance(skeleton, Skeleton) else skeleton
     cfg = (config or SearchConfig()).validate()
     load = load or LoadOptions()
@@ -217,8 +210,6 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
     if load.intrinsics is not None:
         IntrinsicsFinder(load.intrinsics)  # a bad camera fails before any work
     say = log or (lambda msg: None)
-    if int(retries) < 0:
-        raise OptionError(f"retries {retries}: give 0 or more")
     loc = None if out is None else Location.of(out, storage_options)
     if loc is not None:
         loc.check()
@@ -230,9 +221,9 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
     with held:
         dataset = _is_dataset(paths_or_dataset)
         rows, missing = ([], []) if dataset else _input_rows(paths_or_dataset, storage_options)
-        conn = connect(address, num_cpus=num_cpus, log=say)
+        conn = connect(cluster.address, num_cpus=cluster.num_cpus, log=say)
         try:
-            plan = plan_workers(device, workers, reads=dataset)
+            plan = plan_workers(cluster.device, cluster.workers, reads=dataset)
             settings = run_settings(skel, cfg, _Kind(plan.device), load, outputs) if (record_settings and loc is not None) else None
             recorded = False
             if settings is not None:
@@ -242,7 +233,7 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
                               config=cfg, load=load, outputs=outputs, out=loc, force=force,
                               settings=None if recorded else settings, storage_options=dict(storage_options or {}))
             bs = int(batch_size or (DEFAULT_CUDA_BATCH if plan.device == "cuda" else 1))
-            summary = _execute(paths_or_dataset if dataset else rows, spec, plan, worker_cls, bs, int(retries),
+            summary = _execute(paths_or_dataset if dataset else rows, spec, plan, worker_cls, bs, int(cluster.retries),
                                missing, progress, say)
         finally:
             conn.close()
@@ -254,31 +245,30 @@ def infer_dataset(paths_or_dataset, skeleton="humanoid", *, config: SearchConfig
         return summary
 
 
-def map_items(items, fn, *, names=None, address: str | None = None, device: str | None = None,
-              workers: int | None = None, retries: int = DEFAULT_RETRIES, num_cpus: int | None = None,
-              worker_cls=CallWorker, progress: Callable[[Progress], None] | None = None,
+def map_items(items, fn, *, names=None, cluster: Cluster | None = None, worker_cls=CallWorker,
+              progress: Callable[[Progress], None] | None = None,
               log: Callable[[str], None] | None = None) -> JobSummary:
     """Run ``fn(item, device)`` for every item over a Ray cluster, one item a batch (a recording
     through the tracker); a :class:`~warpose.errors.WarposeError` fails its item alone, a worker
     that raised or died has its item run again (bounded). Each record's ``value`` is ``fn``'s.
 
     ``fn`` must be picklable (a module-level function, or a class instance) and write its own
-    outputs (atomically); ``names`` name the items (default ``item0``, ``item1``...); ``log``
-    gets notes (where a local Ray instance listens).
+    outputs (atomically); ``names`` name the items (default ``item0``, ``item1``...); ``cluster``
+    is as :func:`infer_dataset`'s; ``log`` gets notes (where a local Ray instance listens).
     """
     require("ray", "distributed runs (warpose.distributed, --ray)")
-    check_address(address)
+    cluster = (cluster or Cluster()).check()
     items = list(items)
     names = [str(n) for n in (names if names is not None else [f"item{i}" for i in range(len(items))])]
     if len(names) != len(items) or len(set(names)) != len(names):
         raise OptionError("map_items: give one distinct name an item")
     # the driver's own items (never a user's dataset): pickled as Ray pickles fn itself
     rows = [{"name": n, "label": n, "item": pickle.dumps(it)} for n, it in zip(names, items)]
-    conn = connect(address, num_cpus=num_cpus, log=log)
+    conn = connect(cluster.address, num_cpus=cluster.num_cpus, log=log)
     try:
-        plan = plan_workers(device, workers)
+        plan = plan_workers(cluster.device, cluster.workers)
         spec = WorkerSpec(job=uuid.uuid4().hex[:12], device=plan.device, cpu_threads=plan.cpu_threads, fn=fn)
-        return _execute(rows, spec, plan, worker_cls, 1, int(retries), [], progress, lambda m: None)
+        return _execute(rows, spec, plan, worker_cls, 1, int(cluster.retries), [], progress, lambda m: None)
     finally:
         conn.close()
 

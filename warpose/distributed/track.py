@@ -18,8 +18,8 @@ from ..extras import require
 from ..io import check_output_folder
 from ..jobs.track import recording_folders, run_track
 from ..track_config import TrackConfig
-from .cluster import check_address
-from .job import DEFAULT_RETRIES, JobSummary, map_items
+from .cluster import Cluster
+from .job import JobSummary, map_items
 from .storage import is_uri, local_path
 
 __all__ = ["track_recordings", "TrackOne", "recording_folders"]
@@ -39,17 +39,14 @@ class TrackOne:
 
 
 def track_recordings(inputs: list, out, skeleton="humanoid", config: TrackConfig | None = None, *,
-                     address: str | None = None, device: str | None = None, workers: int | None = None,
-                     retries: int = DEFAULT_RETRIES, num_cpus: int | None = None, progress=None, log=None,
-                     **options) -> JobSummary:
+                     cluster: Cluster | None = None, progress=None, log=None, **options) -> JobSummary:
     """Track every recording in its own worker (``warpose track --ray``).
 
     Args:
         inputs: recordings (folders, glob patterns, .bag or .npy files) as ``warpose track`` takes them.
         out: the output folder (a sub-folder a recording where there are several).
         skeleton, config: as :func:`warpose.jobs.track.run_track`'s.
-        address, device, workers, retries, num_cpus, progress, log: as
-            :func:`~warpose.distributed.infer_dataset`'s.
+        cluster, progress, log: as :func:`~warpose.distributed.infer_dataset`'s.
         options: the other keyword arguments of :func:`warpose.jobs.track.run_track` (clean_config,
             intrinsics, depth_scale, fps, frames, force, usd, video, plot, usd_points).
 
@@ -61,7 +58,7 @@ def track_recordings(inputs: list, out, skeleton="humanoid", config: TrackConfig
     if options.get("video", True):
         require("video", "the track video (track.mp4; --no-video to go without)")
     require("ray", "distributed runs (warpose.distributed, --ray)")
-    check_address(address)  # one where nothing answers fails in seconds, before any work
+    cluster = (cluster or Cluster()).check()  # an address where nothing answers fails in seconds, before any work
     if is_uri(out) and local_path(out) is None:
         raise OptionError(f"--out {out}: warpose track --ray writes into a folder its workers share (a local path "
                           "or file:///...), not a URI")
@@ -70,5 +67,5 @@ def track_recordings(inputs: list, out, skeleton="humanoid", config: TrackConfig
     folders = recording_folders(list(inputs), out)
     items = [(str(x), str(f)) for x, f in zip(inputs, folders)]
     names = [str(x) for x in inputs]
-    return map_items(items, TrackOne(skeleton, cfg, dict(options)), names=names, address=address, device=device,
-                     workers=workers, retries=retries, num_cpus=num_cpus, progress=progress, log=log)
+    return map_items(items, TrackOne(skeleton, cfg, dict(options)), names=names, cluster=cluster, progress=progress,
+                     log=log)
