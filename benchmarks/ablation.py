@@ -22,6 +22,7 @@ import numpy as np
 
 import warpose
 from warpose import synth
+from warpose.errors import OptionError
 from warpose.skeleton import load_skeleton
 
 
@@ -36,9 +37,15 @@ def config_of(row: str):
     kinds = {f.name: type(getattr(base, f.name)) for f in fields(base)}
     kw = {}
     for part in text.split(","):
-        k, v = (x.strip() for x in part.split("="))
+        k, eq, v = (x.strip() for x in part.partition("="))
+        if not eq or k not in kinds:
+            raise OptionError(f"row {row!r}: {part.strip()!r} is not field=value of SearchConfig "
+                              f"(fields: {', '.join(sorted(kinds))})")
         t = kinds[k]
-        kw[k] = (v.lower() in ("1", "true", "yes")) if t is bool else t(float(v)) if t in (int, float) else v
+        try:
+            kw[k] = (v.lower() in ("1", "true", "yes")) if t is bool else t(float(v)) if t in (int, float) else v
+        except ValueError:
+            raise OptionError(f"row {row!r}: {k} takes a number, got {v!r}") from None
     return replace(base, **kw)
 
 

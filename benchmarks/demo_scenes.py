@@ -23,6 +23,8 @@ from demo_seeds import seeds_of  # noqa: E402
 
 import warpose  # noqa: E402
 from warpose import synth  # noqa: E402
+from warpose.device import resolve_device  # noqa: E402
+from warpose.errors import OptionError  # noqa: E402
 from warpose.skeleton import load_skeleton  # noqa: E402
 
 
@@ -34,13 +36,18 @@ def main(argv=None):
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--per-joint", action="store_true", help="also each joint's error [m], in the skeleton's order")
     a = ap.parse_args(argv)
+    a.device = str(resolve_device(a.device))  # an unknown device: one line (DeviceError), exit 2
+    try:
+        seeds = seeds_of(a.seeds)
+    except ValueError:
+        raise OptionError(f"--seeds: give seeds as 0-9 or 1,2,8, got {a.seeds!r}") from None
     skel = load_skeleton("humanoid")
     sym = skel.joint_symmetries()
     base = config_of(a.row)
     good = []
     print(f"demo scenes, row {a.row}, budget {a.budget:.0e}, device {a.device}")
     print(f"{'seed':>4} {'Joint [m]':>9} {'Joint*':>7} {'fitness':>9} {'s':>6}")
-    for sd in seeds_of(a.seeds):
+    for sd in seeds:
         scene = synth.random_scene(skel, np.random.default_rng(sd), device=a.device)
         cfg = replace(base, seed=sd, budget=a.budget)
         t0 = time.perf_counter()

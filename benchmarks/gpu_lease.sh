@@ -15,18 +15,21 @@
 #   local   benchmarks/local_step_bench.py on cuda:0 (the local search's kernel per call)
 #   curveh  benchmarks/accuracy_curve.py, humanoid, default and faithful, 1e7..1e9 (issue 23 item 6)
 #   curves  the same for the spider
-#   localab benchmarks/local_step_bench.py, the code in lease_base/ (an untracked copy of the commit before, when
-#           present) and this one, back to back
-#   one9ab  one humanoid image at 1e9, lease_base/ and this code
-#   h8ab    humanoid 1e8 32 images, the default, lease_base/ and this code (results unchanged?)
+#   localab benchmarks/local_step_bench.py, the baseline checkout (BASE, default lease_base/, when present) and
+#           this one, back to back
+#   one9ab  one humanoid image at 1e9, the baseline and this code
+#   h8ab    humanoid 1e8 32 images, the default, the baseline and this code (results unchanged?)
+# The baseline: a copy of an earlier commit's code, ignored by git (so carry it to the device by name):
+#   mkdir lease_base && git archive COMMIT kernels warpose benchmarks | tar -x -C lease_base \
+#     && rm -rf lease_base/benchmarks/results && echo COMMIT > lease_base/COMMIT
 #   paper9  warpose paper --variants CEV --images 32 --budget 1e9 (the default; run.json, metrics.json)
 # Rows: H8_ROWS, H9_ROWS, S8_ROWS (space-separated) replace a phase's; H8_T etc. its timeout.
-# Everything lands in /tmp/lease/NAME and is packed into OUT/lease.tgz after every phase, so
+# Everything lands in $TMPDIR/lease/NAME (TMPDIR default /tmp) and is packed into OUT/lease.tgz after every phase, so
 # that a phase cut off by the call's limit still returns what the others wrote (the device tool
 # returns at most 8 files).
 set -uo pipefail
 OUTDIR=${1:?OUT}; phases=${2:?PHASES}
-r=/tmp/lease; mkdir -p "$r" "$OUTDIR"
+tmp=${TMPDIR:-/tmp}; r=$tmp/lease; base=${BASE:-lease_base}; mkdir -p "$r" "$OUTDIR"
 has() { [[ ",$phases," == *",$1,"* ]]; }
 quiet() { grep -v "^Warp \|^Module \|^   " ; }
 pack() { tar czf "$OUTDIR/lease.tgz.tmp" -C "$r" . && mv "$OUTDIR/lease.tgz.tmp" "$OUTDIR/lease.tgz"; }
@@ -62,9 +65,9 @@ if has probe; then stamp probe
   timeout 90 python3 benchmarks/hill_climb_probe.py --images 1 --images 64 --block 32 --block 64 --steps 16 2>&1 | quiet \
     | tee "$r/probe.txt"; pack; fi
 if has paper8; then stamp paper8
-  timeout "${PAPER_T:-150}" python3 -m warpose paper --out /tmp/paper8 --images 32 --budget 1e8 --variants CEV \
+  timeout "${PAPER_T:-150}" python3 -m warpose paper --out "$tmp/paper8" --images 32 --budget 1e8 --variants CEV \
     --device cuda:0 --quiet 2>&1 | quiet | tail -n 12 | tee "$r/paper8.txt"
-  mkdir -p "$r/paper-default-1e8"; cp /tmp/paper8/table2.md /tmp/paper8/run.json /tmp/paper8/metrics.json \
+  mkdir -p "$r/paper-default-1e8"; cp "$tmp/paper8"/table2.md "$tmp/paper8"/run.json "$tmp/paper8"/metrics.json \
     "$r/paper-default-1e8/" 2>/dev/null; pack; fi
 if has one9; then stamp one9
   timeout "${ONE9_T:-90}" python3 benchmarks/end_to_end.py --device cuda:0 --images 1 --budget 1e9 \
@@ -78,21 +81,23 @@ for sk in humanoid spider; do
       --row default --row faithful --json "$r/curve-$sk.json" 2>&1 | quiet | tee "$r/curve-$sk.txt"; pack; fi
 done
 if has paper9; then stamp paper9
-  timeout "${PAPER_T:-400}" python3 -m warpose paper --out /tmp/paper9 --images 32 --budget 1e9 --variants CEV \
+  timeout "${PAPER_T:-400}" python3 -m warpose paper --out "$tmp/paper9" --images 32 --budget 1e9 --variants CEV \
     --device cuda:0 --quiet 2>&1 | quiet | tail -n 12 | tee "$r/paper9.txt"
-  mkdir -p "$r/paper-default-1e9"; cp /tmp/paper9/table2.md /tmp/paper9/run.json /tmp/paper9/metrics.json \
+  mkdir -p "$r/paper-default-1e9"; cp "$tmp/paper9"/table2.md "$tmp/paper9"/run.json "$tmp/paper9"/metrics.json \
     "$r/paper-default-1e9/" 2>/dev/null; pack; fi
-ab() {  # tag cmd...: the command with lease_base/ first on the path, then with this checkout
-  local tag=$1; shift
-  if [ -d lease_base/warpose ]; then echo "-- base ($(cat lease_base/COMMIT 2>/dev/null))"; PYTHONPATH=$PWD/lease_base:/tmp/site "$@"; fi
+ab() {  # cmd...: the command with the baseline first on the path (where there is one), then with this checkout
+  if [ -d "$base/warpose" ]; then
+    echo "-- base ($(cat "$base/COMMIT" 2>/dev/null))"
+    PYTHONPATH="$(cd "$base" && pwd)${PYTHONPATH:+:$PYTHONPATH}" "$@"
+  fi
   echo "-- this checkout"; "$@"
 }
 if has localab; then stamp localab
-  ab local timeout 120 python3 benchmarks/local_step_bench.py --device cuda:0 2>&1 | quiet | tee "$r/local-ab.txt"; pack; fi
+  ab timeout 120 python3 benchmarks/local_step_bench.py --device cuda:0 2>&1 | quiet | tee "$r/local-ab.txt"; pack; fi
 if has one9ab; then stamp one9ab
-  ab one9 timeout "${ONE9_T:-150}" python3 benchmarks/end_to_end.py --device cuda:0 --images 1 --budget 1e9 2>&1 | quiet \
+  ab timeout "${ONE9_T:-150}" python3 benchmarks/end_to_end.py --device cuda:0 --images 1 --budget 1e9 2>&1 | quiet \
     | tee "$r/one9-ab.txt"; pack; fi
 if has h8ab; then stamp h8ab
-  ab h8 timeout "${H8_T:-150}" python3 benchmarks/ablation.py --skeleton humanoid --budget 1e8 --images 32 --batch 32 \
+  ab timeout "${H8_T:-150}" python3 benchmarks/ablation.py --skeleton humanoid --budget 1e8 --images 32 --batch 32 \
     --device cuda:0 --row default 2>&1 | quiet | tee "$r/h8-ab.txt"; pack; fi
 stamp end; pack

@@ -16,6 +16,7 @@ import numpy as np
 
 import warpose
 from warpose import synth
+from warpose.device import resolve_device
 from warpose.search.model import arbitration_images, symmetric_images
 from warpose.search.retarget import relabelled_joints, retarget, retarget_rows
 from warpose.search.score import Scorer
@@ -30,6 +31,7 @@ def main(argv=None):
     ap.add_argument("--iterations", type=int, default=16)
     ap.add_argument("--device", default="cpu")
     a = ap.parse_args(argv)
+    a.device = str(resolve_device(a.device))  # an unknown device: one line (DeviceError), exit 2
     skel = load_skeleton("humanoid")
     sym = skel.joint_symmetries()
     scene = synth.random_scene(skel, np.random.default_rng(a.seed), device=a.device)
@@ -46,11 +48,11 @@ def main(argv=None):
     rigid = symmetric_images(skel, g[None], maps[t:t + 1], turns[t:t + 1])[0, 0]
     fitted = retarget(skel, rigid[None], skel.pose(g).joints()[relabelled_joints(skel, maps[t])][None],
                       a.iterations)[0]
-    scorer = Scorer(skel, [scene.points], a.device, 3)
-    scorer.upload(np.stack([g, rigid, fitted])[None])
-    fit = scorer.score_full(np.arange(3)[None])[0]
+    scorer = Scorer(skel, [scene.points], a.device, 4)
+    scorer.upload(np.stack([g, rigid, fitted, scene.genome])[None])
+    fit = scorer.score_full(np.arange(4)[None])[0]
     print(f"demo scene of seed {a.seed}: the search at {a.budget:.0e}: Joint {joint(g):.3f} m, Joint* {jsym:.3f} m, "
-          f"fitness {found.fitness:.4f}; the truth's fitness {scorer_truth(skel, scene, a.device):.2e}")
+          f"fitness {found.fitness:.4f}; the truth's fitness {fit[3]:.2e}")
     print(f"{'start':<22} {'Joint [m]':>9} {'fitness':>9} {'short search: Joint':>20} {'fitness':>9}")
     print(f"{'the search':<22} {joint(g):9.3f} {fit[0]:9.4f} {'':>20} {'':>9}")
     for k, (name, start) in enumerate((("rigid image", rigid), ("re-fitted image", fitted))):
@@ -58,12 +60,6 @@ def main(argv=None):
         r = warpose.infer(scene.points, skel, budget=a.short_budget, device=a.device, seed=1, initial=pop)
         print(f"{name:<22} {joint(start):9.3f} {fit[k + 1]:9.4f} {joint(np.asarray(r.genome)):20.3f} {r.fitness:9.4f}",
               flush=True)
-
-
-def scorer_truth(skel, scene, device) -> float:
-    s = Scorer(skel, [scene.points], device, 2)
-    s.upload(np.stack([scene.genome, scene.genome])[None])
-    return float(s.score_full(np.zeros((1, 1), dtype=np.int32))[0, 0])
 
 
 if __name__ == "__main__":

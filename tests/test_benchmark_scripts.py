@@ -26,7 +26,7 @@ def test_a_benchmark_given_an_unknown_skeleton_says_so_in_one_line(name):
     assert f"{name}.py: error: unknown skeleton 'no-such-skeleton'" in p.stderr, p.stderr[-2000:]
 
 
-@pytest.mark.parametrize("name", ["local_step_bench", "accuracy_curve"])
+@pytest.mark.parametrize("name", ["local_step_bench", "accuracy_curve", "demo_scenes", "retarget_probe"])
 def test_a_benchmark_given_an_unknown_device_says_so_in_one_line(name):
     env = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     p = run([sys.executable, str(ROOT / "benchmarks" / f"{name}.py"), "--device", "no-such-device"],
@@ -50,3 +50,10 @@ def test_run_script_passes_the_exit_status_through_and_turns_a_refusal_into_stat
     with pytest.raises(SystemExit) as e:
         run_script(refuses, [])
     assert e.value.code == 2 and "error: budget must be positive, got -1" in capsys.readouterr().err
+
+    def interrupted(argv):
+        raise KeyboardInterrupt
+
+    with pytest.raises(SystemExit) as e:
+        run_script(interrupted, [])
+    assert e.value.code == 130 and "interrupted" in capsys.readouterr().err

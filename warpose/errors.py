@@ -35,10 +35,13 @@ def run_script(main, argv=None) -> None:
     """Run a script's ``main(argv)`` (the benchmarks'): what warpose refuses (a
     :class:`WarposeError`: an unknown skeleton, a bad option) becomes one line on stderr,
     ``NAME: error: message``, and exit status 2, as argparse does for a bad argument, instead of
-    a traceback; ``main``'s own return value is the exit status."""
+    a traceback; Ctrl-C one line and status 130; ``main``'s own return value is the exit status."""
     try:
         rc = main() if argv is None else main(argv)
     except WarposeError as e:
         print(f"{Path(sys.argv[0]).name}: error: {e}", file=sys.stderr)
         sys.exit(2)
+    except KeyboardInterrupt:
+        print(f"{Path(sys.argv[0]).name}: interrupted", file=sys.stderr)
+        sys.exit(130)
     sys.exit(rc if isinstance(rc, int) else 0)

@@ -7,9 +7,10 @@ way (a knee forwards instead of backwards). :func:`retarget` starts from that ri
 moves its link slots, by damped Gauss-Newton in float64 on the host, so that its joints reach
 the base pose's joints relabelled (the image's left hand to where the base's right hand is):
 the pose the relabelling means, within the skeleton's bounds. Measured on the demo scene of
-seed 8 (CPU, 2026-12-20): the base faced backwards (Joint 0.665 m, Joint* 0.107 m); the rigid
-image lay at 0.621 m from the truth, its re-fitted one at 0.167 m, and a short search from
-the latter reached 0.08 m and a fitter pose than the base.
+seed 8 (CPU, 2026-12-20, ``benchmarks/retarget_probe.py --seed 8``): the base faced backwards
+(Joint 0.665 m, Joint* 0.107 m); the rigid image lay 0.621 m from the truth, its re-fitted one
+0.171 m; a short search from the latter ended at 0.158 m but less fit than the base, so the
+arbitration's option (``SearchConfig.arbitrate_retarget``) is off by default.
 """
 
 from __future__ import annotations
