@@ -677,7 +677,6 @@ def jacobian_rows(
     (the rows the local search uses)."""
     b, i = wp.tid()
     s = scratch
-    G = genome.shape[2]
     pose_with_axes(model, genome, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
     root_p = wp.vec3(genome[b, i, 0], genome[b, i, 1], genome[b, i, 2])
     for m in range(points.shape[2]):
