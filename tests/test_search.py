@@ -97,6 +97,18 @@ def eq1_ref(skel, genome, points) -> float:
     return metrics.fitness_from_distances(d, cloud_sigma(points), skel.epsilon, c)
 
 
+def assert_eq1(value, genome, skel, points) -> None:
+    """A reported fitness is Eq. 1 of the genome on the cloud: within 1e-5 relative of the
+    float64 reference, or (for a near-perfect fit, where the float32 geometry's rounding is all
+    that is left) within a mean distance error of a quarter of float32's spacing at the cloud's
+    scale: d ln(1 + d / sigma) / dd <= 1 / sigma, so that error moves Eq. 1 by at most
+    0.25 eps32 R / sigma (R the largest coordinate [m])."""
+    ref = eq1_ref(skel, genome, points)
+    pts = np.asarray(points, dtype=np.float64)
+    floor = 0.25 * np.finfo(np.float32).eps * float(np.max(np.abs(pts))) / cloud_sigma(pts)
+    assert abs(value - ref) <= max(1e-5 * abs(ref), floor), (value, ref, floor)
+
+
 # ---------------------------------------------------------------------------------------------
 # hill-climbing
 
@@ -279,8 +291,7 @@ def test_faithful_config_returns_the_best_by_predictor_scored_exactly(device, rn
     skel, clouds = _spider_clouds(rng, [600])
     cfg = SearchConfig.faithful(budget=1e6, population=16, seed=3)
     out = run_search(skel, clouds, cfg, device)
-    ref = eq1_ref(skel, out.genome[0], clouds[0])
-    assert abs(out.fitness[0] - ref) <= 1e-5 * abs(ref)
+    assert_eq1(out.fitness[0], out.genome[0], skel, clouds[0])
     np.testing.assert_array_equal(out.evals, out.planned_evals)
     assert out.evals[0] <= 1e6
 
@@ -430,9 +441,12 @@ def test_a_search_can_start_from_a_kept_population_with_its_ages(device, rng):
 def test_hypotheses_are_distinct_sorted_and_do_not_change_the_result(device, rng):
     """The runner-up hypotheses are sorted by full-cloud fitness, each differs from the result
     and from the others by more than the threshold (mean joint distance), their fitness is
-    Eq. 1 on the cloud, and asking for them leaves the returned pose unchanged."""
+    Eq. 1 on the cloud, and asking for them leaves the returned pose unchanged. The budget is
+    one generation's: a population that has converged (as a longer search on a GPU did, its
+    fast-math trajectory ending nearer the truth) may hold no pose 5 cm from the result, and
+    then none is returned; here the candidates lie 0.16-0.17 m apart on the CPU."""
     skel, clouds = _spider_clouds(rng, [900])
-    kw = dict(budget=1.5e6, population=48, seed=5)
+    kw = dict(budget=3e5, population=48, seed=5)
     none = warpose.infer(clouds[0], skel, device=device, config=SearchConfig(hypotheses=0, **kw))
     res = warpose.infer(clouds[0], skel, device=device, config=SearchConfig(hypotheses=4, hypothesis_distance=0.05, **kw))
     np.testing.assert_array_equal(none.genome, res.genome)
@@ -445,9 +459,8 @@ def test_hypotheses_are_distinct_sorted_and_do_not_change_the_result(device, rng
         for j in range(i + 1, len(joints)):
             assert np.mean(np.linalg.norm(joints[i] - joints[j], axis=1)) > 0.05
     for h in hyp:
-        ref = eq1_ref(skel, np.asarray(h["genome"]), clouds[0])
-        assert abs(h["fitness"] - ref) <= 1e-5 * abs(ref)
-    assert res.evals <= 1.5e6
+        assert_eq1(h["fitness"], np.asarray(h["genome"]), skel, clouds[0])
+    assert res.evals <= 3e5
     back = warpose.InferResult.from_dict(json.loads(json.dumps(res.to_dict())))
     assert len(back.hypotheses) == len(hyp)
 
