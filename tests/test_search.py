@@ -241,7 +241,7 @@ def test_budget_is_never_exceeded_and_the_device_count_equals_the_schedule(devic
 def test_an_image_gets_the_same_result_alone_and_in_a_batch(device, rng):
     """Counter-based random streams and per-image clocks: an image searched alone and the same
     image in a batch of clouds of other sizes give the identical genome and fitness, and the
-    reported fitness is Eq. 1 on the image's own cloud (float64 reference, 1e-5 relative)."""
+    reported fitness is Eq. 1 on the image's own cloud (float64 reference, :func:`assert_eq1`)."""
     skel, clouds = _spider_clouds(rng, [500, 1400, 900, 500])
     cfg = SearchConfig(budget=8e5, population=24, seed=9)
     batch = run_search(skel, clouds, cfg, device)
@@ -249,8 +249,7 @@ def test_an_image_gets_the_same_result_alone_and_in_a_batch(device, rng):
         alone = run_search(skel, [clouds[b]], cfg, device)
         np.testing.assert_array_equal(alone.genome[0], batch.genome[b])
         assert alone.fitness[0] == batch.fitness[b] and alone.evals[0] == batch.evals[b]
-        ref = eq1_ref(skel, batch.genome[b], clouds[b])
-        assert abs(batch.fitness[b] - ref) <= 1e-5 * abs(ref), (batch.fitness[b], ref)
+        assert_eq1(batch.fitness[b], batch.genome[b], skel, clouds[b])
 
 
 def test_same_seed_same_result_and_another_seed_another(device, rng):
