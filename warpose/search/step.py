@@ -39,7 +39,9 @@ __all__ = [
     "evolve_predictors",
     "refresh_trainers",
     "pose",
+    "pose_capsules",
     "score_full",
+    "full_fitness",
     "score_predictors",
     "score_best",
     "track_elite",
@@ -215,26 +217,37 @@ def select(model: SearchModel, state: SearchState) -> None:
 
 def pose(model: SearchModel, genome: wp.array, caps: Capsules, rows: int) -> None:
     """Forward kinematics and collision counts of rows 0..rows-1 of ``genome`` into ``caps``."""
-    d = model.device
-    wp.launch(kkin.forward_kinematics, dim=(model.B, rows), inputs=[model.skel, genome],
-              outputs=[caps.origin, caps.rot, caps.length, caps.seg_a, caps.seg_b, caps.radius], device=d)
-    wp.launch(kfit.collision_counts, dim=(model.B, rows),
-              inputs=[model.skel, caps.seg_a, caps.seg_b, caps.radius, caps.length], outputs=[caps.collisions], device=d)
+    pose_capsules(model.skel, genome, caps, rows, model.device)
+
+
+def pose_capsules(skel: kkin.SkeletonModel, genome: wp.array, caps: Capsules, rows: int, device) -> None:
+    """:func:`pose` without a search: the skeleton's device tables ``skel`` and rows 0..rows-1
+    of ``genome`` (B, n, G) into ``caps`` (B images, the genome's first axis)."""
+    B = genome.shape[0]
+    wp.launch(kkin.forward_kinematics, dim=(B, rows), inputs=[skel, genome],
+              outputs=[caps.origin, caps.rot, caps.length, caps.seg_a, caps.seg_b, caps.radius], device=device)
+    wp.launch(kfit.collision_counts, dim=(B, rows),
+              inputs=[skel, caps.seg_a, caps.seg_b, caps.radius, caps.length], outputs=[caps.collisions], device=device)
 
 
 def score_full(model: SearchModel, state: SearchState, caps: Capsules, clock=None) -> None:
     """Eq. 1 on each image's whole cloud for every row of ``caps`` into ``caps.exact``."""
-    clock = state.clock if clock is None else clock
-    n = caps.members.shape[1]
+    full_fitness(model.skel, model.images, state.clock if clock is None else clock, caps, state.evals, model.device)
+
+
+def full_fitness(skel: kkin.SkeletonModel, images: kbatch.Images, clock: kbatch.Clock, caps: Capsules,
+                 evals: wp.array, device) -> None:
+    """:func:`score_full` without a search: Eq. 1 on each image's whole cloud for the rows
+    ``caps.members`` (B, n) of ``caps`` into ``caps.exact`` (B, n), the evaluations (n N_b an
+    image) added to ``evals`` (B,) int64; images the clock leaves out are not scored."""
+    B, n = caps.members.shape
     chunks = caps.partial.shape[2]
-    d = model.device
-    wp.launch(kfit.full_fitness_partial, dim=(model.B, n, chunks),
-              inputs=[model.skel, model.images, clock, caps.members, FULL_CHUNK, caps.seg_a, caps.seg_b, caps.radius,
-                      caps.length],
-              outputs=[caps.partial], device=d)
-    wp.launch(kfit.full_fitness_finish, dim=(model.B, n),
-              inputs=[model.skel, model.images, clock, caps.members, caps.partial, caps.collisions],
-              outputs=[caps.exact, state.evals], device=d)
+    wp.launch(kfit.full_fitness_partial, dim=(B, n, chunks),
+              inputs=[skel, images, clock, caps.members, FULL_CHUNK, caps.seg_a, caps.seg_b, caps.radius, caps.length],
+              outputs=[caps.partial], device=device)
+    wp.launch(kfit.full_fitness_finish, dim=(B, n),
+              inputs=[skel, images, clock, caps.members, caps.partial, caps.collisions],
+              outputs=[caps.exact, evals], device=device)
 
 
 def score_predictors(model: SearchModel, state: SearchState, policy: LaunchPolicy, caps: Capsules, rows: int,
