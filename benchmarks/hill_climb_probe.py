@@ -15,7 +15,7 @@ import warp as wp
 from warpose.bench import _scene_cloud, _skeleton, flops_per_eval, peak_flops
 from warpose.search import step as st
 from warpose.search.launch import LaunchPolicy
-from warpose.search.score import Scorer
+from warpose.search.harness import KernelHarness
 
 
 def main(argv=None):
@@ -38,7 +38,7 @@ def main(argv=None):
     for B in args.images or [64]:
         clouds = [_scene_cloud(skel, 4096, rng)[0] for _ in range(B)]
         for bd in args.block or [64]:
-            sc = Scorer(skel, clouds, dev, args.rows, block_dim=bd)
+            sc = KernelHarness(skel, clouds, dev, args.rows, block_dim=bd)
             sc.upload(np.stack([skel.random_genomes(rng, args.rows, c) for c in clouds]))
             m, s = sc.model, sc.state
             s.subsets = wp.array(rng.integers(0, 4096, size=(B, 1, 64)).astype(np.int32), dtype=wp.int32, device=dev)

@@ -19,7 +19,7 @@ from warpose import synth
 from warpose.device import resolve_device
 from warpose.search.model import arbitration_images, symmetric_images
 from warpose.search.retarget import relabelled_joints, retarget, retarget_rows
-from warpose.search.score import Scorer
+from warpose.search.score import score_poses
 from warpose.skeleton import load_skeleton
 
 
@@ -48,9 +48,7 @@ def main(argv=None):
     rigid = symmetric_images(skel, g[None], maps[t:t + 1], turns[t:t + 1])[0, 0]
     fitted = retarget(skel, rigid[None], skel.pose(g).joints()[relabelled_joints(skel, maps[t])][None],
                       a.iterations)[0]
-    scorer = Scorer(skel, [scene.points], a.device, 4)
-    scorer.upload(np.stack([g, rigid, fitted, scene.genome])[None])
-    fit = scorer.score_full(np.arange(4)[None])[0]
+    fit = score_poses(skel, [scene.points], np.stack([g, rigid, fitted, scene.genome])[None], a.device)[0][0]
     print(f"demo scene of seed {a.seed}: the search at {a.budget:.0e}: Joint {joint(g):.3f} m, Joint* {jsym:.3f} m, "
           f"fitness {found.fitness:.4f}; the truth's fitness {fit[3]:.2e}")
     print(f"{'start':<22} {'Joint [m]':>9} {'fitness':>9} {'short search: Joint':>20} {'fitness':>9}")

@@ -1,5 +1,6 @@
-"""Eq. 1 on the device (kernels/fitness.py through warpose.search.score.Scorer) against a
-float64 NumPy Eq. 1, self-collision counts, and the evaluation counter."""
+"""Eq. 1 on the device (kernels/fitness.py through warpose.search.harness.KernelHarness, and
+warpose.search.score.score_poses) against a float64 NumPy Eq. 1, self-collision counts, and
+the evaluation counter."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ import warp as wp
 from warpose.kernels.fitness import collision_counts
 from warpose.skeleton import load_skeleton, skeleton_from_dict
 from warpose.search.model import cloud_sigma, skeleton_model
-from warpose.search.score import Scorer
+from warpose.errors import InputError
+from warpose.search.harness import KernelHarness
+from warpose.search.score import score_poses
 
 ATOL = 5e-5
 RTOL = 5e-5
@@ -101,7 +104,7 @@ def random_skeleton(rng):
 
 
 def make_population(skel, clouds, M, device):
-    return Scorer(skel, clouds, device, M)
+    return KernelHarness(skel, clouds, device, M)
 
 
 def random_genomes(skel, rng, clouds, M):
@@ -153,7 +156,7 @@ def test_subset_fitness_matches_numpy_eq1(device, rng, name):
 
 @pytest.mark.parametrize("name", SKELETONS)
 def test_full_fitness_matches_numpy_eq1(device, rng, name):
-    """Scorer.score_full equals NumPy Eq. 1 on every point of each cloud (clouds of
+    """KernelHarness.score_full equals NumPy Eq. 1 on every point of each cloud (clouds of
     different sizes, several 256-point chunks, members in any order)."""
     skel = _skel(name, rng)
     clouds = random_clouds(rng, [700, 260], centre=(0.0, 3.0, 0.0))
@@ -173,6 +176,55 @@ def test_full_fitness_matches_numpy_eq1(device, rng, name):
             assert lo <= kcol[bi, i] <= hi
             want = eq1(skel, P, a[i], b[i], r[i], kcol[bi, i], cloud_sigma(cloud))
             np.testing.assert_allclose(got[bi, t], want, atol=ATOL, rtol=RTOL)
+
+
+@pytest.mark.parametrize("name", SKELETONS)
+def test_score_poses_matches_numpy_eq1_and_the_kernel_harness(device, rng, name):
+    """score_poses equals NumPy Eq. 1 on every point of each cloud (clouds of different sizes),
+    equals the kernel harness's full-cloud score (the search's own launches on a search state)
+    bit for bit, and counts n N_b evaluations an image."""
+    skel = _skel(name, rng)
+    clouds = random_clouds(rng, [700, 260], centre=(0.0, 3.0, 0.0))
+    B, M = 2, 7
+    g = random_genomes(skel, rng, clouds, M)
+    got, evals = score_poses(skel, clouds, g, device)
+    assert got.shape == (B, M) and got.dtype == np.float64 and np.isfinite(got).all()
+    assert evals.dtype == np.int64 and list(evals) == [M * len(c) for c in clouds]
+    pop = make_population(skel, clouds, M, device)
+    pop.upload(g)
+    np.testing.assert_array_equal(got, pop.score_full(np.tile(np.arange(M, dtype=np.int32), (B, 1))))
+    kcol = pop.collisions(M)
+    for bi, cloud in enumerate(clouds):
+        P = _f64(cloud)
+        a, b, r = pose_arrays(skel, g[bi])
+        for i in range(M):
+            lo, hi = collision_range(skel, a[i], b[i], r[i])
+            assert lo <= kcol[bi, i] <= hi
+            want = eq1(skel, P, a[i], b[i], r[i], kcol[bi, i], cloud_sigma(cloud))
+            np.testing.assert_allclose(got[bi, i], want, atol=ATOL, rtol=RTOL)
+
+
+def test_score_poses_takes_given_sigmas_and_refuses_bad_shapes(rng):
+    """Given sigmas are the ones Eq. 1 divides by; genomes that are not (B, n, G) for B clouds,
+    and clouds that are not (N >= 1, 3), are refused; no poses score to empty arrays."""
+    skel = load_skeleton("spider")
+    clouds = random_clouds(rng, [50, 80])
+    g = random_genomes(skel, rng, clouds, 3)
+    sig = np.array([cloud_sigma(c) for c in clouds])
+    np.testing.assert_array_equal(score_poses(skel, clouds, g, "cpu", sigma=sig)[0], score_poses(skel, clouds, g, "cpu")[0])
+    assert not np.array_equal(score_poses(skel, clouds, g, "cpu", sigma=2 * sig)[0], score_poses(skel, clouds, g, "cpu")[0])
+    with pytest.raises(InputError, match="genomes of shape"):
+        score_poses(skel, clouds, g[0], "cpu")
+    with pytest.raises(InputError, match="genomes of shape"):
+        score_poses(skel, clouds[:1], g, "cpu")
+    with pytest.raises(InputError, match="genomes of shape"):
+        score_poses(skel, clouds, g[:, :, :-1], "cpu")
+    with pytest.raises(InputError, match=r"\(N, 3\)"):
+        score_poses(skel, [clouds[0], np.zeros((0, 3))], g, "cpu")
+    with pytest.raises(InputError, match=r"\(N, 3\)"):
+        score_poses(skel, [clouds[0], np.zeros((5, 2))], g, "cpu")
+    fit, evals = score_poses(skel, clouds, g[:, :0], "cpu")
+    assert fit.shape == (2, 0) and list(evals) == [0, 0]
 
 
 def test_fitness_is_zero_for_points_on_the_surface(device, rng):

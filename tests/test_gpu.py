@@ -11,7 +11,7 @@ import warp as wp
 
 from warpose.search import Search, SearchConfig, run_search
 from warpose.search.launch import LaunchPolicy
-from warpose.search.score import Scorer
+from warpose.search.harness import KernelHarness
 from warpose.skeleton import load_skeleton
 from warpose.synth import surface_points
 
@@ -69,7 +69,7 @@ def test_hill_climb_scores_the_same_at_every_block_size(block_dim):
     sub = np.stack([rng.integers(0, len(c), size=K) for c in clouds]).astype(np.int32)
     got = {}
     for dev, bd in (("cpu", None), ("cuda:0", block_dim)):
-        sc = Scorer(skel, clouds, dev, M, block_dim=bd)
+        sc = KernelHarness(skel, clouds, dev, M, block_dim=bd)
         sc.upload(g)
         got[dev] = sc.hill_climb(M, sub, 0)[1]
     np.testing.assert_allclose(got["cuda:0"], got["cpu"], rtol=2e-5, atol=2e-6)
@@ -80,7 +80,7 @@ def test_a_long_climb_on_cuda_never_lowers_fitness_and_reports_a_fresh_evaluatio
     clouds = _clouds(skel, [3000])
     rng = np.random.default_rng(7)
     M, K = 513, 64
-    sc = Scorer(skel, clouds, "cuda:0", M)
+    sc = KernelHarness(skel, clouds, "cuda:0", M)
     g = np.stack([skel.random_genomes(rng, M, c) for c in clouds])
     sc.upload(g)
     sub = rng.integers(0, 3000, size=(1, K)).astype(np.int32)

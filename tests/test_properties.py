@@ -18,7 +18,7 @@ import warp as wp
 from warpose.errors import SkeletonError
 from warpose.skeleton import Skeleton, load_skeleton, skeleton_from_dict
 from warpose.search.model import cloud_sigma
-from warpose.search.score import Scorer
+from warpose.search.harness import KernelHarness
 
 props = settings(max_examples=25, deadline=None,
                  suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
@@ -133,7 +133,7 @@ def test_random_skeletons_give_finite_fitness_numpy_and_kernel(device, spec, see
     cloud = rng.normal(size=(120, 3)) * 0.4
     M, K = 4, 24
     g = skel.random_genomes(rng, M, cloud).astype(np.float32).astype(np.float64)
-    pop = Scorer(skel, [cloud], device, M)
+    pop = KernelHarness(skel, [cloud], device, M)
     pop.upload(g[None])
     sub = rng.integers(0, len(cloud), size=(1, 1, K)).astype(np.int32)
     got = pop.score_subsets(M, sub)[0, :, 0]
@@ -162,7 +162,7 @@ def test_random_skeletons_stay_within_bounds_under_hill_climbing(device, spec, s
     cloud = rng.normal(size=(80, 3)) * 0.3
     M, K = 6, 16
     g = skel.random_genomes(rng, M, cloud)
-    pop = Scorer(skel, [cloud], device, M, seed=seed)
+    pop = KernelHarness(skel, [cloud], device, M, seed=seed)
     pop.upload(g[None])
     sub = rng.integers(0, len(cloud), size=(1, 1, K)).astype(np.int32)
     before = pop.score_subsets(M, sub)[0, :, 0]

@@ -181,7 +181,7 @@ def test_the_elite_fitness_is_its_full_cloud_score_after_every_generation(rng):
     polished, trainers refreshed) the elite's fitness is exactly the full-cloud score
     (forward kinematics and full_fitness_*) of the elite's genome, the one path every
     candidate of the elite is scored by, and equals the float64 reference to 1e-5."""
-    from warpose.search.score import Scorer
+    from warpose.search.score import score_poses
 
     skel = load_skeleton("spider")
     clouds = _clouds(rng, (300, 220), centre=(0.0, 0.6, 0.0))
@@ -189,14 +189,12 @@ def test_the_elite_fitness_is_its_full_cloud_score_after_every_generation(rng):
     cfg = SearchConfig(budget=3e5, population=16, polish_fraction=0.2, hypotheses=0, seed=4).validate()
     search = Search(skel, clouds, cfg, "cpu")
     assert search.schedule.polish_rate.min() > 0
-    scorer = Scorer(skel, clouds, "cpu", 1)
     search.start()
     for g in range(search.schedule.generations):
         search.generation(g)
         elite = search.state.elite_genome.numpy()
         fit = search.state.elite_fitness.numpy()[:, 0].astype(np.float64)
-        scorer.upload(elite)
-        exact = scorer.score_full(np.zeros((len(clouds), 1), dtype=np.int32))[:, 0]
+        exact = score_poses(skel, clouds, elite, "cpu")[0][:, 0]
         np.testing.assert_array_equal(fit, exact, err_msg=f"generation {g}")
         want = [_eq1_64(skel, elite[b, 0].astype(np.float64), clouds[b]) for b in range(len(clouds))]
         np.testing.assert_allclose(fit, want, rtol=1e-5, err_msg=f"generation {g}")
@@ -331,11 +329,11 @@ def test_the_hill_climb_kernels_are_made_on_the_calling_thread(rng, monkeypatch)
     import threading
 
     from warpose.search import step as st
-    from warpose.search.score import Scorer
+    from warpose.search.harness import KernelHarness
 
     skel = load_skeleton("spider")
     clouds = _clouds(rng, (120,))
-    sc = Scorer(skel, clouds, "cpu", 32)
+    sc = KernelHarness(skel, clouds, "cpu", 32)
     sc.policy.threads = 2
     assert len(sc.policy.split_rows(32)) == 2
     made = []

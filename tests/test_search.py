@@ -1,4 +1,4 @@
-"""Search: the parallel hill-climbing kernel (kernels/search.py through Scorer.hill_climb),
+"""Search: the parallel hill-climbing kernel (kernels/search.py through KernelHarness.hill_climb),
 the device-resident search's budget, determinism and batch independence, and end-to-end
 inference through ``warpose.infer`` (Algorithm 1 and its variants)."""
 
@@ -15,7 +15,8 @@ from warpose.errors import OptionError
 from warpose import metrics
 from warpose.search import Search, SearchConfig, run_search
 from warpose.search.model import cloud_sigma
-from warpose.search.score import Scorer
+from warpose.search.harness import KernelHarness
+from warpose.search.score import score_poses
 from warpose.skeleton import load_skeleton
 
 
@@ -79,7 +80,7 @@ def climb_setup(device, rng, M=24, K=48, preset="humanoid"):
     """Two images x M random individuals (parameters at the bounds too) and one predictor each."""
     skel = load_skeleton(preset)
     clouds = [rng.normal(size=(400, 3)) * 0.4 + [0, 3, 0], rng.normal(size=(250, 3)) * 0.3]
-    pop = Scorer(skel, clouds, device, M, seed=3)
+    pop = KernelHarness(skel, clouds, device, M, seed=3)
     g = np.stack([skel.random_genomes(rng, M, c) for c in clouds])
     edge = rng.random(g[:, :, 7:].shape)  # parameters at the bounds, to exercise the clamp
     g[:, :, 7:][edge < 0.15] = 0.0
@@ -285,6 +286,22 @@ def test_faithful_config_returns_the_best_by_predictor_scored_exactly(device, rn
     assert out.evals[0] <= 1e6
 
 
+@pytest.mark.parametrize("variant", ["CEV", "CEL"])
+def test_score_poses_gives_the_searchs_reported_fitness_of_its_result(device, rng, variant):
+    """A search's result genome scored by score_poses (the search's skeleton: CEL's linear one)
+    gets exactly the fitness the search reported for it, for images of different sizes, and
+    the float64 reference to 1e-5."""
+    skel, clouds = _spider_clouds(rng, [500, 900])
+    out = run_search(skel, clouds, SearchConfig(variant=variant, budget=5e5, population=16, seed=7), device)
+    searched = skel.linear() if variant == "CEL" else skel
+    got, evals = score_poses(searched, clouds, out.genome[:, None], device)
+    np.testing.assert_array_equal(got[:, 0], out.fitness)
+    assert list(evals) == [len(c) for c in clouds]
+    for b, c in enumerate(clouds):
+        ref = eq1_ref(searched, out.genome[b], c)
+        assert abs(got[b, 0] - ref) <= 1e-5 * abs(ref), (got[b, 0], ref)
+
+
 def test_time_limit_stops_the_search_early(device, rng):
     skel, clouds = _spider_clouds(rng, [600])
     full = run_search(skel, clouds, SearchConfig(budget=5e7, population=16), device)
@@ -447,6 +464,8 @@ def test_hypotheses_are_distinct_sorted_and_do_not_change_the_result(device, rng
     for h in hyp:
         ref = eq1_ref(skel, np.asarray(h["genome"]), clouds[0])
         assert abs(h["fitness"] - ref) <= 1e-5 * abs(ref)
+    scored = score_poses(skel, clouds[:1], np.array([[h["genome"] for h in hyp]]), device)[0][0]
+    np.testing.assert_array_equal(scored, fits)  # the search's own numbers, by the one scoring path
     assert res.evals <= 1.5e6
     back = warpose.InferResult.from_dict(json.loads(json.dumps(res.to_dict())))
     assert len(back.hypotheses) == len(hyp)

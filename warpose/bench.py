@@ -36,7 +36,7 @@ from .geometry64 import log_fitness
 from .io import to_json, write_atomic
 from .search import Search, SearchConfig
 from .search import step as st
-from .search.score import Scorer
+from .search.harness import KernelHarness
 from .skeleton import load_skeleton, skeleton_from_dict
 from .synth import random_scene, surface_points
 
@@ -162,8 +162,8 @@ def _time(fn, device, *, min_time: float = 0.2, max_reps: int = 200) -> float:
 # ----------------------------------------------------------------------- sections
 
 
-def _scorer(skel, clouds, device, M, rng):
-    sc = Scorer(skel, clouds, device, M, block_dim=launch_settings()["block_dim"])
+def _harness(skel, clouds, device, M, rng):
+    sc = KernelHarness(skel, clouds, device, M, block_dim=launch_settings()["block_dim"])
     sc.upload(np.stack([skel.random_genomes(rng, M, c) for c in clouds]))
     return sc
 
@@ -177,7 +177,7 @@ def bench_hill_climb(device, configs, rng, log) -> list[dict]:
     for n_links, B, M, K, S in configs:
         skel = _skeleton(n_links)
         clouds = [_scene_cloud(skel, 4096, rng)[0] for _ in range(B)]
-        sc = _scorer(skel, clouds, device, M, rng)
+        sc = _harness(skel, clouds, device, M, rng)
         m, s = sc.model, sc.state
         subsets = wp.array(np.stack([rng.integers(0, 4096, size=(1, K)) for _ in range(B)]).astype(np.int32),
                            dtype=wp.int32, device=m.device)
@@ -237,7 +237,7 @@ def bench_fitness(device, configs, rng, log) -> list[dict]:
     for n_links, M, Q, K, N in configs:
         skel = _skeleton(n_links)
         pts, _ = _scene_cloud(skel, N, rng)
-        sc = _scorer(skel, [pts], device, M, rng)
+        sc = _harness(skel, [pts], device, M, rng)
         caps = sc.pose(M)
         subsets = wp.array(rng.integers(0, N, size=(1, Q, K)).astype(np.int32), dtype=wp.int32, device=sc.model.device)
         out = wp.empty((1, M, Q), dtype=float, device=sc.model.device)
@@ -261,7 +261,7 @@ def bench_full(device, configs, rng, log) -> list[dict]:
     for n_links, T, N in configs:
         skel = _skeleton(n_links)
         pts, _ = _scene_cloud(skel, N, rng)
-        sc = _scorer(skel, [pts], device, T, rng)
+        sc = _harness(skel, [pts], device, T, rng)
         members = np.arange(T, dtype=np.int32)[None]
         t = _time(lambda: sc.score_full(members), device, min_time=0.1, max_reps=20)
         evals = T * N / t
@@ -279,7 +279,7 @@ def bench_baselines(device, configs, rng, log) -> list[dict]:
     for n_links, M, K in configs:
         skel = _skeleton(n_links)
         pts, _ = _scene_cloud(skel, max(K, 1024), rng)
-        sc = _scorer(skel, [pts], device, M, rng)
+        sc = _harness(skel, [pts], device, M, rng)
         caps = sc.pose(M)
         idx = rng.integers(0, len(pts), size=(1, 1, K)).astype(np.int32)
         subsets = wp.array(idx, dtype=wp.int32, device=sc.model.device)

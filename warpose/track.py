@@ -64,7 +64,7 @@ from .errors import InputError, OptionError
 from .io import to_json
 from .result import read_track
 from .search.model import cloud_sigma
-from .search.score import Scorer
+from .search.score import score_poses
 from .sequence import Recording, open_recording
 from .skeleton import Skeleton, load_skeleton
 from .track_config import DEVICE_BUDGETS, PAPER_FULL_BUDGET, PROBE_BUDGETS, TrackConfig, budget_note, with_overrides
@@ -287,15 +287,14 @@ class Tracker:
             return run.genome, run.fitness, 0
 
         cand = np.concatenate([run.genome[None], run.population[:C]], axis=0)
-        sc = Scorer(run.skeleton, [points], self.device, len(cand), seed=int(self.config.search.seed))
-        sc.upload(cand[None].astype(np.float32))
-        fit = sc.score_full(np.arange(len(cand))[None])[0]
+        fits, evals = score_poses(run.skeleton, [points], cand[None], self.device)
+        fit = fits[0]
         fit[0] = run.fitness  # the search's own value of its best
         prev_j = self.skeleton.pose(previous).joints()
         dist = np.mean(np.linalg.norm(self.skeleton.pose(cand).joints() - prev_j[None], axis=-1), axis=1)
         score = np.where(np.isfinite(fit), fit - w * dist / cloud_sigma(points), -np.inf)
         k = int(np.argmax(score))
-        return cand[k], float(fit[k]), int(sc.evals[0])
+        return cand[k], float(fit[k]), int(evals[0])
 
     # -- one step ---------------------------------------------------------------------------
     def step(self, clouds: list, *, recordings: list | None = None, times: list | None = None,

@@ -1,5 +1,8 @@
-"""Scoring given poses on given clouds with the search's kernels, outside a search: for the
-benchmark, the metrics' cross-checks and the tests. Each call reads its result back."""
+"""A harness of the search's kernels on given poses, for the tests and the benchmarks: posing,
+collision counts, predictor and full-cloud fitness, and the hill-climbing kernel, launched
+through :mod:`.step` on a small search's model and state (a CHV search of ``capacity`` rows
+that never runs). To score poses, use :func:`warpose.search.score.score_poses`, which builds
+no search. Each call reads its result back."""
 
 from __future__ import annotations
 
@@ -13,11 +16,13 @@ from .launch import LaunchPolicy
 from .model import make_model
 from .state import Capsules, make_clock, make_state
 
-__all__ = ["Scorer"]
+__all__ = ["KernelHarness"]
 
 
-class Scorer:
-    """Eq. 1 of up to ``capacity`` poses per image on B clouds.
+class KernelHarness:
+    """The search's kernels on up to ``capacity`` poses per image of B clouds: a kernel harness
+    built on a small search's state (``model``, ``state``, ``policy``), not the way to score
+    poses (:func:`warpose.search.score.score_poses`).
 
     Attributes:
         genome: (B, capacity, G) float32 device array of the poses (:meth:`upload`).
