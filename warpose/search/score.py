@@ -1,95 +1,60 @@
-"""Scoring given poses on given clouds with the search's kernels, outside a search: for the
-benchmark, the metrics' cross-checks and the tests. Each call reads its result back."""
+"""Scoring given poses on given clouds, outside a search: Eq. 1 of each pose on its image's
+whole cloud by the search's own launches (:func:`~.step.pose_capsules`, then
+:func:`~.step.full_fitness`: forward kinematics, collision counts, ``full_fitness_partial``
+and ``full_fitness_finish``), so a pose scores here exactly what the search reports for it.
+It builds only the skeleton's device tables and the images; no search model or state."""
 
 from __future__ import annotations
 
 import numpy as np
 import warp as wp
 
+from ..errors import InputError
 from ..skeleton import Skeleton
 from . import step as st
-from .config import SearchConfig
-from .launch import LaunchPolicy
-from .model import make_model
-from .state import Capsules, make_clock, make_state
+from .model import make_images, skeleton_model
+from .state import Capsules, make_clock
 
-__all__ = ["Scorer"]
+__all__ = ["score_poses"]
 
 
-class Scorer:
-    """Eq. 1 of up to ``capacity`` poses per image on B clouds.
+def score_poses(skeleton: Skeleton, clouds: list, genomes, device, *,
+                sigma=None) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 1 of n poses per image on the image's whole cloud.
 
-    Attributes:
-        genome: (B, capacity, G) float32 device array of the poses (:meth:`upload`).
-        evals: (B,) int64 evaluations counted on the device so far.
+    Args:
+        skeleton: the skeleton posed (as searched: a CEL search's is its linear version).
+        clouds: B clouds, each (N_b, 3) [m] (N_b >= 1).
+        genomes: (B, n, G) poses, the genome layout of ``skeleton`` (root position [m], root
+            quaternion (x, y, z, w), link parameters in [0, 1]); posed in float32, as the
+            search holds them.
+        device: the Warp device to score on.
+        sigma: each cloud's :func:`~.model.cloud_sigma` (B,) [m] when computed already.
+
+    Returns:
+        (fitness (B, n) float64: Eq. 1, at most 0, the float32 device values; evals (B,)
+        int64: pose-point evaluations done, n N_b an image).
+
+    Raises:
+        InputError: genomes not (B, n, G) for B clouds, or a cloud not (N, 3) with N >= 1.
     """
-
-    def __init__(self, skel: Skeleton, clouds: list, device, capacity: int, *, block_dim: int | None = None,
-                 seed: int = 0):
-        cfg = SearchConfig(variant="CHV", population=max(2, int(capacity)), predictor_size=1, n_trainers=2,
-                           seed=int(seed))
-        self.model = make_model(skel, [np.asarray(c, dtype=np.float64) for c in clouds], cfg, device)
-        self.policy = LaunchPolicy(self.model.device, block_dim=block_dim)
-        self.state = make_state(self.model, threads=self.policy.threads)
-        self.capacity = int(capacity)
-        m = self.model
-        self.genome = wp.zeros((m.B, self.capacity, m.G), dtype=float, device=m.device)
-        self.caps = Capsules.zeros(m.B, self.capacity, m.L, m.n_max, m.device)
-
-    @property
-    def evals(self) -> np.ndarray:
-        return self.state.evals.numpy().astype(np.int64)
-
-    def upload(self, genome) -> None:
-        """Poses (B, n, G) into rows 0..n-1."""
-        g = np.zeros(self.genome.shape, dtype=np.float32)
-        g[:, : np.shape(genome)[1]] = genome
-        self.genome.assign(g)
-
-    def pose(self, n: int) -> Capsules:
-        st.pose(self.model, self.genome, self.caps, n)
-        return self.caps
-
-    def collisions(self, n: int) -> np.ndarray:
-        """(B, n) intersecting link pairs of rows 0..n-1."""
-        return self.pose(n).collisions.numpy()[:, :n]
-
-    def score_subsets(self, n: int, subsets) -> np.ndarray:
-        """Fitness (B, n, Q) of rows 0..n-1 on every predictor of ``subsets`` (B, Q, K)."""
-        m = self.model
-        sub = subsets if isinstance(subsets, wp.array) else wp.array(np.asarray(subsets, dtype=np.int32),
-                                                                     dtype=wp.int32, device=m.device)
-        self.pose(n)
-        out = wp.zeros((m.B, n, sub.shape[1]), dtype=float, device=m.device)
-        st.score_predictors(m, self.state, self.policy, self.caps, n, sub, out, clock=self.state.forever)
-        return out.numpy().astype(np.float64)
-
-    def score_full(self, members) -> np.ndarray:
-        """Full-cloud fitness (B, T) of rows ``members`` (B, T)."""
-        m = self.model
-        members = np.asarray(members, dtype=np.int32)
-        B, T = members.shape
-        n = int(members.max()) + 1
-        self.pose(n)
-        caps = Capsules(origin=self.caps.origin, rot=self.caps.rot, length=self.caps.length, seg_a=self.caps.seg_a,
-                        seg_b=self.caps.seg_b, radius=self.caps.radius, collisions=self.caps.collisions,
-                        members=wp.array(members, dtype=wp.int32, device=m.device),
-                        partial=wp.zeros((B, T, self.caps.partial.shape[2]), dtype=float, device=m.device),
-                        exact=wp.zeros((B, T), dtype=float, device=m.device))
-        st.score_full(m, self.state, caps, clock=self.state.forever)
-        return caps.exact.numpy().astype(np.float64)
-
-    def hill_climb(self, n: int, subset, steps: int, *, generation: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """Score rows 0..n-1 on ``subset`` (B, K) point indices and hill-climb them ``steps``
-        steps (the search's kernel, random streams of generation ``generation``); the rows are
-        updated in place. Returns (genome (B, n, G), fitness (B, n)) float64."""
-        m, s, d = self.model, self.state, self.model.device
-        sub = np.asarray(subset, dtype=np.int32)
-        clock = make_clock(m.B, np.iinfo(np.int32).max, d)
-        clock.generation.assign(np.full(m.B, int(generation), dtype=np.int32))
-        fit = wp.zeros((m.B, self.capacity), dtype=float, device=d)
-        st.hill_climb(m, s, self.policy, rows=n, genome=self.genome, fitness=fit, clock=clock,
-                      subsets=wp.array(sub[:, None, :], dtype=wp.int32, device=d),
-                      current=wp.zeros(m.B, dtype=wp.int32, device=d),
-                      steps=wp.array(np.full(m.B, int(steps), dtype=np.int32), dtype=wp.int32, device=d))
-        return self.genome.numpy()[:, :n].astype(np.float64), fit.numpy()[:, :n].astype(np.float64)
+    g = np.asarray(genomes, dtype=np.float32)
+    B = len(clouds)
+    if g.ndim != 3 or g.shape[0] != B or g.shape[2] != skeleton.n_genome:
+        raise InputError(f"score_poses: genomes of shape {g.shape}, expected ({B}, n, {skeleton.n_genome}) "
+                         f"for {B} clouds")
+    pts = [np.asarray(c, dtype=np.float64) for c in clouds]
+    if any(p.ndim != 2 or p.shape[1] != 3 or len(p) == 0 for p in pts):
+        raise InputError("score_poses: every cloud must be (N, 3) with N >= 1")
+    n = g.shape[1]
+    if B == 0 or n == 0:
+        return np.zeros((B, n), dtype=np.float64), np.zeros(B, dtype=np.int64)
+    device = wp.get_device(device)
+    # the stream keys are unused by Eq. 1: stream 0 spares hashing the clouds
+    images, counts, _ = make_images(pts, device, streams=np.zeros(B, dtype=np.int64), sigma=sigma)
+    skel = skeleton_model(skeleton, device)
+    caps = Capsules.zeros(B, n, skeleton.n_links, int(counts.max()), device)
+    evals = wp.zeros(B, dtype=wp.int64, device=device)
+    st.pose_capsules(skel, wp.array(g, dtype=float, device=device), caps, n, device)
+    st.full_fitness(skel, images, make_clock(B, np.iinfo(np.int32).max, device), caps, evals, device)
+    return caps.exact.numpy().astype(np.float64), evals.numpy().astype(np.int64)
