@@ -37,7 +37,10 @@ def active(clock: Clock, b: int) -> bool:
 
 
 @wp.kernel
-def advance(clock: Clock):
+def advance(
+    # Model:
+    clock: Clock,  # its generation counts advance here, the one kernel that writes the clock
+):
     """The end of a generation: every image that took part is one generation further."""
     b = wp.tid()
     if active(clock, b):
@@ -46,13 +49,16 @@ def advance(clock: Clock):
 
 @wp.kernel
 def spread_steps(
+    # Model:
     clock: Clock,
-    per_thousand: wp.array[wp.int32],  # (B,) steps per 1000 generations
+    # Data in:
+    per_thousand_in: wp.array[wp.int32],  # (B,) steps per 1000 generations
+    # Data out:
     steps_out: wp.array[wp.int32],  # (B,) steps of the current generation
 ):
     """Steps spread evenly over the generations: generations 0..g-1 get g * rate // 1000 in
     all (integer arithmetic, the same on the host)."""
     b = wp.tid()
     g = wp.int64(clock.generation[b])
-    r = wp.int64(per_thousand[b])
+    r = wp.int64(per_thousand_in[b])
     steps_out[b] = wp.int32((g + wp.int64(1)) * r // wp.int64(1000) - g * r // wp.int64(1000))

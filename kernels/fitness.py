@@ -6,7 +6,7 @@ intersecting non-adjacent link pairs. These kernels score posed capsules (from
 points) and chosen members on the full cloud. Clouds of a batch are padded to (B, N_max)
 (:class:`kernels.batch.Images`); every image is scored on its own points only, and every
 reduction runs in a fixed order, so results are the same from run to run on one device.
-Each kernel adds the pose-point evaluations it did to ``evals_out`` (B,).
+Each kernel adds the pose-point evaluations it did to ``evals_inout`` (B,).
 """
 
 import warp as wp
@@ -103,15 +103,15 @@ def collision_counts(
     # Model:
     model: SkeletonModel,
     # Data in:
-    seg_a: wp.array3d[wp.vec3],  # (B, M, L)
-    seg_b: wp.array3d[wp.vec3],
-    radius: wp.array3d[float],
-    length: wp.array3d[float],
+    seg_a_in: wp.array3d[wp.vec3],  # (B, M, L)
+    seg_b_in: wp.array3d[wp.vec3],
+    radius_in: wp.array3d[float],
+    length_in: wp.array3d[float],
     # Data out:
     count_out: wp.array2d[wp.int32],  # (B, M)
 ):
     b, i = wp.tid()
-    count_out[b, i] = collision_count(model, seg_a, seg_b, radius, length, b, i)
+    count_out[b, i] = collision_count(model, seg_a_in, seg_b_in, radius_in, length_in, b, i)
 
 
 @wp.kernel
@@ -121,32 +121,34 @@ def subset_fitness(
     images: Images,
     clock: Clock,
     # Data in:
-    subsets: wp.array3d[wp.int32],  # (B, Q, K) point indices of Q predictors
-    seg_a: wp.array3d[wp.vec3],  # (B, M, L)
-    seg_b: wp.array3d[wp.vec3],
-    radius: wp.array3d[float],
-    length: wp.array3d[float],  # (B, M, L) [m]
-    collisions: wp.array2d[wp.int32],  # (B, M)
+    subsets_in: wp.array3d[wp.int32],  # (B, Q, K) point indices of Q predictors
+    seg_a_in: wp.array3d[wp.vec3],  # (B, M, L)
+    seg_b_in: wp.array3d[wp.vec3],
+    radius_in: wp.array3d[float],
+    length_in: wp.array3d[float],  # (B, M, L) [m]
+    collisions_in: wp.array2d[wp.int32],  # (B, M)
     # Data out:
     fitness_out: wp.array3d[float],  # (B, M, Q) Eq. 1 on each predictor
-    evals_out: wp.array[wp.int64],  # (B,)
+    # Data in/out:
+    evals_inout: wp.array[wp.int64],  # (B,)
 ):
     """Fitness of every individual on every predictor: one block per (image, individual,
     predictor), the predictor's points shared out among its threads (launch_tiled)."""
     b, i, q, lane = wp.tid()
     if not active(clock, b):
         return
-    n_sub = subsets.shape[2]
+    n_sub = subsets_in.shape[2]
     inv_s = images.inv_sigma[b]
     acc = float(0.0)
     for k in range(lane, n_sub, wp.block_dim()):
-        d = nearest_surface_distance(model, images.points[b, subsets[b, q, k]], seg_a, seg_b, radius, length, b, i)
+        d = nearest_surface_distance(model, images.points[b, subsets_in[b, q, k]], seg_a_in, seg_b_in, radius_in,
+                                     length_in, b, i)
         acc += wp.log(1.0 + d * inv_s)
     total = wp.tile_sum(wp.tile(acc))
     if lane == 0:
-        c = float(collisions[b, i])
+        c = float(collisions_in[b, i])
         fitness_out[b, i, q] = -(1.0 + model.epsilon * c) * total[0] / float(n_sub)
-        wp.atomic_add(evals_out, b, wp.int64(n_sub))
+        wp.atomic_add(evals_inout, b, wp.int64(n_sub))
 
 
 @wp.kernel
@@ -156,26 +158,26 @@ def full_fitness_partial(
     images: Images,
     clock: Clock,
     # Data in:
-    members: wp.array2d[wp.int32],  # (B, T) individuals to score
+    members_in: wp.array2d[wp.int32],  # (B, n) rows to score (T trainers, H candidates, 1, A)
     chunk: int,  # points per thread
-    seg_a: wp.array3d[wp.vec3],
-    seg_b: wp.array3d[wp.vec3],
-    radius: wp.array3d[float],
-    length: wp.array3d[float],
+    seg_a_in: wp.array3d[wp.vec3],
+    seg_b_in: wp.array3d[wp.vec3],
+    radius_in: wp.array3d[float],
+    length_in: wp.array3d[float],
     # Data out:
-    partial_out: wp.array3d[float],  # (B, T, n_chunks) sums of ln(1 + d / sigma)
+    partial_out: wp.array3d[float],  # (B, n, n_chunks) sums of ln(1 + d / sigma)
 ):
     """Exact fitness on the full cloud, first pass: one thread per (image, member, chunk)."""
     b, t, c = wp.tid()
     if not active(clock, b):
         return
-    i = members[b, t]
+    i = members_in[b, t]
     start = c * chunk
     stop = wp.min(start + chunk, images.n_points[b])
     inv_s = images.inv_sigma[b]
     acc = float(0.0)
     for n in range(start, stop):
-        d = nearest_surface_distance(model, images.points[b, n], seg_a, seg_b, radius, length, b, i)
+        d = nearest_surface_distance(model, images.points[b, n], seg_a_in, seg_b_in, radius_in, length_in, b, i)
         acc += wp.log(1.0 + d * inv_s)
     partial_out[b, t, c] = acc
 
@@ -187,12 +189,13 @@ def full_fitness_finish(
     images: Images,
     clock: Clock,
     # Data in:
-    members: wp.array2d[wp.int32],  # (B, T)
-    partial: wp.array3d[float],  # (B, T, n_chunks)
-    collisions: wp.array2d[wp.int32],  # (B, M)
+    members_in: wp.array2d[wp.int32],  # (B, n)
+    partial_in: wp.array3d[float],  # (B, n, n_chunks)
+    collisions_in: wp.array2d[wp.int32],  # (B, M)
     # Data out:
-    fitness_out: wp.array2d[float],  # (B, T)
-    evals_out: wp.array[wp.int64],  # (B,)
+    fitness_out: wp.array2d[float],  # (B, n)
+    # Data in/out:
+    evals_inout: wp.array[wp.int64],  # (B,) += pose-point evaluations done
 ):
     """Second pass: sum the image's own chunks in order and apply the collision factor."""
     b, t = wp.tid()
@@ -200,8 +203,8 @@ def full_fitness_finish(
         return
     n = images.n_points[b]
     acc = float(0.0)
-    for c in range(partial.shape[2]):
-        acc += partial[b, t, c]
-    col = float(collisions[b, members[b, t]])
+    for c in range(partial_in.shape[2]):
+        acc += partial_in[b, t, c]
+    col = float(collisions_in[b, members_in[b, t]])
     fitness_out[b, t] = -(1.0 + model.epsilon * col) * acc / float(n)
-    wp.atomic_add(evals_out, b, wp.int64(n))
+    wp.atomic_add(evals_inout, b, wp.int64(n))

@@ -15,8 +15,9 @@ launches, each as wide as its work (:func:`warpose.search.step.local_search` run
    the search's degrees of freedom (:func:`point_jacobian`);
    ``gn_normal``, a thread a (row, dof): that dof's row of ``w J^T J`` and entry of ``w d J``,
    summed over the points in their order (bit for bit what one thread per row would sum);
-3. ``gn_solve``, a thread a row: solves (H + lambda diag(H) + mu I) delta = -g by an L^T D L factorization along the tree
-   of degrees of freedom (``model.dof_parent``: H couples a dof only with its ancestors, so
+3. ``gn_solve``, a thread a row: solves (J^T W J + lambda diag(J^T W J) + mu I) delta = -g by an
+   L^T diag L factorization along the tree of degrees of freedom (``model.dof_parent``:
+   J^T W J couples a dof only with its ancestors, so
    nothing fills in; for the humanoid 11,441 multiply-adds instead of a dense Cholesky's
    79,092) and applies delta (root rotation
    through the exponential map, link parameters clamped to [0, 1]) and poses the trial;
@@ -351,12 +352,13 @@ def chain_dofs(model: SkeletonModel, j: int, idx: wp.array3d[wp.int32], b: int, 
 @wp.func
 def _solve_trial(model: SkeletonModel, genome: wp.array3d[float], s: GaussNewtonScratch, b: int, i: int, lam: float):
     """Row (b, i)'s step from its normal equations (normal, rhs): the damped
-    (H + lam diag(H) + mu I) delta = -g solved into ``delta``, the trial genome and its pose."""
+    (J^T W J + lam diag(J^T W J) + mu I) delta = -g solved into ``delta``, the trial genome and its
+    pose."""
     G = genome.shape[2]
     D = G - 1
-    # damped A = H + lam diag(H) + mu I, factored in place as L^T D L along the dof tree
-    # (model.dof_parent: H is nonzero only between a dof and its ancestors, so the
-    # factorization makes no fill-in; MuJoCo's mj_factorM), then A delta = -g
+    # the damped matrix J^T W J + lam diag(J^T W J) + mu I, factored in place as L^T diag L along
+    # the dof tree (model.dof_parent: J^T W J is nonzero only between a dof and its ancestors, so
+    # the factorization makes no fill-in; MuJoCo's mj_factorM), then solved for delta with -g
     big = float(0.0)
     for x in range(D):
         big = wp.max(big, s.normal[b, i, tri(x, x)])
@@ -412,12 +414,12 @@ def gn_begin(
     model: SkeletonModel,
     clock: Clock,
     # Data in:
-    genome: wp.array3d[float],  # (B, M, G)
+    genome_in: wp.array3d[float],  # (B, M, G)
     first: int,  # 1: the first step of a call (lambda starts at ``damping``)
-    damping: float,  # lambda of the first step (relative to diag(H))
+    damping: float,  # lambda of the first step (relative to diag(J^T W J))
     row0: int,  # first row of this launch
     # Data out:
-    scratch: GaussNewtonScratch,  # the current pose and the world axes; lam at the first step
+    scratch_out: GaussNewtonScratch,  # the current pose and the world axes; lam at the first step
 ):
     """A step's start, one thread a row: the row's pose (forward kinematics with the world axis
     of every rotation entry)."""
@@ -425,10 +427,10 @@ def gn_begin(
     i = r + row0
     if not active(clock, b):
         return
-    s = scratch
+    s = scratch_out
     if first != 0:
         s.lam[b, i] = damping
-    pose_with_axes(model, genome, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
+    pose_with_axes(model, genome_in, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
 
 
 @wp.kernel
@@ -438,13 +440,13 @@ def gn_points(
     images: Images,
     clock: Clock,
     # Data in:
-    subsets: wp.array3d[wp.int32],  # (B, Q, K) point indices of the predictors
-    predictor: wp.array[wp.int32],  # (B,) the current predictor
-    genome: wp.array3d[float],  # (B, M, G)
+    subsets_in: wp.array3d[wp.int32],  # (B, Q, K) point indices of the predictors
+    predictor_in: wp.array[wp.int32],  # (B,) the current predictor
+    genome_in: wp.array3d[float],  # (B, M, G)
     purpose: int,  # stream purpose of the extra points
     row0: int,
     # Data in/out:
-    scratch: GaussNewtonScratch,  # in: the current pose; out: jac, link, weight, dist, loss of each point
+    scratch_inout: GaussNewtonScratch,  # in: the current pose; out: jac, link, weight, dist, loss of each point
 ):
     """One thread a (row, sample point) pair: the point's nearest capsule surface, its signed
     distance d, its term ln(1 + |d| / sigma) of Eq. 1, its IRLS weight and its Jacobian row."""
@@ -452,8 +454,8 @@ def gn_points(
     i = r + row0
     if not active(clock, b):
         return
-    _point_terms(model, images, subsets, predictor[b], _row_key(images, clock, purpose, b, i), genome, scratch, b, i,
-                 m, m)
+    _point_terms(model, images, subsets_in, predictor_in[b], _row_key(images, clock, purpose, b, i), genome_in,
+                 scratch_inout, b, i, m, m)
 
 
 @wp.kernel
@@ -463,9 +465,9 @@ def gn_normal(
     clock: Clock,
     row0: int,
     # Data in/out:
-    scratch: GaussNewtonScratch,  # in: jac, link, weight, dist; out: normal (row x), rhs[x]
+    scratch_inout: GaussNewtonScratch,  # in: jac, link, weight, dist; out: normal (row x), rhs[x]
 ):
-    """One thread a (row, dof x) pair: row x of the normal equations, H[x, a] = sum over the
+    """One thread a (row, dof x) pair: row x of the normal equations, (J^T W J)[x, a] = sum over the
     sample of w J[x] J[a] for x and each of its ancestors a, and g[x] = sum of w J[x] d, over
     the points whose Jacobian row holds x (those on a link of x's link's subtree; a radius:
     on its own link; ``jac`` holds stale values elsewhere). The points are summed in their
@@ -476,7 +478,7 @@ def gn_normal(
     i = r + row0
     if not active(clock, b):
         return
-    s = scratch
+    s = scratch_inout
     n = s.loss.shape[2]
     p0 = model.pair_start[x]
     lx = model.dof_link[x]
@@ -519,25 +521,26 @@ def gn_solve(
     model: SkeletonModel,
     clock: Clock,
     # Data in:
-    genome: wp.array3d[float],  # (B, M, G)
+    genome_in: wp.array3d[float],  # (B, M, G)
     row0: int,
     # Data in/out:
-    scratch: GaussNewtonScratch,  # in: normal, rhs, loss, the current pose, lam; out: f_cur, delta, trial, t_* pose
+    scratch_inout: GaussNewtonScratch,  # in: normal, rhs, loss, current pose, lam; out: f_cur, delta, trial, t_*
 ):
     """One thread a row: the current pose's Eq. 1 on the sample (collisions included), then
-    (H + lambda diag(H) + mu I) delta = -g by L^T D L along the dof tree, and the trial pose."""
+    (J^T W J + lambda diag(J^T W J) + mu I) delta = -g by L^T diag L along the dof tree, and the
+    trial pose."""
     b, r = wp.tid()
     i = r + row0
     if not active(clock, b):
         return
-    s = scratch
+    s = scratch_inout
     n = s.loss.shape[2]
     acc = float(0.0)
     for m in range(n):
         acc += s.loss[b, i, m]
     hits = collision_count(model, s.seg_a, s.seg_b, s.radius, s.length, b, i)
     s.f_cur[b, i] = -(1.0 + model.epsilon * float(hits)) * acc / float(n)
-    _solve_trial(model, genome, s, b, i, s.lam[b, i])
+    _solve_trial(model, genome_in, s, b, i, s.lam[b, i])
 
 
 @wp.kernel
@@ -547,21 +550,21 @@ def gn_trial_points(
     images: Images,
     clock: Clock,
     # Data in:
-    subsets: wp.array3d[wp.int32],  # (B, Q, K)
-    predictor: wp.array[wp.int32],  # (B,)
+    subsets_in: wp.array3d[wp.int32],  # (B, Q, K)
+    predictor_in: wp.array[wp.int32],  # (B,)
     purpose: int,
     row0: int,
     # Data in/out:
-    scratch: GaussNewtonScratch,  # in: the trial pose; out: t_loss of each point
+    scratch_inout: GaussNewtonScratch,  # in: the trial pose; out: t_loss of each point
 ):
     """One thread a (row, sample point) pair: the point's term of Eq. 1 under the trial pose."""
     b, r, m = wp.tid()
     i = r + row0
     if not active(clock, b):
         return
-    s = scratch
-    s.t_loss[b, i, m] = _trial_term(model, images, subsets, predictor[b], _row_key(images, clock, purpose, b, i), s,
-                                    b, i, m)
+    s = scratch_inout
+    s.t_loss[b, i, m] = _trial_term(model, images, subsets_in, predictor_in[b], _row_key(images, clock, purpose, b, i),
+                                    s, b, i, m)
 
 
 @wp.kernel
@@ -570,11 +573,12 @@ def gn_accept(
     model: SkeletonModel,
     clock: Clock,
     row0: int,
-    # Data in:
-    scratch: GaussNewtonScratch,  # in: f_cur, t_loss, trial, the trial pose; out: lam
     # Data in/out:
-    genome: wp.array3d[float],  # (B, M, G) the trial where it is fitter
-    evals_out: wp.array[wp.int64],  # (B,) += pose-point evaluations done
+    scratch_inout: GaussNewtonScratch,  # in: f_cur, t_loss, trial, the trial pose, lam; out: lam
+    # Data out:
+    genome_out: wp.array3d[float],  # (B, M, G) the trial where it is fitter (other rows untouched)
+    # Data in/out:
+    evals_inout: wp.array[wp.int64],  # (B,) += pose-point evaluations done
 ):
     """One thread a row: the trial's Eq. 1 on the sample (collisions included); kept when
     fitter (lambda / 3.33), else lambda x 10. A step costs 2 n evaluations."""
@@ -582,13 +586,13 @@ def gn_accept(
     i = r + row0
     if not active(clock, b):
         return
-    s = scratch
+    s = scratch_inout
     n = s.t_loss.shape[2]
     acc = float(0.0)
     for m in range(n):
         acc += s.t_loss[b, i, m]
-    _accept(model, genome, s, b, i, s.f_cur[b, i], acc, n)
-    wp.atomic_add(evals_out, b, wp.int64(2 * n))
+    _accept(model, genome_out, s, b, i, s.f_cur[b, i], acc, n)
+    wp.atomic_add(evals_inout, b, wp.int64(2 * n))
 
 
 @wp.kernel
@@ -598,16 +602,18 @@ def gn_rows(
     images: Images,
     clock: Clock,
     # Data in:
-    subsets: wp.array3d[wp.int32],  # (B, Q, K) point indices of the predictors
-    predictor: wp.array[wp.int32],  # (B,) the current predictor
+    subsets_in: wp.array3d[wp.int32],  # (B, Q, K) point indices of the predictors
+    predictor_in: wp.array[wp.int32],  # (B,) the current predictor
     iterations: int,  # Levenberg-Marquardt steps per row
-    damping: float,  # lambda of the first step (relative to diag(H))
+    damping: float,  # lambda of the first step (relative to diag(J^T W J))
     purpose: int,  # stream purpose of the extra points
     row0: int,  # first row of this launch
     # Data in/out:
-    genome: wp.array3d[float],  # (B, M, G)
-    scratch: GaussNewtonScratch,  # slot 0 of the per-point arrays, jidx, the normal equations, the poses
-    evals_out: wp.array[wp.int64],  # (B,) += pose-point evaluations done
+    genome_inout: wp.array3d[float],  # (B, M, G)
+    # Data out:
+    scratch_out: GaussNewtonScratch,  # workspace: slot 0 of the per-point arrays, jidx, the normal equations, poses
+    # Data in/out:
+    evals_inout: wp.array[wp.int64],  # (B,) += pose-point evaluations done
 ):
     """One thread a row for the whole call (the CPU's variant, where a core runs a row's loop):
     each step's stages in series, with the wide kernels' functions, the normal equations summed
@@ -618,15 +624,15 @@ def gn_rows(
     i = r + row0
     if not active(clock, b):
         return
-    s = scratch
-    G = genome.shape[2]
+    s = scratch_out
+    G = genome_inout.shape[2]
     D = G - 1
     n = s.loss.shape[2]
-    q = predictor[b]
+    q = predictor_in[b]
     key = _row_key(images, clock, purpose, b, i)
     s.lam[b, i] = damping
     for it in range(iterations):
-        pose_with_axes(model, genome, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
+        pose_with_axes(model, genome_inout, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
         for x in range(D):  # only a dof's entries with its ancestors are ever nonzero
             s.rhs[b, i, x] = 0.0
             a = x
@@ -635,7 +641,7 @@ def gn_rows(
                 a = model.dof_parent[a]
         acc = float(0.0)
         for m in range(n):
-            _point_terms(model, images, subsets, q, key, genome, s, b, i, m, 0)
+            _point_terms(model, images, subsets_in, q, key, genome_inout, s, b, i, m, 0)
             acc += s.loss[b, i, 0]
             j = s.link[b, i, 0]
             if j >= 0:
@@ -652,12 +658,12 @@ def gn_rows(
                         s.normal[b, i, t] = s.normal[b, i, t] + wx * s.jac[b, i, 0, ry]
         hits = collision_count(model, s.seg_a, s.seg_b, s.radius, s.length, b, i)
         f_cur = -(1.0 + model.epsilon * float(hits)) * acc / float(n)
-        _solve_trial(model, genome, s, b, i, s.lam[b, i])
+        _solve_trial(model, genome_inout, s, b, i, s.lam[b, i])
         acc_t = float(0.0)
         for m in range(n):
-            acc_t += _trial_term(model, images, subsets, q, key, s, b, i, m)
-        _accept(model, genome, s, b, i, f_cur, acc_t, n)
-    wp.atomic_add(evals_out, b, wp.int64(2 * iterations * n))
+            acc_t += _trial_term(model, images, subsets_in, q, key, s, b, i, m)
+        _accept(model, genome_inout, s, b, i, f_cur, acc_t, n)
+    wp.atomic_add(evals_inout, b, wp.int64(2 * iterations * n))
 
 
 @wp.kernel
@@ -665,10 +671,10 @@ def jacobian_rows(
     # Model:
     model: SkeletonModel,
     # Data in:
-    genome: wp.array3d[float],  # (B, R, G)
-    points: wp.array3d[wp.vec3],  # (B, R, n) points to differentiate at
-    scratch: GaussNewtonScratch,
+    genome_in: wp.array3d[float],  # (B, R, G)
+    points_in: wp.array3d[wp.vec3],  # (B, R, n) points to differentiate at
     # Data out:
+    scratch_out: GaussNewtonScratch,  # workspace: the pose and the world axes
     link_out: wp.array3d[wp.int32],  # (B, R, n) nearest link (-1 none)
     dist_out: wp.array3d[float],  # (B, R, n) signed distance [m]
     jac_out: wp.array4d[float],  # (B, R, n, D) the Jacobian row of each point (zero beforehand)
@@ -676,11 +682,11 @@ def jacobian_rows(
     """For tests and tools: each point's nearest link, signed distance and dense Jacobian row
     (the rows the local search uses)."""
     b, i = wp.tid()
-    s = scratch
-    pose_with_axes(model, genome, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
-    root_p = wp.vec3(genome[b, i, 0], genome[b, i, 1], genome[b, i, 2])
-    for m in range(points.shape[2]):
-        pt = points[b, i, m]
+    s = scratch_out
+    pose_with_axes(model, genome_in, b, i, 1, s.origin, s.rot, s.length, s.radius, s.seg_a, s.seg_b, s.axis)
+    root_p = wp.vec3(genome_in[b, i, 0], genome_in[b, i, 1], genome_in[b, i, 2])
+    for m in range(points_in.shape[2]):
+        pt = points_in[b, i, m]
         near = nearest_capsule(model, pt, s.seg_a, s.seg_b, s.radius, s.length, b, i)
         j = int(near[0])
         link_out[b, i, m] = j

@@ -61,27 +61,27 @@ def segment_segment_distance(p1: wp.vec3, q1: wp.vec3, p2: wp.vec3, q2: wp.vec3)
 @wp.kernel
 def capsule_distance_kernel(
     # Data in:
-    points: wp.array[wp.vec3],
-    seg_a: wp.array[wp.vec3],
-    seg_b: wp.array[wp.vec3],
-    radius: wp.array[float],
+    points_in: wp.array[wp.vec3],
+    seg_a_in: wp.array[wp.vec3],
+    seg_b_in: wp.array[wp.vec3],
+    radius_in: wp.array[float],
     # Data out:
     dist_out: wp.array2d[float],
 ):
     """dist_out[n, j]: distance of point n to the surface of capsule j (for tests and tools)."""
     n, j = wp.tid()
-    dist_out[n, j] = capsule_surface_distance(points[n], seg_a[j], seg_b[j], radius[j])
+    dist_out[n, j] = capsule_surface_distance(points_in[n], seg_a_in[j], seg_b_in[j], radius_in[j])
 
 
 @wp.kernel
 def segment_distance_kernel(
     # Data in:
-    p1: wp.array[wp.vec3],
-    q1: wp.array[wp.vec3],
-    p2: wp.array[wp.vec3],
-    q2: wp.array[wp.vec3],
+    p1_in: wp.array[wp.vec3],
+    q1_in: wp.array[wp.vec3],
+    p2_in: wp.array[wp.vec3],
+    q2_in: wp.array[wp.vec3],
     # Data out:
     dist_out: wp.array[float],
 ):
     i = wp.tid()
-    dist_out[i] = segment_segment_distance(p1[i], q1[i], p2[i], q2[i])
+    dist_out[i] = segment_segment_distance(p1_in[i], q1_in[i], p2_in[i], q2_in[i])

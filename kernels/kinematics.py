@@ -12,7 +12,7 @@ __all__ = ["SkeletonModel", "genome_param", "pose_individual", "forward_kinemati
 
 @wp.struct
 class SkeletonModel:
-    """Static arrays of one skeleton (L links, R rotation entries, C collision pairs)."""
+    """Static arrays of one skeleton (L links, E rotation entries, C collision pairs, G genome slots)."""
 
     n_links: int
     parent: wp.array[wp.int32]  # (L,) parent link, -1 under the root
@@ -23,11 +23,11 @@ class SkeletonModel:
     rad_lo: wp.array[float]  # (L,) radius as a fraction of half the length
     rad_hi: wp.array[float]
     rad_slot: wp.array[wp.int32]
-    rot_start: wp.array[wp.int32]  # (L + 1,)
-    rot_q_lo: wp.array[wp.quat]  # (R,) SLERP start, parent link frame
-    rot_axis: wp.array[wp.vec3]  # (R,) SLERP arc axis
-    rot_angle: wp.array[float]  # (R,) SLERP arc angle [rad]
-    rot_slot: wp.array[wp.int32]  # (R,) genome slot, -1 fixed
+    rot_start: wp.array[wp.int32]  # (L + 1,) link k's entries are rot_start[k]..rot_start[k + 1]-1
+    rot_q_lo: wp.array[wp.quat]  # (E,) SLERP start, parent link frame
+    rot_axis: wp.array[wp.vec3]  # (E,) SLERP arc axis
+    rot_angle: wp.array[float]  # (E,) SLERP arc angle [rad]
+    rot_slot: wp.array[wp.int32]  # (E,) genome slot, -1 fixed
     node_start: wp.array[wp.int32]  # (L + 2,) genome slots of node n (0 = root, k + 1 = link k)
     slot_node: wp.array[wp.int32]  # (G,) node of each genome slot
     sub_lo: wp.array[wp.int32]  # (L,) first genome slot of link k's subtree (recombination)
@@ -39,8 +39,8 @@ class SkeletonModel:
     subtree_end: wp.array[wp.int32]  # (L,) the subtree of link k is links k..subtree_end[k]-1
     subtree_depth: wp.array[wp.int32]  # (L,) deepest depth within link k's subtree
     dof_parent: wp.array[wp.int32]  # (G - 1,) previous degree of freedom on the chain from the root (-1: none)
-    pair_start: wp.array[wp.int32]  # (G,) dof x's pairs (x, each ancestor from x itself up) start here
-    pair_first: wp.array[wp.int32]  # (pairs,) 1: x comes before that ancestor in a point's Jacobian row
+    pair_start: wp.array[wp.int32]  # (D + 1,) dof x's pairs (x, each ancestor from x itself up) start here
+    pair_first: wp.array[wp.int32]  # (n_dof_pairs,) 1: x comes before that ancestor in a point's Jacobian row
     dof_link: wp.array[wp.int32]  # (G - 1,) the link whose genome slot the dof is (-1: the root's)
     dof_radius: wp.array[wp.int32]  # (G - 1,) 1: the dof is its link's radius
     n_pairs: int
@@ -107,14 +107,14 @@ def forward_kinematics(
     # Model:
     model: SkeletonModel,
     # Data in:
-    genome: wp.array3d[float],  # (B, M, G)
+    genome_in: wp.array3d[float],  # (B, M, G)
     # Data out:
-    origin: wp.array3d[wp.vec3],  # (B, M, L) [m]
-    rot: wp.array3d[wp.quat],  # (B, M, L)
-    length: wp.array3d[float],  # (B, M, L) [m]
-    seg_a: wp.array3d[wp.vec3],  # (B, M, L) capsule core start [m]
-    seg_b: wp.array3d[wp.vec3],  # (B, M, L) capsule core end [m]
-    radius: wp.array3d[float],  # (B, M, L) [m]
+    origin_out: wp.array3d[wp.vec3],  # (B, M, L) [m]
+    rot_out: wp.array3d[wp.quat],  # (B, M, L)
+    length_out: wp.array3d[float],  # (B, M, L) [m]
+    seg_a_out: wp.array3d[wp.vec3],  # (B, M, L) capsule core start [m]
+    seg_b_out: wp.array3d[wp.vec3],  # (B, M, L) capsule core end [m]
+    radius_out: wp.array3d[float],  # (B, M, L) [m]
 ):
     b, i = wp.tid()
-    pose_individual(model, genome, b, i, origin, rot, length, seg_a, seg_b, radius)
+    pose_individual(model, genome_in, b, i, origin_out, rot_out, length_out, seg_a_out, seg_b_out, radius_out)

@@ -51,8 +51,8 @@ def ray_mesh_kernel(
     mesh: wp.uint64,
     max_t: float,
     # Data in:
-    origins: wp.array[wp.vec3],
-    directions: wp.array[wp.vec3],
+    origins_in: wp.array[wp.vec3],
+    directions_in: wp.array[wp.vec3],
     # Data out:
     t_out: wp.array[float],
     face_out: wp.array[wp.int32],
@@ -60,7 +60,7 @@ def ray_mesh_kernel(
     """One thread per ray: the distance ``t`` [m] along the unit direction to the first
     triangle hit (-1 for a miss) and that triangle's index (-1 for a miss)."""
     i = wp.tid()
-    q = wp.mesh_query_ray(mesh, origins[i], wp.normalize(directions[i]), max_t)
+    q = wp.mesh_query_ray(mesh, origins_in[i], wp.normalize(directions_in[i]), max_t)
     if q.result:
         t_out[i] = q.t
         face_out[i] = q.face

@@ -97,10 +97,10 @@ def offspring(
     mutation: float,  # probability that a node of a child is redrawn
     exchange: float,  # probability that a child swaps the parameters of two identical sibling subtrees
     half_turn: float,  # probability that a child turns half a turn about the vertical, limbs exchanged
-    swap_maps: wp.array2d[wp.int32],  # (1 + S, G) row 0: the half-turn's slot map, rows 1..S one sibling pair each
+    swap_maps: wp.array2d[wp.int32],  # (1 + n_swaps, G) row 0: the half-turn's slot map, rows 1.. one sibling pair each
     # Data in/out (rows P.. written):
-    genome: wp.array3d[float],  # (B, M, G)
-    age: wp.array2d[wp.int32],  # (B, M)
+    genome_inout: wp.array3d[float],  # (B, M, G)
+    age_inout: wp.array2d[wp.int32],  # (B, M)
     # Data out:
     crossover_out: wp.array2d[wp.int32],  # (B, P // 2) crossover link of each pair, -1 none
 ):
@@ -113,9 +113,9 @@ def offspring(
     row = P + c
     if c == 2 * n_pairs:  # the immigrant
         k_imm = key_of(key_of(images.key[b], PURPOSE_IMMIGRANT), gen)
-        genome[b, row, s] = random_slot(images, b, k_imm, s)
+        genome_inout[b, row, s] = random_slot(images, b, k_imm, s)
         if s == 0:
-            age[b, row] = 0
+            age_inout[b, row] = 0
         return
     k_gen = key_of(key_of(images.key[b], PURPOSE_OFFSPRING), gen)
     pair = c // 2
@@ -145,16 +145,16 @@ def offspring(
     t = s
     if m >= 0:
         t = swap_maps[m, s]
-    v = child_slot(model, images, genome, b, src, other, link, k_mut, mutation, t)
+    v = child_slot(model, images, genome_inout, b, src, other, link, k_mut, mutation, t)
     if turn and s >= 3 and s < 7:  # the root turned half a turn about its own vertical (local +Z)
-        q = wp.quat(child_slot(model, images, genome, b, src, other, link, k_mut, mutation, 3),
-                    child_slot(model, images, genome, b, src, other, link, k_mut, mutation, 4),
-                    child_slot(model, images, genome, b, src, other, link, k_mut, mutation, 5),
-                    child_slot(model, images, genome, b, src, other, link, k_mut, mutation, 6))
+        q = wp.quat(child_slot(model, images, genome_inout, b, src, other, link, k_mut, mutation, 3),
+                    child_slot(model, images, genome_inout, b, src, other, link, k_mut, mutation, 4),
+                    child_slot(model, images, genome_inout, b, src, other, link, k_mut, mutation, 5),
+                    child_slot(model, images, genome_inout, b, src, other, link, k_mut, mutation, 6))
         q = q * wp.quat(0.0, 0.0, 1.0, 0.0)
         v = q[s - 3]
-    genome[b, row, s] = v
+    genome_inout[b, row, s] = v
     if s == 0:
-        age[b, row] = wp.max(age[b, pa], age[b, pb])
+        age_inout[b, row] = wp.max(age_inout[b, pa], age_inout[b, pb])
         if c - 2 * pair == 0:
             crossover_out[b, pair] = link

@@ -64,8 +64,8 @@ def predictor_offspring(
     clock: Clock,
     half_bits: int,  # 4**half_bits >= Q
     # Data in:
-    rounds: wp.array[wp.int32],  # (B,) rounds of predictor evolution the image has done (its stream)
-    subsets: wp.array3d[wp.int32],  # (B, Q, K)
+    rounds_in: wp.array[wp.int32],  # (B,) rounds of predictor evolution the image has done (its stream)
+    subsets_in: wp.array3d[wp.int32],  # (B, Q, K)
     # Data out:
     children_out: wp.array3d[wp.int32],  # (B, 2 (Q // 2), K)
     parent_out: wp.array2d[wp.int32],  # (B, 2 (Q // 2)) the parent each child may replace
@@ -76,9 +76,9 @@ def predictor_offspring(
     b, c, k = wp.tid()
     if not active(clock, b):
         return
-    Q = subsets.shape[1]
-    K = subsets.shape[2]
-    k_gen = key_of(key_of(images.key[b], PURPOSE_PREDICTOR), rounds[b])
+    Q = subsets_in.shape[1]
+    K = subsets_in.shape[2]
+    k_gen = key_of(key_of(images.key[b], PURPOSE_PREDICTOR), rounds_in[b])
     pair = c // 2
     pa = permute(2 * pair, Q, half_bits, k_gen)
     pb = permute(2 * pair + 1, Q, half_bits, k_gen)
@@ -91,9 +91,9 @@ def predictor_offspring(
     cut = int(1)
     if K > 1:
         cut = 1 + below(k_pair, 0, K - 1)
-    v = subsets[b, second, k]
+    v = subsets_in[b, second, k]
     if k < cut:
-        v = subsets[b, first, k]
+        v = subsets_in[b, first, k]
     k_child = key_of(k_gen, 1 + Q + c)
     if uniform(k_child, 2 * k) < 0.125:
         v = below(k_child, 2 * k + 1, images.n_points[b])
@@ -107,15 +107,15 @@ def predictor_scores(
     # Model:
     clock: Clock,
     # Data in:
-    on_trainers: wp.array3d[float],  # (B, T, Q) fitness of the trainers on each predictor
-    trainer_exact: wp.array2d[float],  # (B, T) their full-cloud fitness
+    on_trainers_in: wp.array3d[float],  # (B, T, Q) fitness of the trainers on each predictor
+    trainer_exact_in: wp.array2d[float],  # (B, T) their full-cloud fitness
     # Data out:
     score_out: wp.array2d[float],  # (B, Q)
 ):
     b, q = wp.tid()
     if not active(clock, b):
         return
-    score_out[b, q] = rank_agreement(on_trainers, b, q, trainer_exact, trainer_exact.shape[1])
+    score_out[b, q] = rank_agreement(on_trainers_in, b, q, trainer_exact_in, trainer_exact_in.shape[1])
 
 
 @wp.kernel
@@ -123,14 +123,15 @@ def predictor_replace(
     # Model:
     clock: Clock,
     # Data in:
-    children: wp.array3d[wp.int32],  # (B, C, K)
-    parent: wp.array2d[wp.int32],  # (B, C)
-    children_on_trainers: wp.array3d[float],  # (B, T, C)
-    trainer_exact: wp.array2d[float],  # (B, T)
+    children_in: wp.array3d[wp.int32],  # (B, 2 (Q // 2), K)
+    parent_in: wp.array2d[wp.int32],  # (B, 2 (Q // 2))
+    children_on_trainers_in: wp.array3d[float],  # (B, T, 2 (Q // 2))
+    trainer_exact_in: wp.array2d[float],  # (B, T)
+    # Data out:
+    subsets_out: wp.array3d[wp.int32],  # (B, Q, K) a parent's row replaced by its child's where it wins
     # Data in/out:
-    subsets: wp.array3d[wp.int32],  # (B, Q, K)
-    score: wp.array2d[float],  # (B, Q)
-    rounds: wp.array[wp.int32],  # (B,) rounds done: one more after this one
+    score_inout: wp.array2d[float],  # (B, Q)
+    rounds_inout: wp.array[wp.int32],  # (B,) rounds done: one more after this one
 ):
     """A child replaces its parent when it ranks the trainers at least as well (line 26).
     Every parent has one child, so no two threads write one predictor. The image's round
@@ -139,13 +140,13 @@ def predictor_replace(
     if not active(clock, b):
         return
     if c == 0:
-        rounds[b] = rounds[b] + 1
-    s = rank_agreement(children_on_trainers, b, c, trainer_exact, trainer_exact.shape[1])
-    p = parent[b, c]
-    if s >= score[b, p]:
-        for k in range(subsets.shape[2]):
-            subsets[b, p, k] = children[b, c, k]
-        score[b, p] = s
+        rounds_inout[b] = rounds_inout[b] + 1
+    s = rank_agreement(children_on_trainers_in, b, c, trainer_exact_in, trainer_exact_in.shape[1])
+    p = parent_in[b, c]
+    if s >= score_inout[b, p]:
+        for k in range(subsets_out.shape[2]):
+            subsets_out[b, p, k] = children_in[b, c, k]
+        score_inout[b, p] = s
 
 
 @wp.kernel
@@ -153,23 +154,24 @@ def choose_predictor(
     # Model:
     clock: Clock,
     # Data in:
-    subsets: wp.array3d[wp.int32],  # (B, Q, K)
-    score: wp.array2d[float],  # (B, Q)
+    subsets_in: wp.array3d[wp.int32],  # (B, Q, K)
+    score_in: wp.array2d[float],  # (B, Q)
     # Data out:
     current_out: wp.array[wp.int32],  # (B,) the predictor the population is scored with
-    usage_out: wp.array2d[wp.int32],  # (B, N_max) += 1 for each of its points
+    # Data in/out:
+    usage_inout: wp.array2d[wp.int32],  # (B, N_max) += 1 for each of its points
 ):
     """The best-scoring predictor (the first of equals) becomes the current one (line 28)."""
     b, k = wp.tid()
     if not active(clock, b):
         return
     best = int(0)
-    for q in range(1, score.shape[1]):
-        if sortable(score[b, q]) > sortable(score[b, best]):
+    for q in range(1, score_in.shape[1]):
+        if sortable(score_in[b, q]) > sortable(score_in[b, best]):
             best = q
     if k == 0:
         current_out[b] = best
-    wp.atomic_add(usage_out, b, subsets[b, best, k], 1)
+    wp.atomic_add(usage_inout, b, subsets_in[b, best, k], 1)
 
 
 @wp.kernel
@@ -180,7 +182,8 @@ def random_predictor(
     # Data out:
     subsets_out: wp.array3d[wp.int32],  # (B, 1, K)
     current_out: wp.array[wp.int32],  # (B,)
-    usage_out: wp.array2d[wp.int32],  # (B, N_max)
+    # Data in/out:
+    usage_inout: wp.array2d[wp.int32],  # (B, N_max)
 ):
     """REV: a fresh uniform sample of K points (with replacement) every generation."""
     b, k = wp.tid()
@@ -192,7 +195,7 @@ def random_predictor(
     subsets_out[b, 0, k] = i
     if k == 0:
         current_out[b] = 0
-    wp.atomic_add(usage_out, b, i, 1)
+    wp.atomic_add(usage_inout, b, i, 1)
 
 
 @wp.kernel
@@ -200,9 +203,9 @@ def trainer_keys(
     # Model:
     clock: Clock,
     # Data in:
-    on_predictors: wp.array3d[float],  # (B, P, Q) the population on every predictor
-    current: wp.array[wp.int32],  # (B,)
-    best: wp.array2d[wp.int32],  # (B, 1) the fittest row on the current predictor
+    on_predictors_in: wp.array3d[float],  # (B, P, Q) the population on every predictor
+    current_in: wp.array[wp.int32],  # (B,)
+    best_in: wp.array2d[wp.int32],  # (B, 1) the fittest row on the current predictor
     # Data out:
     key_out: wp.array2d[float],  # (B, P)
 ):
@@ -211,17 +214,17 @@ def trainer_keys(
     b, i = wp.tid()
     if not active(clock, b):
         return
-    Q = on_predictors.shape[2]
+    Q = on_predictors_in.shape[2]
     mean = float(0.0)
     for q in range(Q):
-        mean += sortable(on_predictors[b, i, q])
+        mean += sortable(on_predictors_in[b, i, q])
     mean = mean / float(Q)
     var = float(0.0)
     for q in range(Q):
-        d = sortable(on_predictors[b, i, q]) - mean
+        d = sortable(on_predictors_in[b, i, q]) - mean
         var += d * d
     k = wp.sqrt(var / float(Q))
-    if i == best[b, 0]:
+    if i == best_in[b, 0]:
         k = 3.0e38
     key_out[b, i] = k
 
@@ -231,24 +234,25 @@ def elite_update(
     # Model:
     clock: Clock,
     # Data in:
-    candidates: wp.array3d[float],  # (B, T, G)
-    exact: wp.array2d[float],  # (B, T) their full-cloud fitness
+    candidates_in: wp.array3d[float],  # (B, n, G) n poses (T trainers, 1 or A arbitration rows)
+    exact_in: wp.array2d[float],  # (B, n) their full-cloud fitness
+    # Data out:
+    elite_genome_out: wp.array3d[float],  # (B, 1, G) the best pose ever scored on the full cloud (where it improves)
     # Data in/out:
-    elite_genome: wp.array3d[float],  # (B, 1, G) the best pose ever scored on the full cloud
-    elite_fitness: wp.array2d[float],  # (B, 1)
+    elite_fitness_inout: wp.array2d[float],  # (B, 1)
 ):
     b = wp.tid()
     if not active(clock, b):
         return
     best = int(0)
-    for t in range(1, exact.shape[1]):
-        if sortable(exact[b, t]) > sortable(exact[b, best]):
+    for t in range(1, exact_in.shape[1]):
+        if sortable(exact_in[b, t]) > sortable(exact_in[b, best]):
             best = t
-    f = sortable(exact[b, best])
-    if f > elite_fitness[b, 0]:
-        elite_fitness[b, 0] = f
-        for s in range(elite_genome.shape[2]):
-            elite_genome[b, 0, s] = candidates[b, best, s]
+    f = sortable(exact_in[b, best])
+    if f > elite_fitness_inout[b, 0]:
+        elite_fitness_inout[b, 0] = f
+        for s in range(elite_genome_out.shape[2]):
+            elite_genome_out[b, 0, s] = candidates_in[b, best, s]
 
 
 @wp.kernel
@@ -256,15 +260,16 @@ def history_write(
     # Model:
     clock: Clock,
     # Data in:
-    value: wp.array2d[float],  # (B, 1) the fitness to record
+    value_in: wp.array2d[float],  # (B, 1) the fitness to record
+    # Data out:
+    history_out: wp.array2d[float],  # (B, history_slots) entry history_count_inout[b] written
     # Data in/out:
-    history: wp.array2d[float],  # (B, H)
-    history_count: wp.array[wp.int32],  # (B,)
+    history_count_inout: wp.array[wp.int32],  # (B,)
 ):
     b = wp.tid()
     if not active(clock, b):
         return
-    h = history_count[b]
-    if h < history.shape[1]:
-        history[b, h] = value[b, 0]
-    history_count[b] = h + 1
+    h = history_count_inout[b]
+    if h < history_out.shape[1]:
+        history_out[b, h] = value_in[b, 0]
+    history_count_inout[b] = h + 1

@@ -107,7 +107,7 @@ def ray_capsule(ro: wp.vec3, rd: wp.vec3, a: wp.vec3, b: wp.vec3, r: float) -> f
         oa = o - a
 
         # Infinite cylinder: |perp(oa + t rd)|^2 = r^2, perp = the part normal to w.
-        # A = |rd x w|^2 and h = B^2 - A C = A r^2 - ((rd x w) . oa)^2 (Lagrange identity,
+        # qa = |rd x w|^2 and h = qb^2 - qa qc = qa r^2 - ((rd x w) . oa)^2 (Lagrange identity,
         # so no cancellation between large terms).
         cw = wp.cross(rd, w)
         qa = wp.dot(cw, cw)
@@ -144,16 +144,16 @@ def render_depth_kernel(
     cam_rot: wp.mat33,
     cam_pos: wp.vec3,
     # Data in:
-    seg_a: wp.array2d[wp.vec3],
-    seg_b: wp.array2d[wp.vec3],
-    radius: wp.array2d[float],
+    seg_a_in: wp.array2d[wp.vec3],
+    seg_b_in: wp.array2d[wp.vec3],
+    radius_in: wp.array2d[float],
     # Data out:
     depth_out: wp.array3d[float],
     link_out: wp.array3d[int],
 ):
     """One thread per (image, row v, column u): depth z_cam [m] (0 = miss) and hit link (-1 = miss).
 
-    Launch with ``dim = (n_images, height, width)``. ``seg_a``, ``seg_b``, ``radius`` are
+    Launch with ``dim = (n_images, height, width)``. ``seg_a_in``, ``seg_b_in``, ``radius_in`` are
     (n_images, n_links); ``depth_out``, ``link_out`` are (n_images, height, width).
     ``cam_rot`` (world-from-camera rotation) and ``cam_pos`` (camera centre, world) are shared
     by all images.
@@ -168,8 +168,8 @@ def render_depth_kernel(
 
     best = float(RAY_MISS)
     hit = int(-1)
-    for k in range(seg_a.shape[1]):
-        t = ray_capsule(ro, rd, seg_a[img, k], seg_b[img, k], radius[img, k])
+    for k in range(seg_a_in.shape[1]):
+        t = ray_capsule(ro, rd, seg_a_in[img, k], seg_b_in[img, k], radius_in[img, k])
         if t < best:
             best = t
             hit = k

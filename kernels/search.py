@@ -70,18 +70,17 @@ def hill_climb_kernel(max_links: int, max_genome: int, copy: int = 0, max_regist
         images: Images,
         clock: Clock,
         # Data in:
-        subsets: wp.array3d[wp.int32],  # (B, Q, K) point indices of the predictors
-        predictor: wp.array[wp.int32],  # (B,) the predictor to score with
+        subsets_in: wp.array3d[wp.int32],  # (B, Q, K) point indices of the predictors
+        predictor_in: wp.array[wp.int32],  # (B,) the predictor to score with
         use_full: int,  # 1: score on the image's whole cloud instead of a predictor
-        score_first: int,  # 1: score the individual first; 0: fitness_out holds its fitness already
-        steps: wp.array[wp.int32],  # (B,) random steps per individual
+        score_first: int,  # 1: score the individual first; 0: fitness_inout holds its fitness already
+        steps_in: wp.array[wp.int32],  # (B,) random steps per individual
         purpose: int,  # stream purpose (climb or refine)
         row0: int,  # first population row of this launch
         # Data in/out:
-        genome: wp.array3d[float],  # (B, M, G)
-        # Data in/out:
-        fitness_out: wp.array2d[float],  # (B, M) fitness on the predictor
-        evals_out: wp.array[wp.int64],  # (B,) += pose-point evaluations done
+        genome_inout: wp.array3d[float],  # (B, M, G)
+        fitness_inout: wp.array2d[float],  # (B, M) fitness on the predictor
+        evals_inout: wp.array[wp.int64],  # (B,) += pose-point evaluations done
     ):
         b, r, lane = wp.tid()
         i = r + row0
@@ -90,7 +89,7 @@ def hill_climb_kernel(max_links: int, max_genome: int, copy: int = 0, max_regist
         gen = clock.generation[b]
         bd = wp.block_dim() + 0 * COPY
         L = model.n_links
-        G = genome.shape[2]
+        G = genome_inout.shape[2]
         g = wp.tile_zeros(shape=MAXG, dtype=float, storage="shared")
         frame_cur = wp.tile_zeros(shape=MAXL, dtype=vec8, storage="shared")
         cap_cur = wp.tile_zeros(shape=MAXL, dtype=vec12, storage="shared")
@@ -100,23 +99,23 @@ def hill_climb_kernel(max_links: int, max_genome: int, copy: int = 0, max_regist
             s = base + lane
             v = float(0.0)
             if s < G:
-                v = genome[b, i, s]
+                v = genome_inout[b, i, s]
             wp.tile_scatter_masked(g, wp.min(s, G - 1), v, s < G)
 
         k_row = key_of(key_of(key_of(images.key[b], purpose), gen), i)
-        n_sub = subsets.shape[2]
+        n_sub = subsets_in.shape[2]
         if use_full != 0:
             n_sub = images.n_points[b]
-        q_pred = predictor[b]
+        q_pred = predictor_in[b]
         inv_s = images.inv_sigma[b]
         step_r = images.root_step[b]
         z = wp.vec3(0.0, 0.0, 1.0)
         f = float(0.0)
         cur_hits = float(0.0)
-        n_trials = steps[b] + 1
+        n_trials = steps_in[b] + 1
         for t in range(n_trials):
-            # trial 0 poses the individual as it is (S: every link); trial t > 0 perturbs one
-            # node and re-poses its subtree S = links s_lo..s_hi-1 (the root: every link)
+            # trial 0 poses the individual as it is (the re-posed links: every link); trial t > 0
+            # perturbs one node and re-poses its subtree, links s_lo..s_hi-1 (the root: every link)
             node = int(-1)
             scale = float(0.0)
             ks = wp.uint32(0)
@@ -139,8 +138,8 @@ def hill_climb_kernel(max_links: int, max_genome: int, copy: int = 0, max_regist
                 root_p = root_p + (scale * step_r) * wp.vec3(normal(ks, 0), normal(ks, 1), normal(ks, 2))
                 root_q = root_q + scale * wp.quat(normal(ks, 3), normal(ks, 4), normal(ks, 5), normal(ks, 6))
             root_q = wp.normalize(root_q)
-            # forward kinematics of S, one level of the tree at a time, into the trial tiles
-            # (outside S they hold the current pose)
+            # forward kinematics of links s_lo..s_hi-1, one level of the tree at a time, into the
+            # trial tiles (outside that range they hold the current pose)
             for d in range(d_lo, d_hi):
                 l0 = model.level_start[d]
                 l1 = model.level_start[d + 1]
@@ -211,7 +210,7 @@ def hill_climb_kernel(max_links: int, max_genome: int, copy: int = 0, max_regist
             for kk in range(lane, n_eval, bd):
                 pi = kk
                 if use_full == 0:
-                    pi = subsets[b, q_pred, kk]
+                    pi = subsets_in[b, q_pred, kk]
                 pt = images.points[b, pi]
                 dmin = float(1.0e30)
                 for j in range(L):
@@ -226,7 +225,7 @@ def hill_climb_kernel(max_links: int, max_genome: int, copy: int = 0, max_regist
                             dmin = wp.min(dmin, wp.abs(wp.length(dpa - u * ab) - c[6]))
                 acc += wp.log(1.0 + dmin * inv_s)
             # self-collisions (pairs neither parent and child nor siblings): only pairs with a
-            # link in S can change; their change is added to the current count
+            # link in s_lo..s_hi-1 can change; their change is added to the current count
             hits = float(0.0)
             for n in range(lane, model.n_pairs, bd):
                 pi_ = model.pair_i[n]
@@ -246,7 +245,7 @@ def hill_climb_kernel(max_links: int, max_genome: int, copy: int = 0, max_regist
                 keep = True
                 f = ft
                 if score_first == 0:
-                    f = fitness_out[b, i]
+                    f = fitness_inout[b, i]
             elif ft > f:
                 keep = True
                 f = ft
@@ -280,11 +279,11 @@ def hill_climb_kernel(max_links: int, max_genome: int, copy: int = 0, max_regist
                     wp.tile_scatter_masked(frame_try, kc, frame_cur[kc], k < s_hi)
                     wp.tile_scatter_masked(cap_try, kc, cap_cur[kc], k < s_hi)
         for s in range(lane, G, bd):
-            genome[b, i, s] = g[s]
+            genome_inout[b, i, s] = g[s]
         if lane == 0:
-            fitness_out[b, i] = f
-            done = wp.int64(steps[b] + score_first)
-            wp.atomic_add(evals_out, b, done * wp.int64(n_sub))
+            fitness_inout[b, i] = f
+            done = wp.int64(steps_in[b] + score_first)
+            wp.atomic_add(evals_inout, b, done * wp.int64(n_sub))
 
     _KERNELS[key] = hill_climb
     return hill_climb

@@ -52,20 +52,20 @@ def domination_count(
     n_rows: int,  # rows taking part (M)
     immigrant_row: int,  # the row of this generation's immigrant (-1: none)
     # Data in:
-    age: wp.array2d[wp.int32],  # (B, M)
-    fitness: wp.array2d[float],  # (B, M)
+    age_in: wp.array2d[wp.int32],  # (B, M)
+    fitness_in: wp.array2d[float],  # (B, M)
     # Data out:
     count_out: wp.array2d[wp.int32],  # (B, M) rows that dominate each row
 ):
     b, i = wp.tid()
     if not active(clock, b):
         return
-    ai = effective_age(age, b, i, immigrant_row)
-    fi = sortable(fitness[b, i])
+    ai = effective_age(age_in, b, i, immigrant_row)
+    fi = sortable(fitness_in[b, i])
     c = int(0)
     for j in range(n_rows):
         if j != i:
-            if dominates(effective_age(age, b, j, immigrant_row), sortable(fitness[b, j]), j, ai, fi, i):
+            if dominates(effective_age(age_in, b, j, immigrant_row), sortable(fitness_in[b, j]), j, ai, fi, i):
                 c += 1
     count_out[b, i] = c
 
@@ -78,10 +78,10 @@ def select_gather(
     immigrant_row: int,
     target: int,  # P, survivors per image
     # Data in:
-    count: wp.array2d[wp.int32],  # (B, M) from domination_count
-    genome: wp.array3d[float],  # (B, M, G)
-    age: wp.array2d[wp.int32],  # (B, M)
-    fitness: wp.array2d[float],  # (B, M)
+    count_in: wp.array2d[wp.int32],  # (B, M) from domination_count
+    genome_in: wp.array3d[float],  # (B, M, G)
+    age_in: wp.array2d[wp.int32],  # (B, M)
+    fitness_in: wp.array2d[float],  # (B, M)
     # Data out (rows 0..P-1):
     genome_out: wp.array3d[float],
     age_out: wp.array2d[wp.int32],
@@ -92,31 +92,31 @@ def select_gather(
     b, i = wp.tid()
     live = active(clock, b)
     rank = int(i)
-    new_age = age[b, i]
+    new_age = age_in[b, i]
     if live:
         rank = int(0)
-        ci = count[b, i]
-        fi = sortable(fitness[b, i])
+        ci = count_in[b, i]
+        fi = sortable(fitness_in[b, i])
         for j in range(n_rows):
-            cj = count[b, j]
+            cj = count_in[b, j]
             if cj < ci:
                 rank += 1
             elif cj == ci:
-                fj = sortable(fitness[b, j])
+                fj = sortable(fitness_in[b, j])
                 if fj > fi or (fj == fi and j < i):
                     rank += 1
-        new_age = effective_age(age, b, i, immigrant_row)
+        new_age = effective_age(age_in, b, i, immigrant_row)
     if rank < target:
-        for s in range(genome.shape[2]):
-            genome_out[b, rank, s] = genome[b, i, s]
+        for s in range(genome_in.shape[2]):
+            genome_out[b, rank, s] = genome_in[b, i, s]
         age_out[b, rank] = new_age
-        fitness_out[b, rank] = fitness[b, i]
+        fitness_out[b, rank] = fitness_in[b, i]
 
 
 @wp.kernel
 def top_rows(
     # Data in:
-    key: wp.array2d[float],  # (B, n) larger is better
+    key_in: wp.array2d[float],  # (B, n) larger is better
     n_rows: int,
     k: int,
     # Data out:
@@ -124,10 +124,10 @@ def top_rows(
 ):
     """Ranks rows by (key descending, row) and writes the first k."""
     b, i = wp.tid()
-    ki = sortable(key[b, i])
+    ki = sortable(key_in[b, i])
     rank = int(0)
     for j in range(n_rows):
-        kj = sortable(key[b, j])
+        kj = sortable(key_in[b, j])
         if kj > ki or (kj == ki and j < i):
             rank += 1
     if rank < k:
@@ -137,10 +137,10 @@ def top_rows(
 @wp.kernel
 def gather_rows(
     # Data in:
-    genome: wp.array3d[float],  # (B, M, G)
-    rows: wp.array2d[wp.int32],  # (B, T)
+    genome_in: wp.array3d[float],  # (B, M, G)
+    rows_in: wp.array2d[wp.int32],  # (B, n) the rows to gather (T trainers, H candidates or 1)
     # Data out:
-    genome_out: wp.array3d[float],  # (B, T, G)
+    genome_out: wp.array3d[float],  # (B, n, G)
 ):
     b, t, s = wp.tid()
-    genome_out[b, t, s] = genome[b, rows[b, t], s]
+    genome_out[b, t, s] = genome_in[b, rows_in[b, t], s]

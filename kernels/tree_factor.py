@@ -1,4 +1,4 @@
-"""Linear algebra along a tree of degrees of freedom: the L^T D L factorization and solve of a
+"""Linear algebra along a tree of degrees of freedom: the L^T diag L factorization and solve of a
 symmetric matrix that couples a dof only with its ancestors (the local search's normal
 equations, :mod:`kernels.gauss_newton`), so that nothing fills in. Each matrix is a row
 (b, i) of a packed lower triangle (B, R, D (D + 1) / 2)."""
@@ -38,7 +38,7 @@ def tree_factor(dof_parent: wp.array[wp.int32], D: int, a: wp.array3d[float], b:
 
 @wp.func
 def tree_solve(dof_parent: wp.array[wp.int32], D: int, f: wp.array3d[float], x: wp.array3d[float], b: int, i: int):
-    """x[b, i, 0:D] <- A^-1 x[b, i, 0:D] for A = L^T diag L as :func:`tree_factor` left it in ``f``."""
+    """x[b, i, 0:D] <- (L^T diag L)^-1 x[b, i, 0:D] for the factors :func:`tree_factor` left in ``f``."""
     for kr in range(D):  # L^T y = x
         k = D - 1 - kr
         v = x[b, i, k]
@@ -59,13 +59,14 @@ def tree_solve(dof_parent: wp.array[wp.int32], D: int, f: wp.array3d[float], x: 
 
 @wp.kernel
 def tree_solve_rows(
+    # Model:
     dof_parent: wp.array[wp.int32],  # (D,)
     # Data in/out:
-    a: wp.array3d[float],  # (B, R, D (D + 1) / 2) packed matrices, left factored
-    x: wp.array3d[float],  # (B, R, D) right-hand sides, left solved
+    a_inout: wp.array3d[float],  # (B, R, D (D + 1) / 2) packed matrices, left factored
+    x_inout: wp.array3d[float],  # (B, R, D) right-hand sides, left solved
 ):
     """:func:`tree_factor` then :func:`tree_solve` of every row (a test kernel)."""
     b, i = wp.tid()
-    D = x.shape[2]
-    tree_factor(dof_parent, D, a, b, i)
-    tree_solve(dof_parent, D, a, x, b, i)
+    D = x_inout.shape[2]
+    tree_factor(dof_parent, D, a_inout, b, i)
+    tree_solve(dof_parent, D, a_inout, x_inout, b, i)

@@ -191,10 +191,14 @@ def _counters(state: SearchState, parts: int) -> list:
 
 
 @wp.kernel
-def _add_counts(part: wp.array[wp.int64], total: wp.array[wp.int64]):
+def _add_counts(
+    # Data in/out:
+    part_inout: wp.array[wp.int64],  # (B,) one launch thread's counts, zeroed
+    total_inout: wp.array[wp.int64],  # (B,) += part_inout
+):
     b = wp.tid()
-    total[b] = total[b] + part[b]
-    part[b] = wp.int64(0)
+    total_inout[b] = total_inout[b] + part_inout[b]
+    part_inout[b] = wp.int64(0)
 
 
 def select(model: SearchModel, state: SearchState) -> None:
@@ -311,14 +315,17 @@ def refresh_trainers(model: SearchModel, state: SearchState, policy: LaunchPolic
 
 @wp.kernel
 def _column(
+    # Model:
     clock: kbatch.Clock,
-    values: wp.array3d[float],  # (B, n, Q)
-    column: wp.array[wp.int32],  # (B,)
-    out: wp.array2d[float],  # (B, n)
+    # Data in:
+    values_in: wp.array3d[float],  # (B, n, Q)
+    column_in: wp.array[wp.int32],  # (B,)
+    # Data out:
+    picked_out: wp.array2d[float],  # (B, n)
 ):
     b, i = wp.tid()
     if kbatch.active(clock, b):
-        out[b, i] = values[b, i, column[b]]
+        picked_out[b, i] = values_in[b, i, column_in[b]]
 
 
 # ----------------------------------------------------------------------------- the elite and checkpoints
