@@ -124,7 +124,7 @@ def compile_kernels(device, log=None, skeleton=None, only=None) -> float | None:
     Args:
         device: a Warp device or its name.
         log: callable(str) for the two messages, before (:data:`COMPILE_NOTE`) and after
-            ("compiled N kernel modules in S s"); ``None`` prints them on stderr.
+            ("compiled <n> kernel modules in <seconds> s"); ``None`` prints them on stderr.
         skeleton: the skeleton whose hill-climbing kernel to compile (default the humanoid's).
         only: names of the modules to compile (:data:`RAY_TRACER`), or None for every one.
 

@@ -86,7 +86,7 @@ def joint_error(joints, truth_joints) -> float:
 
 def joint_error_sym(joints, truth_joints, symmetries) -> float:
     """The joint error up to the skeleton's symmetries: the smallest mean joint distance over
-    the relabellings ``symmetries`` (S, J) of :meth:`Skeleton.joint_symmetries` (a spider whose
+    the relabellings ``symmetries`` (n_sym, L + 1) of :meth:`Skeleton.joint_symmetries` (a spider whose
     legs are found one place round, a human with left and right swapped, count as found)."""
     j = np.asarray(joints, dtype=np.float64)
     t = np.asarray(truth_joints, dtype=np.float64)

@@ -1,7 +1,9 @@
 """The static side of a search: the skeleton's tables, the batch of clouds and the sizes.
 
 :class:`SearchModel` is built once per search (:func:`make_model`) and never changes; the
-kernels read it as their "Model" arguments.
+kernels read it as their "Model" arguments. Its size fields (B, P, M, G, L, K, Q, T, S, H, E,
+A) fix what each shape letter means in every docstring of the search: the table "Shape
+letters" of ``docs/architecture.md`` lists them all, with the few others (N, C, D, R).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ __all__ = ["SearchModel", "make_model", "skeleton_model", "make_images", "cloud_
 
 
 def tree_levels(parent: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(level_start (D + 1,), level_link (L,), depth (L,), subtree_depth (L,)): the links
+    """(level_start (n_levels + 1,), level_link (L,), depth (L,), subtree_depth (L,)): the links
     grouped by depth (links under the root first), each level in link order; each link's
     depth and the deepest depth in its subtree. Linear in the number of links (parents come
     before their children)."""
@@ -44,10 +46,10 @@ def tree_levels(parent: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
 
 
 def symmetry_maps(skel: Skeleton) -> np.ndarray:
-    """Genome slot maps of the symmetry moves, (1 + S, G) int32 (child slot s takes its value
+    """Genome slot maps of the symmetry moves, (1 + n_swaps, G) int32 (child slot s takes its value
     from slot map[s]). Row 0: half a turn about the vertical, which exchanges every pair of
     identical sibling subtrees whose rest directions the turn maps onto each other (the arms,
-    the legs, opposite spider legs); rows 1..S: one pair of identical siblings each. Only
+    the legs, opposite spider legs); rows 1..n_swaps: one pair of identical siblings each. Only
     subtrees whose slot layouts match link for link are exchanged. With no pair, one row, the
     identity."""
     t = skel.table
@@ -82,7 +84,7 @@ def symmetry_maps(skel: Skeleton) -> np.ndarray:
 
 
 def arbitration_images(skel: Skeleton) -> tuple[np.ndarray, np.ndarray]:
-    """The images of a pose tried at an arbitration: (maps (T, G) int32, turns (T, 4) float64).
+    """The images of a pose tried at an arbitration: (maps (T_a, G) int32, turns (T_a, 4) float64).
 
     Image t of a genome g takes slot s from ``g[maps[t, s]]`` and turns the root by
     ``turns[t]`` (x, y, z, w) in the root's own frame, about the pose's centre (the mean of its
@@ -109,12 +111,12 @@ def arbitration_images(skel: Skeleton) -> tuple[np.ndarray, np.ndarray]:
 
 
 def symmetric_images(skel: Skeleton, bases: np.ndarray, maps: np.ndarray, turns: np.ndarray) -> np.ndarray:
-    """The images (..., T, G) float64 of poses ``bases`` (..., G) under ``maps`` and
+    """The images (..., T_a, G) float64 of poses ``bases`` (..., G) under ``maps`` and
     ``turns`` (:func:`arbitration_images`): slots relabelled, the root turned in its own frame
     about the pose's centre (the mean of its joints), so the body stays where it was."""
     bases = np.asarray(bases, dtype=np.float64)
     centre = skel.pose(bases).joints().mean(axis=-2)[..., None, :]  # (..., 1, 3)
-    out = bases[..., maps]  # (..., T, G)
+    out = bases[..., maps]  # (..., T_a, G)
     q = quat_normalize(out[..., 3:7])
     q_new = quat_normalize(quat_mul(q, turns))
     world = quat_mul(q_new, quat_conj(q))  # the turn in the world frame
@@ -164,7 +166,7 @@ def jacobian_order(t, j: int) -> list[int]:
 
 
 def dof_pairs(t) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs of the normal equations' rows: (pair_start (D + 1,), pair_first (pairs,))
+    """The pairs of the normal equations' rows: (pair_start (D + 1,), pair_first (n_dof_pairs,))
     int32. Dof x's pairs are (x, a) for a = x and then each ancestor in :func:`dof_parents`,
     pair_start[x] onwards; pair_first says whether x comes before a in every Jacobian row that
     holds both (:func:`jacobian_order`), which fixes how the product w J[x] J[a] is rounded so
@@ -290,7 +292,7 @@ class SearchModel:
         n_children: offspring per generation (2 * (P // 2)).
         pair_bits, predictor_bits: Feistel widths of the pairings.
         max_links, max_genome: shared-memory size class of the hill-climbing kernel.
-        swap_maps: (1 + S, G) int32 slot maps of the symmetry moves (:func:`symmetry_maps`).
+        swap_maps: (1 + n_swaps, G) int32 slot maps of the symmetry moves (:func:`symmetry_maps`).
         arb_maps, arb_turns: (T_a, G) int32 and (T_a, 4) float64 host arrays, the images of a
             pose tried at an arbitration (:func:`arbitration_images`).
         A: rows of an arbitration (``arb_bases`` poses x T_a images; 0 without one).

@@ -46,14 +46,14 @@ def retarget_rows(maps: np.ndarray, turns: np.ndarray) -> np.ndarray:
 
 def retarget(skel: Skeleton, genomes: np.ndarray, targets: np.ndarray, iterations: int = 8,
              damping: float = 1e-2, step: float = 1e-4) -> np.ndarray:
-    """Genomes (N, G) float64 whose joints come nearest ``targets`` (N, L + 1, 3) [m], from
-    ``genomes`` (N, G): ``iterations`` Levenberg-Marquardt steps on the link slots (7..G-1,
-    clamped to [0, 1]; the root held) with a forward-difference Jacobian (one batched forward
-    kinematics of N (G - 6) poses a step). A step is kept only where it lowers the squared
+    """Genomes (n_poses, G) float64 whose joints come nearest ``targets`` (n_poses, L + 1, 3) [m],
+    from ``genomes`` (n_poses, G): ``iterations`` Levenberg-Marquardt steps on the link slots
+    (7..G-1, clamped to [0, 1]; the root held) with a forward-difference Jacobian (one batched
+    forward kinematics of n_poses (G - 6) poses a step). A step is kept only where it lowers the squared
     error, so no genome ends farther from its targets than it began."""
     g = np.array(genomes, dtype=np.float64, copy=True)
     tgt = np.asarray(targets, dtype=np.float64)
-    N, G = g.shape
+    N, G = g.shape  # (n_poses, G)
     idx = np.arange(7, G)
     n = len(idx)
     if N == 0 or n == 0 or iterations <= 0:
@@ -64,10 +64,10 @@ def retarget(skel: Skeleton, genomes: np.ndarray, targets: np.ndarray, iteration
     lam = np.full(N, float(damping))
     eye = np.eye(n)
     for _ in range(int(iterations)):
-        probe = np.repeat(g[:, None, :], n, axis=1)  # (N, n, G)
+        probe = np.repeat(g[:, None, :], n, axis=1)  # (n_poses, n, G)
         probe[:, np.arange(n), idx] += step
         jr = (skel.pose(probe).joints() - tgt[:, None]).reshape(N, n, -1)
-        jac = (jr - r[:, None, :]) / step  # (N, n, 3 (L + 1)): d residual / d slot
+        jac = (jr - r[:, None, :]) / step  # (n_poses, n, 3 (L + 1)): d residual / d slot
         a = np.einsum("nik,njk->nij", jac, jac)
         diag = np.einsum("nii->ni", a)
         a = a + (lam[:, None] * diag + 1e-9)[:, :, None] * eye

@@ -178,14 +178,14 @@ class Search:
         active = self._limit > g
         if not np.any(active):
             return
-        B, P, T, nb = m.B, m.P, len(m.arb_maps), m.arb_bases
+        B, P, T_a, nb = m.B, m.P, len(m.arb_maps), m.arb_bases
         idx = np.arange(B)[:, None]
         fit = s.fitness.numpy()[:, :P]
         fit = np.where(np.isfinite(fit), fit, -np.inf)
         order = np.argsort(-fit, axis=1, kind="stable")
         pop = s.genome.numpy()[:, :P].astype(np.float64)
         bases = np.concatenate([s.elite_genome.numpy()[:, :1].astype(np.float64), pop[idx, order[:, : nb - 1]]], axis=1)
-        images = symmetric_images(m.skeleton, bases, m.arb_maps, m.arb_turns)  # (B, nb, T, G)
+        images = symmetric_images(m.skeleton, bases, m.arb_maps, m.arb_turns)  # (B, nb, T_a, G)
         rows = retarget_rows(m.arb_maps, m.arb_turns) if cfg.arbitrate_retarget else ()
         if len(rows):
             joints = m.skeleton.pose(bases).joints()  # (B, nb, L + 1, 3)
@@ -194,14 +194,14 @@ class Search:
                 images[:, :, t] = retarget(m.skeleton, images[:, :, t].reshape(B * nb, m.G),
                                            joints[:, :, perm].reshape(B * nb, -1, 3),
                                            int(cfg.arbitrate_retarget)).reshape(B, nb, m.G)
-        images = images.reshape(B, nb * T, m.G)
+        images = images.reshape(B, nb * T_a, m.G)
         st.arbitrate(m, s, self.policy, cfg, images, active, g, int(cfg.arbitrate_steps))
-        k = min(int(cfg.arbitrate_inject), P, nb * (T - 1))
+        k = min(int(cfg.arbitrate_inject), P, nb * (T_a - 1))
         if k == 0:
             return
         exact = s.arb_caps.exact.numpy().astype(np.float64)
         exact = np.where(np.isfinite(exact), exact, -np.inf)
-        exact[:, ::T] = -np.inf  # the poses themselves (image 0 of each) are not put in again
+        exact[:, ::T_a] = -np.inf  # the poses themselves (image 0 of each) are not put in again
         best = np.argsort(-exact, axis=1, kind="stable")[:, :k]
         worst = order[:, P - k:]
         genome = s.genome.numpy()

@@ -111,7 +111,8 @@ class Schedule:
         return self.evals_after(g) + self.final_cost
 
     def record_evals(self) -> np.ndarray:
-        """(B, H) evaluations done when each checkpoint is recorded (after its generation)."""
+        """(B, len(record_after)) evaluations done when each checkpoint is recorded (after its
+        generation)."""
         return np.stack([self.evals_after(np.full_like(self.limit, g + 1)) for g in self.record_after], axis=1) \
             if len(self.record_after) else np.zeros((len(self.limit), 0), dtype=np.int64)
 

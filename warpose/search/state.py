@@ -62,7 +62,8 @@ class Capsules:
 @dataclass
 class SearchState:
     """Every array of a search (B images, M rows, P parents, G genome slots, L links, K points
-    per predictor, Q predictors, T trainers, H history slots).
+    per predictor, Q predictors, T trainers, H candidates, A arbitration rows: the table "Shape
+    letters" of docs/architecture.md).
 
     Population (two buffers of each; selection gathers the survivors of ``genome`` into
     ``genome_next`` and the two swap):
@@ -92,7 +93,7 @@ class SearchState:
         elite_genome (B, 1, G) float32, elite_fitness (B, 1) float32: the best pose scored on
             the full cloud so far; polish_steps (B,) int32 its steps this generation and
             polish_rate (B,) int32 its steps per 1000 generations.
-        history (B, H) float32 checkpoint fitness; history_count (B,) int32.
+        history (B, history_slots) float32 checkpoint fitness; history_count (B,) int32.
     Arbitration (A rows, allocated when the model has them):
         arb_genome (B, A, G) float32 the symmetric images of the elite and the population's
             best; arb_fitness (B, A) float32 their fitness on the predictor; arb_caps their
@@ -102,10 +103,10 @@ class SearchState:
         local: :class:`kernels.gauss_newton.GaussNewtonScratch` of max(M, A) rows.
     Counting and the clock:
         evals: (B,) int64 pose-point evaluations done (counted on the device).
-        thread_evals: (C, B) int64 evaluations counted by CPU launch threads 1..C of a
+        thread_evals: (n_extra, B) int64 evaluations counted by CPU launch threads 1..n_extra of a
             hill-climb or a local search (Warp's CPU atomics are not atomic across threads;
             thread 0 counts into ``evals``), added into ``evals`` and zeroed after each launch;
-            C = the launch threads - 1 (0 on CUDA).
+            n_extra = the launch threads - 1 (0 on CUDA).
         clock: kernels.batch.Clock, generation (B,) int32 done and limit (B,) int32.
         steps: (B,) int32 hill-climbing steps of a generation; no_steps (B,) int32 zeros.
         forever: a Clock with no limit, for scoring after the last generation.
@@ -260,7 +261,7 @@ def make_state(model: SearchModel, *, history_slots: int = 1, threads: int | Non
     n_children = 2 * (Q // 2)
     z = lambda shape, dtype: wp.zeros(shape, dtype=dtype, device=d)  # noqa: E731
     A = model.A
-    C = max(0, (launch_threads(d) if threads is None else int(threads)) - 1)
+    C = max(0, (launch_threads(d) if threads is None else int(threads)) - 1)  # thread_evals's n_extra
     arb = {}
     if A > 0:
         arb = dict(arb_genome=z((B, A, G), float), arb_fitness=z((B, A), float),

@@ -170,7 +170,7 @@ class Skeleton:
 
     def joint_symmetries(self, limit: int = 5040) -> np.ndarray:
         """Relabellings of the joints under the skeleton's symmetries (see
-        :func:`warpose.skel.table.joint_symmetries`): shape (S, L + 1), identity first."""
+        :func:`warpose.skel.table.joint_symmetries`): shape (n_sym, L + 1), identity first."""
         return joint_symmetries(self.links, self.table, limit)
 
     # -- variants -----------------------------------------------------------------------

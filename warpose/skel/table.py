@@ -258,7 +258,7 @@ def sibling_groups(links, table: DofTable) -> list[list[int]]:
 def joint_symmetries(links, table: DofTable, limit: int = 5040) -> np.ndarray:
     """Relabellings of the joints under the skeleton's symmetries: permutations of sibling
     subtrees that are identical in structure and bounds (a spider's four legs, a human's
-    arms and legs, whose bounds mirror each other). Shape (S, L + 1), identity first,
+    arms and legs, whose bounds mirror each other). Shape (n_sym, L + 1), identity first,
     at most ``limit`` of them. Used by the symmetry-aware joint error."""
     t = table
     L = len(links)
