@@ -300,7 +300,7 @@ def test_faithful_config_returns_the_best_by_predictor_scored_exactly(device, rn
 def test_score_poses_gives_the_searchs_reported_fitness_of_its_result(device, rng, variant):
     """A search's result genome scored by score_poses (the search's skeleton: CEL's linear one)
     gets exactly the fitness the search reported for it, for images of different sizes, and
-    the float64 reference to 1e-5."""
+    the float64 reference (:func:`assert_eq1`)."""
     skel, clouds = _spider_clouds(rng, [500, 900])
     out = run_search(skel, clouds, SearchConfig(variant=variant, budget=5e5, population=16, seed=7), device)
     searched = skel.linear() if variant == "CEL" else skel
@@ -308,8 +308,7 @@ def test_score_poses_gives_the_searchs_reported_fitness_of_its_result(device, rn
     np.testing.assert_array_equal(got[:, 0], out.fitness)
     assert list(evals) == [len(c) for c in clouds]
     for b, c in enumerate(clouds):
-        ref = eq1_ref(searched, out.genome[b], c)
-        assert abs(got[b, 0] - ref) <= 1e-5 * abs(ref), (got[b, 0], ref)
+        assert_eq1(got[b, 0], out.genome[b], searched, c)
 
 
 def test_time_limit_stops_the_search_early(device, rng):
