@@ -33,32 +33,29 @@ __all__ = ["infer", "infer_batch", "search_clouds", "search_chunks", "check_clou
 
 def launch_settings() -> dict:
     """The launch settings the environment asks for, read here at the edge and nowhere in the
-    search's core: ``block_dim`` from ``WARPOSE_BLOCK_DIM`` (threads per block of the
-    hill-climb and the predictor scoring on CUDA; it changes a CUDA search's fitness in the
-    last bits) and ``use_graphs`` False where ``WARPOSE_GRAPHS=0`` (CUDA graphs off; the
-    same results); None where unset (the policy's defaults: 32, on).
+    search's core: ``use_graphs`` False where ``WARPOSE_GRAPHS=0`` (CUDA graphs off; the same
+    results), None where unset (the policy's default: on). The block size changes results, so
+    it is a search setting (:attr:`SearchConfig.block_dim`, ``--block-dim``), not an
+    environment variable: a ``WARPOSE_BLOCK_DIM`` still set is refused, naming where it went.
 
     Raises:
-        OptionError: ``WARPOSE_BLOCK_DIM`` not a positive integer.
+        OptionError: ``WARPOSE_BLOCK_DIM`` is set.
     """
-    raw = os.environ.get("WARPOSE_BLOCK_DIM", "").strip()
-    block_dim = None
-    if raw:
-        try:
-            block_dim = int(raw)
-        except ValueError:
-            block_dim = 0
-        if block_dim <= 0:
-            raise OptionError(f"WARPOSE_BLOCK_DIM must be a positive integer (threads per block), got {raw!r}")
+    raw = os.environ.get("WARPOSE_BLOCK_DIM")
+    if raw is not None:
+        raise OptionError(f"WARPOSE_BLOCK_DIM={raw!r} is no longer read: the block size changes a CUDA search's "
+                          "results, so it is a search setting now (SearchConfig(block_dim=...), or --block-dim on the "
+                          "command line); unset WARPOSE_BLOCK_DIM")
     graphs = os.environ.get("WARPOSE_GRAPHS")
-    return {"block_dim": block_dim, "use_graphs": None if graphs is None else graphs.strip() != "0"}
+    return {"use_graphs": None if graphs is None else graphs.strip() != "0"}
 
 
-def launch_policy(device) -> LaunchPolicy:
-    """A fresh launch policy for one search on ``device`` with :func:`launch_settings` (the
-    door's searches use it, so ``WARPOSE_BLOCK_DIM`` and ``WARPOSE_GRAPHS`` work for the
-    API, the CLI, jobs and the tracker)."""
-    return LaunchPolicy(device, **launch_settings())
+def launch_policy(device, config: SearchConfig | None = None) -> LaunchPolicy:
+    """A fresh launch policy for one search of ``config`` (default :class:`SearchConfig`) on
+    ``device``: its ``block_dim``, and :func:`launch_settings` (the door's searches use it, so
+    ``WARPOSE_GRAPHS`` works for the API, the CLI, jobs and the tracker)."""
+    cfg = config or SearchConfig()
+    return LaunchPolicy(device, block_dim=cfg.block_dim, **launch_settings())
 
 
 def _config(config: SearchConfig | None, **overrides) -> SearchConfig:
@@ -282,7 +279,7 @@ def _search_chunk(skel: Skeleton, pts: list, sigma: np.ndarray, cfg: SearchConfi
     and of their hypotheses come from the search's batched kinematics."""
     out = run_search(skel, pts, cfg, dev, initial=initial, initial_age=initial_age, initial_elite=initial_elite,
                      progress=progress, streams=streams, keep_population=keep_population, sigma=sigma,
-                     policy=LaunchPolicy(dev, **launch))
+                     policy=LaunchPolicy(dev, block_dim=cfg.block_dim, **launch))
     searched = out.skeleton or skel
     poses = out.pose if out.pose is not None else searched.pose(out.genome)
     found = []

@@ -163,7 +163,7 @@ def _time(fn, device, *, min_time: float = 0.2, max_reps: int = 200) -> float:
 
 
 def _harness(skel, clouds, device, M, rng):
-    sc = KernelHarness(skel, clouds, device, M, block_dim=launch_settings()["block_dim"])
+    sc = KernelHarness(skel, clouds, device, M, block_dim=SearchConfig().block_dim)
     sc.upload(np.stack([skel.random_genomes(rng, M, c) for c in clouds]))
     return sc
 
@@ -205,8 +205,8 @@ def bench_step(device, batches, rng, log, *, population: int = 256) -> list[dict
     peak, _ = peak_flops(device)
     for B in batches:
         clouds = [_scene_cloud(skel, 10000, rng)[0] for _ in range(B)]
-        srch = Search(skel, clouds, SearchConfig(budget=1e9, population=population), device,
-                      policy=launch_policy(device))
+        cfg = SearchConfig(budget=1e9, population=population)
+        srch = Search(skel, clouds, cfg, device, policy=launch_policy(device, cfg))
         srch.start()
         sch = srch.schedule
         plain = [g for g in range(sch.generations) if sch.plan(g).refresh is False and sch.plan(g).record is False]
@@ -397,6 +397,7 @@ def run_bench(*, size: str = "small", device: str | None = None, out: str | Path
     """Run the benchmark and return (and optionally write) the report."""
     if size not in SIZES:
         raise OptionError(f"unknown benchmark size {size!r}: choose one of {', '.join(SIZES)}")
+    launch_settings()  # the environment's launch settings refused before anything is measured
     dev = resolve_device(device)
     cfg = SIZES[size]
     rng = np.random.default_rng(seed)

@@ -233,6 +233,9 @@ def add_common(p: argparse.ArgumentParser, *, search: bool = True) -> None:
         s.add_argument("--hypotheses", type=nonneg_int, default=None, help="runner-up poses kept in the result, each "
                        f"differing from the result and the others (default: the engine's, {DEFAULTS.hypotheses}; 0: none)")
         s.add_argument("--seed", type=seed_arg, default=DEFAULTS.seed, help="random seed, 0..2**32-1 (same seed, inputs and device give the same result)")
+        s.add_argument("--block-dim", type=positive_int(1), default=None, help="threads per block of the hill-climb and the "
+                       f"predictor scoring on CUDA (default {DEFAULTS.block_dim}: one warp; another size changes a CUDA "
+                       "search's results in the last bits; no effect on the CPU)")
 
 
 def _names_input(word: str) -> bool:
@@ -358,5 +361,5 @@ def search_config(args, config: SearchConfig | None = None) -> SearchConfig:
     Raises:
         OptionError: naming the first bad setting.
     """
-    names = ("variant", "budget", "time_limit", "population", "hill_climb_steps", "hypotheses", "seed")
+    names = ("variant", "budget", "time_limit", "population", "hill_climb_steps", "hypotheses", "seed", "block_dim")
     return with_config(config, **{n: getattr(args, n, None) for n in names})

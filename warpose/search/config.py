@@ -141,6 +141,11 @@ class SearchConfig:
             0: the rigid image.
         history_per_decade: checkpoints of the best full-cloud fitness per decade of evaluations.
         seed: the seed of everything random, 0 to 2**32 - 1.
+        block_dim: threads per block of the hill-climb and the predictor scoring on a CUDA
+            device, 1 to 1024 (32: one warp). It sets the order of a block's sums, so another
+            size changes a CUDA search's fitness in the last bits, hence its results: a search
+            setting, recorded with the others. Warp's CPU runs a block as one thread, so on
+            the CPU it changes nothing.
     """
 
     variant: str = "CEV"
@@ -173,6 +178,7 @@ class SearchConfig:
     cloud_starts: float = 0.0
     history_per_decade: int = 10
     seed: int = 0
+    block_dim: int = 32
 
     @classmethod
     def faithful(cls, **overrides) -> "SearchConfig":
@@ -245,6 +251,8 @@ class SearchConfig:
             (self.polish_fraction == 0 or self.elite, "polish_fraction needs elite=True (the polish works on the elite)"),
             (integer(self.seed, 0), f"seed must be a non-negative integer, got {self.seed!r}"),
             (not integer(self.seed, 0) or self.seed <= MAX_SEED, f"seed {self.seed!r} is above the largest seed, 2**32 - 1 = {MAX_SEED}"),
+            (integer(self.block_dim, 1) and self.block_dim <= 1024,
+             f"block_dim must be an integer from 1 to 1024 (threads per block on CUDA), got {self.block_dim!r}"),
         ]
         for ok, msg in checks:
             if not ok:

@@ -18,7 +18,7 @@ import warp as wp
 
 __all__ = ["LaunchPolicy", "cpu_threads", "launch_threads", "DEFAULT_BLOCK_DIM"]
 
-DEFAULT_BLOCK_DIM = 32  # threads per block of the hill-climb and the predictor scoring on CUDA (one warp)
+DEFAULT_BLOCK_DIM = 32  # threads per block of the hill-climb and the predictor scoring on CUDA (one warp; SearchConfig.block_dim's default)
 _POOLS: dict = {}
 
 
@@ -66,9 +66,11 @@ class LaunchPolicy:
             (``gn_rows``: the CPU's, where a core runs a row's loop); the same results.
         use_graphs: capture and replay CUDA graphs (default on; the same results either way).
 
-    The settings come from the arguments alone: the environment's ``WARPOSE_BLOCK_DIM`` and
-    ``WARPOSE_GRAPHS`` are read at the edge, by :func:`warpose.api.launch_settings` (the door's
-    searches, the CLI's and ``warpose bench``), never here.
+    The settings come from the arguments alone: ``block_dim`` from the search's configuration
+    (:attr:`SearchConfig.block_dim`, which :class:`~warpose.search.run.Search` checks against
+    its policy's), ``use_graphs`` from the environment's ``WARPOSE_GRAPHS`` read at the edge, by
+    :func:`warpose.api.launch_settings` (the door's searches, the CLI's and ``warpose bench``),
+    never here.
     """
 
     def __init__(self, device, *, block_dim: int | None = None, use_graphs: bool | None = None):

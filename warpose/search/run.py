@@ -85,7 +85,11 @@ class Search:
         self.cfg = cfg.validate()
         self.model: SearchModel = make_model(skel, clouds, self.cfg, device, streams=streams, sigma=sigma)
         m = self.model
-        self.policy = policy or LaunchPolicy(m.device)
+        self.policy = policy or LaunchPolicy(m.device, block_dim=self.cfg.block_dim)
+        if self.policy.block_dim != self.cfg.block_dim:
+            raise OptionError(f"the launch policy's block_dim {self.policy.block_dim} differs from the search "
+                              f"configuration's {self.cfg.block_dim} (a setting that changes CUDA results: set it in "
+                              "SearchConfig.block_dim)")
         self.schedule: Schedule | None = make_schedule(m, self.cfg) if m.variant.searches else None
         slots = len(self.schedule.record_after) if self.schedule is not None else 0
         self.initial = None
@@ -359,8 +363,9 @@ def run_search(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, initi
         sigma: optional (B,) sigma of Eq. 1 of each cloud [m] when computed already
             (:func:`warpose.io.validate_cloud_sigma`); default computed here.
         policy: optional :class:`LaunchPolicy` (a fresh one for this search: it holds the
-            graphs captured on its buffers); default ``LaunchPolicy(device)``'s defaults
-            (:func:`warpose.api.launch_policy` adds the environment's settings).
+            graphs captured on its buffers); default ``LaunchPolicy(device,
+            block_dim=cfg.block_dim)`` (:func:`warpose.api.launch_policy` adds the environment's
+            ``WARPOSE_GRAPHS``). A policy whose ``block_dim`` is not the config's is refused.
     """
     return Search(skel, clouds, cfg, device, initial=initial, initial_age=initial_age, streams=streams,
                   keep_population=keep_population, initial_elite=initial_elite, sigma=sigma,
