@@ -405,7 +405,9 @@ def test_demo_refuses_a_budget_too_small_before_the_wait_for_the_searchs_kernels
     assert len(lines) == 1 and lines[0].startswith("warpose: error: budget 1e+05 evaluations is below the"), lines
     assert "any search of humanoid" in lines[0]
     assert compiled() == []  # nothing compiled, nothing ray-traced
-    p = demo("--budget", "4e5")  # above what any search takes (about 2.7e5), below the demo's cloud's (about 6.2e5)
+    # above what any search of a population of 64 takes (about 2.7e5), below the demo's cloud's (about 6.2e5); the
+    # CPU's default population (256) would need 1e6 for any search
+    p = demo("--budget", "4e5", "--population", "64")
     assert p.returncode == 2 and p.stdout == "", p.stderr
     err = p.stderr.strip().splitlines()
     assert err[-1].startswith("warpose: error: budget 4e+05 evaluations is below the") and " points " in err[-1], err
@@ -447,3 +449,19 @@ def test_infer_on_the_cpu_without_a_budget_takes_the_cpus_default_and_says_so(sm
     proc = ok(warpose(*args, "--budget", "3e5", "--out", tmp_path / "b"))
     assert "CPU: searches at" not in proc.stderr
     assert result(tmp_path / "b" / "cloud_ply_result.json")["budget"] == 3e5
+
+
+def test_infer_on_the_cpu_without_a_population_takes_the_cpus_and_records_it(small, tmp_path):
+    """No --population on the CPU: the CPU's default (256), said on stderr and recorded in the
+    folder's run record; --population given: that one, and no note."""
+    from warpose.jobs import DEVICE_POPULATIONS
+
+    args = ["infer", small["dir"] / "cloud_ply.ply", "--skeleton", "spider", "--budget", "3e6", "--device", "cpu",
+            "--no-picture", "--no-usd", "--time-limit", "1"]
+    proc = ok(warpose(*args, "--out", tmp_path / "a"))
+    assert "warpose: note: CPU: a population of 256 (the CPU's default)" in proc.stderr.splitlines(), proc.stderr
+    record = json.loads((tmp_path / "a" / "warpose-run.json").read_text())
+    assert record["settings"]["population"] == DEVICE_POPULATIONS["cpu"] == 256
+    proc = ok(warpose(*args, "--population", "16", "--out", tmp_path / "b"))
+    assert "CPU: a population" not in proc.stderr
+    assert json.loads((tmp_path / "b" / "warpose-run.json").read_text())["settings"]["population"] == 16

@@ -156,6 +156,17 @@ def test_the_default_budget_is_the_devices_and_the_cpu_says_so():
     assert wjobs.budget_note("cuda") is None  # a GPU's default is the search's own: nothing to say
 
 
+def test_the_default_population_is_the_devices_and_the_note_names_what_was_taken():
+    assert wjobs.default_population("cuda:0") == wjobs.DEVICE_POPULATIONS["cuda"] == SearchConfig().population == 64
+    assert wjobs.default_population("cpu") == wjobs.DEVICE_POPULATIONS["cpu"] == 256
+    both = wjobs.budget_note("cpu", budget=True, population=True)
+    assert both.startswith("CPU: searches at 1e8 evaluations an image with a population of 256 (the CPU's defaults)")
+    assert "--budget 1e9" in both
+    assert wjobs.budget_note("cpu", budget=False, population=True) == "CPU: a population of 256 (the CPU's default)"
+    assert wjobs.budget_note("cpu", budget=False, population=False) is None
+    assert wjobs.budget_note("cuda", budget=True, population=True) is None
+
+
 def test_minimum_budget_is_where_the_search_starts_refusing():
     """The least the job layer computes is the search's own limit: at it the search runs one
     generation or more, one evaluation less it refuses; check_budget refuses the same."""

@@ -19,7 +19,7 @@ from ..device import resolve_device
 from ..distributed.cluster import looks_like_address, parse_address
 from ..errors import OptionError, SkeletonError
 from ..io import to_json
-from ..jobs import DEVICE_BUDGETS, INPUT_EXTENSIONS, budget_note, default_budget, with_config
+from ..jobs import DEVICE_BUDGETS, DEVICE_POPULATIONS, INPUT_EXTENSIONS, budget_note, default_budget, default_population, with_config
 from ..kernel_cache import compile_kernels
 from ..search.config import MAX_BUDGET, MAX_SEED, VARIANTS, SearchConfig
 from ..skeleton import load_skeleton
@@ -203,13 +203,17 @@ BUDGET_HELP = ("fitness evaluations per image (one pose against one point counts
 
 
 def default_budget_arg(args, device, rep: "Reporter | None" = None) -> str | None:
-    """``args.budget`` left out: the device's default (:func:`warpose.jobs.default_budget`).
-    Returns the line that says so where it is the CPU's (:func:`warpose.jobs.budget_note`),
-    printed on stderr when ``rep`` is given; None where a budget was given or on a GPU."""
-    if getattr(args, "budget", None) is not None:
-        return None
-    args.budget = default_budget(device)
-    note = budget_note(device)
+    """``args.budget`` and ``args.population`` left out: the device's defaults
+    (:func:`warpose.jobs.default_budget`, :func:`warpose.jobs.default_population`). Returns the
+    line that says so where they are the CPU's (:func:`warpose.jobs.budget_note`), printed on
+    stderr when ``rep`` is given; None where both were given or on a GPU."""
+    took_budget = getattr(args, "budget", None) is None
+    took_population = hasattr(args, "population") and args.population is None
+    if took_budget:
+        args.budget = default_budget(device)
+    if took_population:
+        args.population = default_population(device)
+    note = budget_note(device, budget=took_budget, population=took_population)
     if note is not None:
         note = f"warpose: note: {note}"
         if rep is not None:
@@ -228,7 +232,9 @@ def add_common(p: argparse.ArgumentParser, *, search: bool = True) -> None:
         s.add_argument("--variant", default=DEFAULTS.variant, help=f"{', '.join(VARIANTS[:-1])} or {VARIANTS[-1]} (Table 1 of the paper)")
         s.add_argument("--budget", type=budget_arg, default=None, help=BUDGET_HELP)
         s.add_argument("--time-limit", type=positive_float, default=None, help="optional wall-clock limit per batch [s]")
-        s.add_argument("--population", type=positive_int(2), default=DEFAULTS.population, help="population size after selection")
+        s.add_argument("--population", type=positive_int(2), default=None, help="population size after selection "
+                       f"(default: {DEVICE_POPULATIONS['cuda']} on a GPU, {DEVICE_POPULATIONS['cpu']} on the CPU, where a "
+                       "generation's fixed cost makes a larger population quicker for the same evaluations)")
         s.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and generation (default: the engine's)")
         s.add_argument("--hypotheses", type=nonneg_int, default=None, help="runner-up poses kept in the result, each "
                        f"differing from the result and the others (default: the engine's, {DEFAULTS.hypotheses}; 0: none)")

@@ -12,13 +12,14 @@ that track a sequence or spread a job over machines.
 * :mod:`.manifest`: the run record of an output folder (``warpose-run.json``);
 * :mod:`.lock`: :func:`output_lock`, one run at a time in an output folder (``.warpose.lock``);
 * :mod:`.run`: :func:`run_inputs`, :class:`JobResult`, the batching and failure policy;
-* :mod:`.budget`: the default budget of each kind of device (:func:`default_budget`) and the
-  least a search takes (:func:`check_budget`), checked before any work.
+* :mod:`.budget`: the default budget and population of each kind of device (:func:`default_budget`,
+  :func:`default_population`) and the least a search takes (:func:`check_budget`), checked before any work.
 * :mod:`.track`: :func:`run_track`, the track job of ``warpose track`` (recordings into
   folders, resumable), on :class:`warpose.track.Tracker`.
 """
 
-from .budget import DEVICE_BUDGETS, PAPER_BUDGET, budget_note, check_budget, default_budget, minimum_budget
+from .budget import (DEVICE_BUDGETS, DEVICE_POPULATIONS, PAPER_BUDGET, budget_note, check_budget, default_budget,
+                     default_population, minimum_budget)
 from .inputs import (
     INPUT_EXTENSIONS,
     Input,
@@ -69,8 +70,10 @@ __all__ = [
     "INPUT_EXTENSIONS",
     "DEFAULT_CUDA_BATCH",
     "DEVICE_BUDGETS",
+    "DEVICE_POPULATIONS",
     "PAPER_BUDGET",
     "default_budget",
+    "default_population",
     "budget_note",
     "minimum_budget",
     "check_budget",

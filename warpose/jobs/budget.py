@@ -23,7 +23,8 @@ from ..search.model import make_model
 from ..search.schedule import make_schedule
 from ..skeleton import Skeleton, load_skeleton
 
-__all__ = ["DEVICE_BUDGETS", "PAPER_BUDGET", "default_budget", "budget_note", "minimum_budget", "check_budget"]
+__all__ = ["DEVICE_BUDGETS", "DEVICE_POPULATIONS", "PAPER_BUDGET", "default_budget", "default_population", "budget_note",
+           "minimum_budget", "check_budget"]
 
 #: The paper's budget for one image (Section 4.2), which a CPU note points to.
 PAPER_BUDGET = 1e9
@@ -32,6 +33,13 @@ PAPER_BUDGET = 1e9
 #: humanoid depth image in about 22 s on one core of the 2-core development machine (load 2;
 #: 4 images in about 1.5 minutes), where the paper's 1e9 takes ten times as long.
 DEVICE_BUDGETS = {"cuda": SearchConfig().budget, "cpu": 1e8}
+#: The population a job's search keeps when the job names none, by device kind. A GPU keeps
+#: the search's own default (``SearchConfig().population``, 64). The CPU's is 256: a generation
+#: has a fixed cost (the elite scored on the whole cloud, the predictor rounds, the launches) that
+#: a CPU pays in series, so four times the population runs the same evaluations in about half
+#: the time, and on the demo's scenes (seeds 0-9 at 1e8) it found 9 within 0.15 m where 64 found
+#: 7 (``benchmarks/results/cpu-2026-12-25/``).
+DEVICE_POPULATIONS = {"cuda": SearchConfig().population, "cpu": 256}
 
 
 def _kind(device) -> str:
@@ -48,13 +56,26 @@ def default_budget(device) -> float:
     return float(DEVICE_BUDGETS[_kind(device)])
 
 
-def budget_note(device) -> str | None:
-    """The line a command prints when it took the default budget of ``device``: on the CPU,
-    what it searches at and how to ask for the paper's budget; None on a GPU."""
-    if _kind(device) != "cpu":
+def default_population(device) -> int:
+    """The population of a job's search on ``device`` when the job names none
+    (:data:`DEVICE_POPULATIONS`)."""
+    return int(DEVICE_POPULATIONS[_kind(device)])
+
+
+def budget_note(device, *, budget: bool = True, population: bool = False) -> str | None:
+    """The line a command prints when it took the CPU's default budget (``budget``) or
+    population (``population``): what it searches at and how to ask for the paper's budget;
+    None on a GPU or when it took neither."""
+    if _kind(device) != "cpu" or not (budget or population):
         return None
-    return (f"CPU: searches at {_e(default_budget(device))} evaluations an image (the CPU's default); pass "
-            f"--budget {_e(PAPER_BUDGET)} for the paper's budget")
+    parts = []
+    if budget:
+        parts.append(f"searches at {_e(default_budget(device))} evaluations an image")
+    if population:
+        parts.append(f"a population of {default_population(device)}")
+    what = "the CPU's default" + ("s" if budget and population else "")
+    tail = f"; pass --budget {_e(PAPER_BUDGET)} for the paper's budget" if budget else ""
+    return f"CPU: {' with '.join(parts) if budget else parts[0]} ({what}){tail}"
 
 
 def _e(x: float) -> str:
