@@ -75,7 +75,7 @@ def budget_note(device, *, budget: bool = True, population: bool = False) -> str
         parts.append(f"a population of {default_population(device)}")
     what = "the CPU's default" + ("s" if budget and population else "")
     tail = f"; pass --budget {_e(PAPER_BUDGET)} for the paper's budget" if budget else ""
-    return f"CPU: {' with '.join(parts) if budget else parts[0]} ({what}){tail}"
+    return f"CPU: {' with '.join(parts)} ({what}){tail}"
 
 
 def _e(x: float) -> str:
