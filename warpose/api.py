@@ -50,12 +50,13 @@ def launch_settings() -> dict:
     return {"use_graphs": None if graphs is None else graphs.strip() != "0"}
 
 
-def launch_policy(device, config: SearchConfig | None = None) -> LaunchPolicy:
+def launch_policy(device, config: SearchConfig | None = None, launch: dict | None = None) -> LaunchPolicy:
     """A fresh launch policy for one search of ``config`` (default :class:`SearchConfig`) on
-    ``device``: its ``block_dim``, and :func:`launch_settings` (the door's searches use it, so
-    ``WARPOSE_GRAPHS`` works for the API, the CLI, jobs and the tracker)."""
+    ``device``: its ``block_dim``, and ``launch`` (default :func:`launch_settings`, read now;
+    the door's searches use it, so ``WARPOSE_GRAPHS`` works for the API, the CLI, jobs and the
+    tracker)."""
     cfg = config or SearchConfig()
-    return LaunchPolicy(device, block_dim=cfg.block_dim, **launch_settings())
+    return LaunchPolicy(device, block_dim=cfg.block_dim, **(launch_settings() if launch is None else launch))
 
 
 def _config(config: SearchConfig | None, **overrides) -> SearchConfig:
@@ -279,7 +280,7 @@ def _search_chunk(skel: Skeleton, pts: list, sigma: np.ndarray, cfg: SearchConfi
     and of their hypotheses come from the search's batched kinematics."""
     out = run_search(skel, pts, cfg, dev, initial=initial, initial_age=initial_age, initial_elite=initial_elite,
                      progress=progress, streams=streams, keep_population=keep_population, sigma=sigma,
-                     policy=LaunchPolicy(dev, block_dim=cfg.block_dim, **launch))
+                     policy=launch_policy(dev, cfg, launch))
     searched = out.skeleton or skel
     poses = out.pose if out.pose is not None else searched.pose(out.genome)
     found = []

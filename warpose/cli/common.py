@@ -25,7 +25,7 @@ from ..search.config import MAX_BUDGET, MAX_SEED, VARIANTS, SearchConfig
 from ..skeleton import load_skeleton
 
 __all__ = ["Reporter", "Parser", "HelpFormatter", "add_common", "search_config", "clean_config", "load_skeleton_arg",
-           "resolve_device_arg", "compile_kernels_arg", "default_budget_arg", "BUDGET_HELP", "ray_inputs", "json_text",
+           "resolve_device_arg", "compile_kernels_arg", "device_defaults_arg", "BUDGET_HELP", "ray_inputs", "json_text",
            "one_line", "fmt_evals", "budget_arg", "seed_arg", "device_arg", "positive_int", "nonneg_int", "positive_float",
            "DEFAULTS", "EXIT_OK", "EXIT_FAILED_INPUTS", "EXIT_ERROR", "EXIT_INTERRUPTED"]
 
@@ -202,7 +202,7 @@ BUDGET_HELP = ("fitness evaluations per image (one pose against one point counts
                + ", where it is sized for a CPU: about 20-30 s a humanoid depth image on two cores; the paper's is 1e9)")
 
 
-def default_budget_arg(args, device, rep: "Reporter | None" = None) -> str | None:
+def device_defaults_arg(args, device, rep: "Reporter | None" = None) -> str | None:
     """``args.budget`` and ``args.population`` left out: the device's defaults
     (:func:`warpose.jobs.default_budget`, :func:`warpose.jobs.default_population`). Returns the
     line that says so where they are the CPU's (:func:`warpose.jobs.budget_note`), printed on

@@ -26,7 +26,7 @@ from ..io import check_output_folder
 from ..jobs import Input, Outputs, check_budget, run_inputs
 from ..kernel_cache import RAY_TRACER
 from ..synth import random_scene
-from .common import (EXIT_OK, Reporter, add_common, compile_kernels_arg, default_budget_arg, fmt_evals, json_text,
+from .common import (EXIT_OK, Reporter, add_common, compile_kernels_arg, device_defaults_arg, fmt_evals, json_text,
                      load_skeleton_arg, resolve_device_arg, search_config)
 
 NAME = "demo"
@@ -50,7 +50,7 @@ def run(args, rep: Reporter) -> int:
     # 1. check everything that needs no kernel
     skel = load_skeleton_arg(args.skeleton)
     dev = resolve_device_arg(args.device, rep, compile=False)
-    note = default_budget_arg(args, dev)
+    note = device_defaults_arg(args, dev)
     cfg = search_config(args)
     if args.out is not None:
         check_output_folder(args.out)

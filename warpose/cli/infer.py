@@ -33,7 +33,7 @@ from .common import (
     add_ray_options,
     clean_config,
     compile_kernels_arg,
-    default_budget_arg,
+    device_defaults_arg,
     json_text,
     load_skeleton_arg,
     positive_float,
@@ -91,9 +91,9 @@ def run(args, rep: Reporter) -> int:
     dev = None
     if args.ray is None:
         dev = resolve_device_arg(args.device, rep, compile=False)
-        note = default_budget_arg(args, dev)  # the device's default where --budget is left out
+        note = device_defaults_arg(args, dev)  # the device's defaults where --budget or --population is left out
     else:  # the workers' devices: a GPU's default unless --device cpu
-        note = default_budget_arg(args, args.device or "cuda")
+        note = device_defaults_arg(args, args.device or "cuda")
     cfg = search_config(args)  # options of the whole run are checked once, before any input
     load = LoadOptions(intrinsics=args.intrinsics, depth_scale=args.depth_scale, clean=args.clean,
                        clean_config=clean_config(args))
