@@ -75,7 +75,8 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
 
     spec = SequenceSpec(frames=args.frames, cuts=cut_frames(args.frames, args.cuts))
     cfg = TrackConfig(search=SearchConfig(population=args.population, seed=seed), budget=args.budget,
-                      full_budget=args.full_budget, track_steps=args.track_steps, probe_budget=args.probe_budget)
+                      full_budget=args.full_budget, track_steps=args.track_steps, probe_budget=args.probe_budget,
+                      full_searches=args.full_searches)
     t0 = time.perf_counter()
     seq = render_sequence(args.skeleton, spec, seed=seed, device=str(dev))
     skel = seq.skeleton
@@ -140,7 +141,8 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
     reinits = [r["frame"] for r in rows if r["mode"] == "reinit"]
     out = {"device": _device_name(dev), "skeleton": args.skeleton, "frames": args.frames, "cuts": list(spec.cuts),
            "budget": args.budget, "track_steps": args.track_steps, "full_budget": args.full_budget,
-           "probe_budget": cfg.for_device(dev).probe_budget, "single_budget": args.single_budget,
+           "probe_budget": cfg.for_device(dev).probe_budget, "full_searches": cfg.for_device(dev).full_searches,
+           "single_budget": args.single_budget,
            "population": args.population, "seed": seed, "single_frames": frames, "rows": rows,
            "single_rows": {str(f): list(v) for f, v in single.items()},
            "fps_tracked": fps_tracked, "fps_all": fps_all, "track_seconds": wall, "single_seconds": single_wall,
@@ -222,6 +224,8 @@ def main(argv=None) -> int:
     ap.add_argument("--near", type=int, default=3, help="a re-initialisation with no cut within this many frames "
                     "before it is spurious")
     ap.add_argument("--settle", type=int, default=5, help="frames from a cut on left out of the Joint between cuts")
+    ap.add_argument("--full-searches", type=int, default=None, help="independent full searches of a start and a "
+                    "re-initialisation (TrackConfig.full_searches; default: the device's, 2 on a GPU, 1 on the CPU)")
     ap.add_argument("--population", type=int, default=256)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--track-steps", type=int, default=None, help="hill-climb steps a generation in tracked frames "
@@ -258,7 +262,8 @@ def main(argv=None) -> int:
     if args.recordings > 0:
         spec = SequenceSpec(frames=args.frames, cuts=cut_frames(args.frames, args.cuts))
         cfg = TrackConfig(search=SearchConfig(population=args.population, seed=args.seed), budget=args.budget,
-                          full_budget=args.full_budget, track_steps=args.track_steps, probe_budget=args.probe_budget)
+                          full_budget=args.full_budget, track_steps=args.track_steps, probe_budget=args.probe_budget,
+                      full_searches=args.full_searches)
         seqs = [seq0] + [render_sequence(args.skeleton, spec, seed=args.seed + r, device=str(dev))
                          for r in range(1, args.recordings)]
         t3 = time.perf_counter()

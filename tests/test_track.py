@@ -99,13 +99,16 @@ def test_every_tracked_frame_spends_the_per_frame_budget(tracked20):
 
 
 def test_a_cut_is_recovered_from_without_a_manual_step():
-    """A sudden jump to another pose at frame 10 makes the track lose the pose there: that frame
-    gets a full search again, and Joint* is back within 1.5x of its level before the cut within
-    5 frames."""
+    """A sudden jump to another pose at frame 10 makes the track lose the pose there: that frame,
+    and no other, gets a full search again (exactly one re-initialisation, at the cut), and Joint*
+    is back within 1.5x of its level before the cut within 5 frames (issue 28's must-show)."""
     seq = _seq(cuts=(10,), seed=2)
-    out = list(track(seq.points, "spider", config=CFG, device="cpu"))
+    cfg = replace(CFG, full_budget=1e7)  # a first frame found well (at 2e6 a probe may beat a poor track: a loss)
+    out = list(track(seq.points, "spider", config=cfg, device="cpu"))
+    assert [r.frame for r in out if r.mode == "reinit"] == [10], [(r.frame, r.reinit_reason) for r in out
+                                                                   if r.mode == "reinit"]  # once, at the cut
     assert out[10].mode == "reinit" and out[10].lost
-    assert out[10].tracked_fitness < CFG.loss_factor * out[10].reference
+    assert out[10].tracked_fitness < cfg.loss_factor * out[10].reference
     _, js = _errors(seq, out)
     rec = recovery(js, [10])[0]
     assert rec["frames_to_recover"] is not None and rec["frames_to_recover"] <= 5, (js.round(3), rec)

@@ -162,6 +162,11 @@ def _checked(clouds, cfg: SearchConfig, sources, streams=None) -> tuple[list, li
     if streams is not None and np.shape(streams) != (len(clouds),):
         raise OptionError(f"streams: shape {np.shape(streams)} for {len(clouds)} cloud(s); give one stream number "
                           "per cloud")
+    if streams is not None:
+        bad = [s for s in list(streams) if not (isinstance(s, (int, np.integer)) and not isinstance(s, bool)
+                                                 and 0 <= int(s) < 1 << 32)]
+        if bad:  # the stream keys hash 32 bits: a larger number would alias a smaller one's draws
+            raise OptionError(f"streams: {bad[0]!r} is not an integer in [0, 2**32); give one stream number per cloud")
     names = list(sources) if sources is not None else [f"cloud {i}" for i in range(len(clouds))]
     pts, sigma, errors = [], [], []
     for i, c in enumerate(clouds):

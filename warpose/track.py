@@ -26,7 +26,11 @@ the clouds checked, the memory planned, the results built as ``infer``'s are):
   ``loss_frames`` suspect frames in a row; a hard frame (the probe no better than the
   track, or suspect once) keeps its tracked pose. The full search is seeded from the track (the last good pose, its
   symmetric and inverted images, the tracked and the probe's best, cloud-read starts) and the
-  better of it and the track is the frame's; the window starts again from it. Each
+  better of it and the track is the frame's; the window starts again from it. A start and a
+  re-initialisation run ``full_searches`` such searches of the frame at once along the batch
+  axis (2 on a GPU, 1 on the CPU by default): the first as described, the others from fresh
+  random and cloud-read starts on streams ``FULL_STREAM + MAX_FULL_SEARCHES t + k``; the fittest
+  on the full cloud is kept and every one's evaluations count. Each
   re-initialisation's reason is written into its line (``reinit_reason``). No manual step;
 * **temporal term** (off by default: ``temporal_weight`` 0 is the paper's fitness alone). It
   is a post-hoc selection among hypotheses, not a term inside the kernels: the frame's best
@@ -67,14 +71,20 @@ from .search.model import cloud_sigma
 from .search.score import score_poses
 from .sequence import Recording, open_recording
 from .skeleton import Skeleton, load_skeleton
-from .track_config import DEVICE_BUDGETS, PAPER_FULL_BUDGET, PROBE_BUDGETS, TrackConfig, budget_note, with_overrides
+from .track_config import (DEVICE_BUDGETS, MAX_FULL_SEARCHES, PAPER_FULL_BUDGET, PROBE_BUDGETS, TrackConfig, budget_note,
+                           with_overrides)
 from .track_loss import fresh_population, loss_threshold, probe_beats, probe_loses, reason_text, reinit_population
 
 __all__ = ["TrackConfig", "TrackState", "FrameResult", "Tracker", "track", "track_batch", "read_track", "prepare_cloud",
-           "TRACK_STREAM", "PROBE_STREAM", "DEVICE_BUDGETS", "PAPER_FULL_BUDGET", "PROBE_BUDGETS", "budget_note"]
+           "TRACK_STREAM", "PROBE_STREAM", "FULL_STREAM", "DEVICE_BUDGETS", "PAPER_FULL_BUDGET", "PROBE_BUDGETS", "budget_note"]
 
 TRACK_STREAM = 0x7EAC  # third word of the fresh individuals' generator
-PROBE_STREAM = 1 << 40  # frame t's probe (a short search from scratch) searches on stream PROBE_STREAM + t
+PROBE_STREAM = 1 << 31  # frame t's probe (a short search from scratch) searches on stream PROBE_STREAM + t
+#: Frame t's extra full search k (1 .. full_searches - 1) searches on stream
+#: ``FULL_STREAM + MAX_FULL_SEARCHES * t + k``. Stream numbers are below 2**32 (the keys hash 32
+#: bits; the door refuses more): tracked 2 t, full 2 t + 1, probes and extra full searches above
+#: 2**31, where no cloud's own stream (a CRC below 2**31) lies.
+FULL_STREAM = 3 << 30
 
 
 @dataclass
@@ -361,28 +371,44 @@ class Tracker:
                     runs[i].evals += probe[i].evals
         starts = [i for i in range(n) if runs[i] is None]
         again = [i for i in range(n) if lost[i]]
+        K = int(cfg.full_searches)
         for full, reseed in ((starts, False), (again, True)):
             if not full:
                 continue
             what = (f"frame {frames[full[0]]}" if len(set(frames[i] for i in full)) == 1 else "frames") + (
                 f", {len(full)} recordings" if len(full) > 1 else "")
+            streams = [2 * frames[i] + 1 if k == 0 else FULL_STREAM + MAX_FULL_SEARCHES * frames[i] + k
+                       for i in full for k in range(K)]
             init = elite = None
-            if reseed:  # the track's own poses, their images and cloud-read starts (track_loss.reinit_population)
-                init = np.stack([self._reinit_population(self.states[idx[i]], pts[i], frames[i], runs[i], probe[i])
-                                 for i in full])
-                if cfg.search.elite:
-                    elite = np.stack([runs[i].genome if probe[i] is None or runs[i].fitness >= probe[i].fitness
-                                      else probe[i].genome for i in full])
-            got = self._search([pts[i] for i in full], cfg.full_budget, [2 * frames[i] + 1 for i in full],
-                               initial=init, initial_elite=elite,
-                               label=f"{what}: full search" + (" again (track lost)" if reseed else ""))
-            for i, o in zip(full, got):
+            if reseed:  # the first: the track's own poses, their images, cloud-read starts; the others fresh
+                init, elite = [], []
+                for i in full:
+                    for k in range(K):
+                        if k == 0:
+                            pop = self._reinit_population(self.states[idx[i]], pts[i], frames[i], runs[i], probe[i])
+                            best = (runs[i].genome if probe[i] is None or runs[i].fitness >= probe[i].fitness
+                                    else probe[i].genome)
+                        else:
+                            pop = fresh_population(self.skeleton, pts[i], cfg.search.population,
+                                                   self._rng(frames[i], 2 + k), cfg.reinit_cloud_starts)
+                            best = pop[0]
+                        init.append(pop)
+                        elite.append(best)
+                init, elite = np.stack(init), (np.stack(elite) if cfg.search.elite else None)
+            label = f"{what}: " + (f"{K} full searches" if K > 1 else "full search") + (
+                " again (track lost)" if reseed else "")
+            got = self._search([pts[i] for i in full for _ in range(K)], cfg.full_budget, streams, initial=init,
+                               initial_elite=elite, label=label)
+            for j, i in enumerate(full):
+                tries = got[j * K:(j + 1) * K]
+                o = max(tries, key=lambda r: r.fitness)  # the fittest on the full cloud (the first on a tie)
                 spent = (0 if runs[i] is None else runs[i].evals) + (0 if probe[i] is None else probe[i].evals)
+                searched = sum(r.evals for r in tries)
                 if runs[i] is None or o.fitness >= runs[i].fitness:
-                    o.evals += spent
+                    o.evals = searched + spent
                     runs[i] = o
                 else:
-                    runs[i].evals += o.evals + (0 if probe[i] is None else probe[i].evals)
+                    runs[i].evals += searched + (0 if probe[i] is None else probe[i].evals)
         seconds = time.perf_counter() - t0
         chosen = [self._temporal(runs[i], pts[i], self.states[idx[i]].best) for i in range(n)]
         moved = [i for i in range(n) if not np.array_equal(chosen[i][0], runs[i].genome)]  # the temporal term's pick

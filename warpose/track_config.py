@@ -20,12 +20,21 @@ from .errors import OptionError
 from .search.config import VARIANT_TABLE, SearchConfig
 
 __all__ = ["TrackConfig", "with_overrides", "budget_note", "device_kind", "DEVICE_BUDGETS", "PAPER_FULL_BUDGET",
-           "PROBE_BUDGETS"]
+           "PROBE_BUDGETS", "DEVICE_FULL_SEARCHES", "MAX_FULL_SEARCHES"]
 
 #: The budgets a :class:`TrackConfig` left at None gets on each kind of device: on a GPU a full
 #: search gets the paper's single-image budget; the CPU's is sized for a CPU (the humanoid's
 #: first frame in about 20 s on two cores, where 1e9 took over 15 minutes).
 DEVICE_BUDGETS = {"cuda": {"budget": 1e7, "full_budget": 1e9}, "cpu": {"budget": 1e7, "full_budget": 1e8}}
+
+#: Independent full searches a start or a re-initialisation runs when ``full_searches`` is None:
+#: on a GPU two, searched together along the batch axis (the second costs little time there, and
+#: a search that lands in a wrong basin, which one cut of nine did on the H100 on 2026-12-25, is
+#: then outvoted by the other's fitness); on a CPU one, whose time a second would double.
+DEVICE_FULL_SEARCHES = {"cuda": 2, "cpu": 1}
+
+#: The most independent full searches a frame may run.
+MAX_FULL_SEARCHES = 8
 
 
 #: A probe left at None gets this many tracked frames' budgets.
@@ -84,6 +93,12 @@ class TrackConfig:
             (its fitness ``loss_factor`` times better than the track's: the track is lost);
             None: ``PROBE_BUDGETS`` (5) x ``budget``, at most ``full_budget``; 0: no probe (only
             ``loss_frames`` suspect frames re-initialise).
+        full_searches: independent full searches run for a start or a re-initialisation, searched
+            together along the kernels' batch axis; the fittest on the full cloud is the frame's,
+            and every one's evaluations count in its ``evals`` (None: the device's,
+            :data:`DEVICE_FULL_SEARCHES`: 2 on a GPU, 1 on the CPU). The first is the one a
+            single search would be (the same stream and starts); the others start from fresh
+            random and cloud-read individuals on streams of their own.
         reinit_cloud_starts: share of a re-initialisation's (and a probe's) starts from scratch
             whose root is read from the cloud (:func:`warpose.search.starts.cloud_starts`).
         temporal_weight: weight of the temporal term (0: off; see :mod:`warpose.track`).
@@ -104,6 +119,7 @@ class TrackConfig:
     loss_frames: int = 3
     loss_floor: float = 1e-3
     probe_budget: float | None = None
+    full_searches: int | None = None
     reinit_cloud_starts: float = 0.25
     temporal_weight: float = 0.0
     temporal_candidates: int = 16
@@ -145,6 +161,9 @@ class TrackConfig:
             (integer(self.temporal_candidates, 0) and self.temporal_candidates <= search.population,
              f"temporal candidates must be an integer in 0..population ({search.population}), "
              f"got {self.temporal_candidates!r}"),
+            (self.full_searches is None or (integer(self.full_searches, 1) and self.full_searches <= MAX_FULL_SEARCHES),
+             f"full searches must be an integer in 1..{MAX_FULL_SEARCHES} (or None: the device's), "
+             f"got {self.full_searches!r}"),
             (self.track_steps is None or integer(self.track_steps, 1),
              f"track steps must be an integer >= 1 (or None: the search's), got {self.track_steps!r}"),
         ]
@@ -154,12 +173,15 @@ class TrackConfig:
         return self if search is self.search else replace(self, search=search)
 
     def for_device(self, device) -> "TrackConfig":
-        """This config with a budget left at None set to the device's default
-        (:data:`DEVICE_BUDGETS`: a CPU gets budgets sized for a CPU)."""
-        d = DEVICE_BUDGETS[device_kind(device)]
+        """This config with a budget (or the full searches) left at None set to the device's
+        default (:data:`DEVICE_BUDGETS`, :data:`DEVICE_FULL_SEARCHES`: a CPU gets budgets sized
+        for a CPU)."""
+        kind = device_kind(device)
+        d = DEVICE_BUDGETS[kind]
         budget = d["budget"] if self.budget is None else self.budget
         full = d["full_budget"] if self.full_budget is None else self.full_budget
-        return replace(self, budget=budget, full_budget=full,
+        searches = DEVICE_FULL_SEARCHES[kind] if self.full_searches is None else self.full_searches
+        return replace(self, budget=budget, full_budget=full, full_searches=searches,
                        probe_budget=min(PROBE_BUDGETS * budget, full) if self.probe_budget is None else self.probe_budget)
 
     def n_fresh(self) -> int:

@@ -12,7 +12,8 @@ from ..distributed import DEFAULT_RETRIES, Cluster
 from ..distributed.track import track_recordings
 from ..errors import InputError
 from ..jobs.track import USD_POINTS, run_track
-from ..track_config import DEVICE_BUDGETS, PAPER_FULL_BUDGET, TrackConfig, budget_note
+from ..track_config import (DEVICE_BUDGETS, DEVICE_FULL_SEARCHES, MAX_FULL_SEARCHES, PAPER_FULL_BUDGET, TrackConfig,
+                            budget_note)
 from .common import (EXIT_FAILED_INPUTS, EXIT_OK, Reporter, add_clean_options, add_common, add_ray_options,
                      budget_arg, clean_config, fmt_evals, json_text, load_skeleton_arg, nonneg_int, positive_float,
                      positive_int, ray_inputs, resolve_device_arg, search_config, seed_arg)
@@ -49,6 +50,10 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
     tg.add_argument("--full-budget", type=budget_arg, default=TRACK.full_budget, help="evaluations of a full search (the first frame "
                     f"and a frame where the track was lost; default: {GPU['full_budget']:.0e} on a GPU, "
                     f"{CPU['full_budget']:.0e} on the CPU, where the paper's is {PAPER_FULL_BUDGET:.0e})")
+    tg.add_argument("--full-searches", type=positive_int(1), default=TRACK.full_searches, help="independent full searches "
+                    "for the first frame and a lost one, searched together, the fittest kept (default: "
+                    f"{DEVICE_FULL_SEARCHES['cuda']} on a GPU, where the second costs little time, "
+                    f"{DEVICE_FULL_SEARCHES['cpu']} on the CPU; at most {MAX_FULL_SEARCHES})")
     tg.add_argument("--population", type=positive_int(2), default=TRACK.search.population, help="population size after selection")
     tg.add_argument("--variant", default=TRACK.search.variant, help="CEV, REV, CHV or CEL (Table 1 of the paper)")
     tg.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and "
@@ -110,6 +115,7 @@ def track_config(args) -> TrackConfig:
     return replace(TRACK, search=search, budget=args.budget, full_budget=args.full_budget, fresh_fraction=args.fresh,
                    loss_factor=args.loss_factor, loss_window=args.loss_window, loss_mad=args.loss_mad,
                    loss_floor=args.loss_floor, loss_frames=args.loss_frames, probe_budget=args.probe_budget,
+                   full_searches=args.full_searches,
                    temporal_weight=args.temporal_weight, track_steps=args.track_steps).validate()
 
 
