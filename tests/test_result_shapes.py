@@ -169,6 +169,17 @@ def test_infer_batch_refuses_sources_of_another_length(n):
                 population=16, device="cpu", names=["streams", f"({n},)", "2 cloud"])
 
 
+@pytest.mark.parametrize("bad", [1 << 32, (1 << 40) + 3, -1, 2.5, True])
+def test_infer_batch_refuses_a_stream_number_the_keys_cannot_tell_apart(bad):
+    """The stream keys hash 32 bits (:func:`warpose.search.streams.image_keys`): 2**40 + 3 would
+    draw what stream 3 draws, so a stream outside [0, 2**32), or not an integer, is refused."""
+    import warpose
+
+    clouds = [np.random.default_rng(i).normal(size=(300, 3)) for i in range(2)]
+    api_refuses(OptionError, warpose.infer_batch, clouds, "spider", streams=[0, bad], budget=1e4,
+                population=16, device="cpu", names=["streams", repr(bad), "2**32"])
+
+
 def test_infer_batch_refuses_a_string_as_sources():
     import warpose
 
