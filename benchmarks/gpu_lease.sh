@@ -22,6 +22,9 @@
 # The baseline: a copy of an earlier commit's code, ignored by git (so carry it to the device by name):
 #   mkdir lease_base && git archive COMMIT kernels warpose benchmarks | tar -x -C lease_base \
 #     && rm -rf lease_base/benchmarks/results && echo COMMIT > lease_base/COMMIT
+#   track1  benchmarks/track_bench.py, one recording (TRACK_SEED, default 0) with its JSON (issue 28)
+#   models  benchmarks/models_protocol.sh STAGE=infer on MODELS_DIR (default $TMPDIR/models), 16 images at 1e9
+#           (issue 27; the data sets are made on a CPU with STAGE=data and carried)
 #   paper9  warpose paper --variants CEV --images 32 --budget 1e9 (the default; run.json, metrics.json)
 # Rows: H8_ROWS, H9_ROWS, S8_ROWS (space-separated) replace a phase's; H8_T etc. its timeout.
 # Everything lands in $TMPDIR/lease/NAME (TMPDIR default /tmp) and is packed into OUT/lease.tgz after every phase, so
@@ -58,6 +61,17 @@ if has demo; then stamp demo
 if has track; then stamp track
   timeout "${TRACK_T:-240}" python3 benchmarks/track_bench.py --device cuda:0 --seeds 2 --out "$r/track.json" 2>&1 \
     | quiet | tee "$r/track.txt"; pack; fi
+if has track1; then sd=${TRACK_SEED:-0}; stamp "track1 seed $sd"  # one recording a call (a call's limit)
+  timeout "${TRACK_T:-280}" python3 benchmarks/track_bench.py --device cuda:0 --recordings 0 --seeds 1 --seed "$sd" \
+    --out "$r/track-seed$sd.json" 2>&1 | quiet | tee "$r/track-seed$sd.txt"; pack; fi
+if has models; then stamp models  # the skeleton files and data sets made here by STAGE=data, in MODELS_DIR
+  md=${MODELS_DIR:-$tmp/models}
+  STAGE=infer timeout "${MODELS_T:-480}" bash benchmarks/models_protocol.sh cuda:0 "${MODELS_BUDGET:-1e9}" 16 "$md" \
+    ${MODELS:-} 2>&1 | quiet | tail -n 20 | tee "$r/models.txt"
+  mkdir -p "$r/models"; cp "$md/summary.md" "$r/models/" 2>/dev/null
+  for f in "$md"/*/*-eval.json "$md"/*/*-infer.txt "$md"/*/fit.json "$md"/*/*-synth.err; do
+    [ -f "$f" ] && { mkdir -p "$r/models/$(basename "$(dirname "$f")")"; cp "$f" "$r/models/$(basename "$(dirname "$f")")/"; }
+  done; pack; fi
 if has bench; then stamp bench
   timeout 150 python3 -m warpose bench --size quick --device cuda:0 --out "$r/bench.json" 2>&1 | quiet | tee "$r/bench.txt"
   pack; fi

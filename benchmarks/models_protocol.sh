@@ -58,8 +58,7 @@ for name in "${MODELS[@]}"; do
     data="$OUT/$name/$render-data"; res="$OUT/$name/$render-results"
     ok=1
     if [ "$STAGE" = infer ]; then
-      [ -f "$data/dataset.json" ] || ok=0
-      echo "no data set in $data" > "$OUT/$name/$render-synth.err"
+      [ -f "$data/dataset.json" ] || { ok=0; echo "no data set in $data" > "$OUT/$name/$render-synth.err"; }
     elif [ "$up" = y ]; then
       # a Y-up file: synthesise from the imported skeleton file's model via the Python API
       "$PY" -c "import sys; from warpose.models import import_model; from warpose.synth import write_dataset; \
