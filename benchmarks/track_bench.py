@@ -147,7 +147,7 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
            "single_rows": {str(f): list(v) for f, v in single.items()},
            "fps_tracked": fps_tracked, "fps_all": fps_all, "track_seconds": wall, "single_seconds": single_wall,
            "track_joint": tj, "track_joint_sym": tjs, "single_joint": sj, "single_joint_sym": sjs,
-           "joint_ratio": tj / sj, "joint_sym_ratio": tjs / sjs, "recovery": rec,
+           "joint_ratio": tj / sj, "joint_sym_ratio": tjs / sjs, "recovery": rec, "body_size": size,
            "reinits": reinits, "spurious_reinits": spurious_reinits(reinits, spec.cuts, args.near),
            "reinit_reasons": {str(r["frame"]): r["reinit_reason"] for r in rows if r["mode"] == "reinit"},
            "between_cuts_frames": held, "between_cuts_joint": bj, "between_cuts_single_joint": bsj,

@@ -204,6 +204,25 @@ def test_a_track_that_never_held_never_reads_as_a_recovery():
     assert swapped["on_before"] and swapped["within"] == 0  # 0.5 > 1.5 x 0.1 on Joint itself
 
 
+def test_a_millimetre_track_recovers_within_the_floor_not_within_one_and_a_half_millimetres():
+    """A track at 1-3 mm whose cut frame lands at 12 mm, then 4 mm: with the body's size the
+    tolerance is at least RECOVERY_FLOOR x size (1.9 cm on 1.9 m), so the cut's own frame is
+    within; without the floor (or the size) 1.5x the level before the cut (3.3 mm) is asked, and the
+    frames at 4 mm never are. 3 cm stays outside the floor."""
+    from warpose.metrics import RECOVERY_FLOOR, recovery, recovery_line
+
+    j = [0.001, 0.003] * 10 + [0.012, 0.004, 0.004, 0.004]
+    got = recovery(j, [20], size=1.9)[0]
+    assert got["tolerance"] == pytest.approx(RECOVERY_FLOOR * 1.9) and got["on_before"]
+    assert got["frames_to_recover"] == 0 and got["within"] == 4
+    assert "(at least 0.019 m)" in recovery_line(got)
+    strict = recovery(j, [20], size=1.9, floor=0.0)[0]
+    assert strict["frames_to_recover"] is None and strict["tolerance"] == pytest.approx(1.5 * 0.0022)  # its level
+    assert recovery(j, [20])[0]["frames_to_recover"] is None  # no size: no floor
+    late = recovery([0.002] * 20 + [0.03, 0.03, 0.01], [20], size=1.9)[0]
+    assert late["frames_to_recover"] == 2
+
+
 def test_warpose_eval_of_a_track_off_its_body_says_never_within(job, tmp_path, capsys):  # noqa: F811
     """The eval of a track whose every pose sits 2 m off the body prints "never within" for its cut."""
     from warpose.cli import main
@@ -405,3 +424,30 @@ def test_full_searches_is_checked_and_defaults_by_device():
     for bad in (0, MAX_FULL_SEARCHES + 1, 1.5, True):
         with pytest.raises(OptionError, match="full searches"):
             TrackConfig(full_searches=bad).validate()
+
+
+def test_track_rescore_measures_a_benchmarks_json_again_and_refuses_another_file(tmp_path, capsys):
+    """benchmarks/track_rescore.py: a track_bench JSON's per-frame Joint measured again with
+    today's recovery (the JSON's body size), one row a cut; a file that is not one is one line."""
+    import importlib.util
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("track_rescore", root / "benchmarks" / "track_rescore.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    joint = [0.002] * 10 + [0.2, 0.2, 0.01] + [0.002] * 7 + [0.003] * 10
+    rows = [{"frame": i, "Joint": j, "JointSym": j} for i, j in enumerate(joint)]
+    f = tmp_path / "t.json"
+    f.write_text(json.dumps({"rows": rows, "cuts": [10, 20], "seed": 4, "body_size": 1.9, "skeleton": "humanoid",
+                             "frames": 30}))
+    assert mod.main([str(f)]) == 0
+    out = capsys.readouterr().out
+    assert "| seed 4 | 10 | 2 | 0.200 | 0.200 |" in out and "| seed 4 | 20 | 0 | 0.003 | 0.003 |" in out
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    p = subprocess.run([sys.executable, str(root / "benchmarks" / "track_rescore.py"), str(bad)], capture_output=True,
+                       text=True, cwd=str(root), env={**__import__("os").environ, "PYTHONPATH": str(root)})
+    assert p.returncode == 2 and "bad.json: not a track_bench --out JSON" in p.stderr and "Traceback" not in p.stderr

@@ -299,10 +299,15 @@ RECOVERY_WINDOW = 5
 #: A frame is on the body only with Joint at most this share of the body's size (the diagonal
 #: of its true joints' bounding box): 1.1 m on a 1.8 m humanoid is off, whatever came before.
 OFF_BODY = 0.2
+#: ... and a frame within this share of the body's size (1.9 cm on a 1.9 m humanoid) is within
+#: whatever the level: on a track at 1-5 mm, "1.5x the level" would ask for a millimetre, below
+#: what a single image from scratch reaches on the same frames (2026-12-25, H200).
+RECOVERY_FLOOR = 0.01
 
 
 def recovery(joint, cuts, *, factor: float = RECOVERY_FACTOR, window: int = RECOVERY_WINDOW,
-             size: float | None = None, off_body: float = OFF_BODY, body_joint=None) -> list[dict]:
+             size: float | None = None, off_body: float = OFF_BODY, body_joint=None,
+             floor: float = RECOVERY_FLOOR) -> list[dict]:
     """Frames to recover after each cut of a track, and the frames truly within.
 
     Args:
@@ -317,16 +322,20 @@ def recovery(joint, cuts, *, factor: float = RECOVERY_FACTOR, window: int = RECO
             ``off_body`` x size); the track has recovered at the first frame f >= c within.
         size: the body's size [m] (None: no absolute test).
         off_body: see ``size``.
+        floor: with ``size``, a frame (and the level before a cut) at most ``floor`` x size [m]
+            is within whatever the reference: the tolerance is ``max(factor x reference,
+            floor x size)``, so a track at a millimetre is not asked for 1.5 mm.
         body_joint: (T,) the error the absolute test reads (default ``joint``; a track's eval
             gives Joint*, so a body whose like limbs swapped labels is still on the body).
 
     Returns:
         Per cut: ``{"frame", "before", "reference", "factor", "on_before", "recovered_at",
-        "frames_to_recover", "within", "frames", "next", "on_body"}``: ``on_before`` the track was on before
+        "frames_to_recover", "within", "frames", "next", "on_body", "tolerance"}``: ``on_before`` the track was on before
         the cut; ``recovered_at`` and ``frames_to_recover`` None when no frame is within before the
         next cut or the end (0: the cut's own frame is); ``within`` the frames within out of
         ``frames`` from the cut to the next cut (``next`` true) or the end; ``on_body`` the
-        absolute bound ``off_body x size`` [m] (None without ``size``).
+        absolute bound ``off_body x size`` [m] (None without ``size``); ``tolerance`` the Joint
+        [m] a frame is within at.
     """
     j = np.asarray(joint, dtype=np.float64)
     cuts = sorted(int(c) for c in cuts if 0 < int(c) < len(j))
@@ -338,20 +347,22 @@ def recovery(joint, cuts, *, factor: float = RECOVERY_FACTOR, window: int = RECO
         runs += [float(np.mean(j[i:i + k])) for i in range(a, b - k + 1)] if k > 0 else []
     best = min(runs) if runs else float("nan")
     cap = math.inf if size is None else float(off_body) * float(size)
+    least = 0.0 if size is None else float(floor) * float(size)
     bj = j if body_joint is None else np.asarray(body_joint, dtype=np.float64)
     out = []
     for n, c in enumerate(cuts):
         lo = max(cuts[n - 1] if n else 0, c - w)
         before = float(np.mean(j[lo:c]))
-        on = bool(before <= factor * best and float(np.mean(bj[lo:c])) <= cap)
+        on = bool(before <= max(factor * best, least) and float(np.mean(bj[lo:c])) <= cap)
         ref = before if on else best
+        tol = max(factor * ref, least)
         end = cuts[n + 1] if n + 1 < len(cuts) else len(j)
-        ok = np.flatnonzero((j[c:end] <= factor * ref) & (bj[c:end] <= cap))
+        ok = np.flatnonzero((j[c:end] <= tol) & (bj[c:end] <= cap))
         at = int(c + ok[0]) if len(ok) else None
         out.append({"frame": c, "before": before, "reference": float(ref), "factor": float(factor), "on_before": on,
                     "recovered_at": at, "frames_to_recover": None if at is None else at - c,
                     "within": int(len(ok)), "frames": int(end - c), "next": n + 1 < len(cuts),
-                    "on_body": None if size is None else cap})
+                    "on_body": None if size is None else cap, "tolerance": float(tol)})
     return out
 
 
@@ -364,6 +375,8 @@ def recovery_line(c: dict) -> str:
     if not c.get("on_before", True):
         s += " (the track was off before the cut)"
     ref = f"{c['factor']:g}x of {c.get('reference', c['before']):.3f} m"
+    if c.get("tolerance") is not None and c["tolerance"] > c["factor"] * c.get("reference", c["before"]) + 1e-12:
+        ref += f" (at least {c['tolerance']:.3f} m)"
     if c.get("on_body") is not None:
         ref += f" and on the body (<= {c['on_body']:.2f} m)"
     rec = c["frames_to_recover"]
