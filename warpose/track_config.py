@@ -28,9 +28,11 @@ __all__ = ["TrackConfig", "with_overrides", "budget_note", "device_kind", "DEVIC
 DEVICE_BUDGETS = {"cuda": {"budget": 1e7, "full_budget": 1e9}, "cpu": {"budget": 1e7, "full_budget": 1e8}}
 
 #: Independent full searches a start or a re-initialisation runs when ``full_searches`` is None:
-#: on a GPU two, searched together along the batch axis (the second costs little time there, and
-#: a search that lands in a wrong basin, which one cut of nine did on the H100 on 2026-12-25, is
-#: then outvoted by the other's fitness); on a CPU one, whose time a second would double.
+#: on a GPU two, searched together along the batch axis (a GPU generation of 64 images took 6.3
+#: times one image's on the H100, ``warpose bench --size quick`` on 2026-12-25, so the second adds
+#: little time; a re-initialised frame took 12.2-12.6 s with two on the H200), so that a search
+#: that lands in a wrong basin (one cut of nine did on the H100 on 2026-12-25) can be outvoted by
+#: the other's fitness; on a CPU one, whose time a second would double.
 DEVICE_FULL_SEARCHES = {"cuda": 2, "cpu": 1}
 
 #: The most independent full searches a frame may run.

@@ -52,7 +52,7 @@ def add_parser(sub, fmt) -> argparse.ArgumentParser:
                     f"{CPU['full_budget']:.0e} on the CPU, where the paper's is {PAPER_FULL_BUDGET:.0e})")
     tg.add_argument("--full-searches", type=positive_int(1), default=TRACK.full_searches, help="independent full searches "
                     "for the first frame and a lost one, searched together, the fittest kept (default: "
-                    f"{DEVICE_FULL_SEARCHES['cuda']} on a GPU, where the second costs little time, "
+                    f"{DEVICE_FULL_SEARCHES['cuda']} on a GPU, where a batch of two takes little more time than one, "
                     f"{DEVICE_FULL_SEARCHES['cpu']} on the CPU; at most {MAX_FULL_SEARCHES})")
     tg.add_argument("--population", type=positive_int(2), default=TRACK.search.population, help="population size after selection")
     tg.add_argument("--variant", default=TRACK.search.variant, help="CEV, REV, CHV or CEL (Table 1 of the paper)")
