@@ -28,8 +28,9 @@ the clouds checked, the memory planned, the results built as ``infer``'s are):
   symmetric and inverted images, the tracked and the probe's best, cloud-read starts) and the
   better of it and the track is the frame's; the window starts again from it. A start and a
   re-initialisation run ``full_searches`` such searches of the frame at once along the batch
-  axis (2 on a GPU, 1 on the CPU by default): the first as described, the others from fresh
-  random and cloud-read starts on streams ``FULL_STREAM + MAX_FULL_SEARCHES t + k``; the fittest
+  axis (2 on a GPU, 1 on the CPU by default): the first as described, the others on streams
+  ``FULL_STREAM + MAX_FULL_SEARCHES t + k`` (a start's from their own random populations, a
+  re-initialisation's from fresh random and cloud-read individuals); the fittest
   on the full cloud is kept and every one's evaluations count. Each
   re-initialisation's reason is written into its line (``reinit_reason``). No manual step;
 * **temporal term** (off by default: ``temporal_weight`` 0 is the paper's fitness alone). It

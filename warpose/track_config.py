@@ -99,8 +99,9 @@ class TrackConfig:
             together along the kernels' batch axis; the fittest on the full cloud is the frame's,
             and every one's evaluations count in its ``evals`` (None: the device's,
             :data:`DEVICE_FULL_SEARCHES`: 2 on a GPU, 1 on the CPU). The first is the one a
-            single search would be (the same stream and starts); the others start from fresh
-            random and cloud-read individuals on streams of their own.
+            single search would be (the same stream and starts); the others search on streams
+            of their own (a start's from their own random populations, a re-initialisation's
+            from fresh random and cloud-read individuals).
         reinit_cloud_starts: share of a re-initialisation's (and a probe's) starts from scratch
             whose root is read from the cloud (:func:`warpose.search.starts.cloud_starts`).
         temporal_weight: weight of the temporal term (0: off; see :mod:`warpose.track`).
