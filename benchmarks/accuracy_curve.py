@@ -32,6 +32,7 @@ from ablation import config_of  # noqa: E402
 import warpose  # noqa: E402
 from warpose import synth  # noqa: E402
 from warpose.device import resolve_device  # noqa: E402
+from warpose.errors import InputError, OptionError  # noqa: E402
 from warpose.skeleton import load_skeleton  # noqa: E402
 
 GOOD = 0.16  # [m] the paper's humanoid figure at 1e9
@@ -65,7 +66,21 @@ def main(argv=None):
     ap.add_argument("--row", action="append", default=[])
     ap.add_argument("--json", default=None)
     ap.add_argument("--plot", default=None)
+    ap.add_argument("--replot", default=None, metavar="JSON",
+                    help="draw --plot from an earlier --json file (no search: the device it ran on is its own)")
     args = ap.parse_args(argv)
+    if args.replot:
+        if not args.plot:
+            raise OptionError("--replot needs --plot PNG")
+        try:
+            out = json.loads(Path(args.replot).read_text())
+            [(c["skeleton"], c["row"], [(p["seconds"], p["Joint"], p["budget"]) for p in c["points"]])
+             for c in out["curves"]]
+            out["images"], out["device_name"], out["date"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise InputError(f"--replot {args.replot}: not an accuracy_curve --json file ({type(e).__name__}: {e})") from None
+        plot(out, Path(args.plot))
+        return
     skels = args.skeleton or ["humanoid", "spider"]
     budgets = args.budget or [1e7, 3e7, 1e8, 3e8, 1e9]
     rows = args.row or ["default", "faithful"]
