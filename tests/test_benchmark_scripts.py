@@ -57,3 +57,27 @@ def test_run_script_passes_the_exit_status_through_and_turns_a_refusal_into_stat
     with pytest.raises(SystemExit) as e:
         run_script(interrupted, [])
     assert e.value.code == 130 and "interrupted" in capsys.readouterr().err
+
+
+def test_accuracy_curve_replots_a_json_without_searching_and_refuses_another_file(tmp_path):
+    """``accuracy_curve.py --replot JSON --plot PNG`` draws the plot of an earlier run (no search);
+    a file that is not one of its JSON files is one line, exit 2, no PNG."""
+    import json
+
+    env = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    good = tmp_path / "curve.json"
+    good.write_text(json.dumps({"images": 2, "device_name": "a card", "date": "2026-12-25", "curves": [
+        {"skeleton": "spider", "row": "default", "points": [{"budget": 1e7, "seconds": 0.5, "Joint": 0.3},
+                                                            {"budget": 1e8, "seconds": 4.0, "Joint": 0.1}]}]}))
+    png = tmp_path / "out" / "curve.png"
+    script = str(ROOT / "benchmarks" / "accuracy_curve.py")
+    p = run([sys.executable, script, "--replot", str(good), "--plot", str(png)], timeout=120, capture_output=True,
+            text=True, env=env, cwd=str(ROOT))
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"curves": [{"skeleton": "spider"}]}))
+    p = run([sys.executable, script, "--replot", str(bad), "--plot", str(tmp_path / "no.png")], timeout=120,
+            capture_output=True, text=True, env=env, cwd=str(ROOT))
+    assert p.returncode == 2 and "not an accuracy_curve --json file" in p.stderr and "Traceback" not in p.stderr
+    assert not (tmp_path / "no.png").exists()
