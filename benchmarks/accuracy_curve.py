@@ -66,6 +66,8 @@ def main(argv=None):
     ap.add_argument("--row", action="append", default=[])
     ap.add_argument("--json", default=None)
     ap.add_argument("--plot", default=None)
+    ap.add_argument("--plot-metric", default="Joint", choices=("Joint", "Joint*"),
+                    help="the plot's error: Joint, or Joint* (up to the skeleton's symmetries: the spider's legs)")
     ap.add_argument("--replot", default=None, metavar="JSON",
                     help="draw --plot from an earlier --json file (no search: the device it ran on is its own)")
     args = ap.parse_args(argv)
@@ -74,12 +76,12 @@ def main(argv=None):
             raise OptionError("--replot needs --plot PNG")
         try:
             out = json.loads(Path(args.replot).read_text())
-            [(c["skeleton"], c["row"], [(p["seconds"], p["Joint"], p["budget"]) for p in c["points"]])
+            [(c["skeleton"], c["row"], [(p["seconds"], p[args.plot_metric], p["budget"]) for p in c["points"]])
              for c in out["curves"]]
             out["images"], out["device_name"], out["date"]
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise InputError(f"--replot {args.replot}: not an accuracy_curve --json file ({type(e).__name__}: {e})") from None
-        plot(out, Path(args.plot))
+        plot(out, Path(args.plot), args.plot_metric)
         return
     skels = args.skeleton or ["humanoid", "spider"]
     budgets = args.budget or [1e7, 3e7, 1e8, 3e8, 1e9]
@@ -111,7 +113,7 @@ def main(argv=None):
             if args.json:
                 _write(Path(args.json), json.dumps(out, indent=1))
     if args.plot:
-        plot(out, Path(args.plot))
+        plot(out, Path(args.plot), args.plot_metric)
 
 
 def _write(path: Path, text: str) -> None:
@@ -121,7 +123,7 @@ def _write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def plot(out: dict, path: Path) -> None:
+def plot(out: dict, path: Path, metric: str = "Joint") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -130,15 +132,15 @@ def plot(out: dict, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for c in out["curves"]:
         s = [p["seconds"] for p in c["points"]]
-        j = [p["Joint"] for p in c["points"]]
+        j = [p[metric] for p in c["points"]]
         ax.plot(s, j, marker="o", label=f"{c['skeleton']}, {c['row']}")
         for p in c["points"]:
-            ax.annotate(f"{p['budget']:.0e}", (p["seconds"], p["Joint"]), fontsize=7, xytext=(3, 3),
+            ax.annotate(f"{p['budget']:.0e}", (p["seconds"], p[metric]), fontsize=7, xytext=(3, 3),
                         textcoords="offset points")
     ax.axhline(GOOD, color="grey", lw=0.8, ls="--")
     ax.set_xscale("log")
     ax.set_xlabel(f"seconds for {out['images']} images (batch)")
-    ax.set_ylabel("mean joint error [m]")
+    ax.set_ylabel("mean joint error [m]" if metric == "Joint" else "mean joint error up to symmetries (Joint*) [m]")
     ax.set_title(f"warpose budget-accuracy, {out['device_name']}, {out['date']}")
     ax.legend(fontsize=8)
     fig.tight_layout()

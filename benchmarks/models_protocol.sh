@@ -8,6 +8,7 @@
 #   bash benchmarks/models_protocol.sh cuda:0 1e9 16 benchmarks/results/models-gpu        # all six models
 #   bash benchmarks/models_protocol.sh cpu 1e8 4 benchmarks/results/models-cpu kuka humanoid_dm
 #
+# RENDERS="capsules" (or "mesh") runs one render only (default both).
 # FIT=cover imports the least-volume covering capsules (the fit before issue 27) instead of the
 # capsules fitted to the meshes' surface (FIT=surface, the default), for a before/after run.
 # STAGE=data stops after the skeleton files and data sets (on a machine with the models extra);
@@ -54,7 +55,7 @@ for name in "${MODELS[@]}"; do
     "$PY" -m warpose skeleton import "$file" --up "$up" --fit "$FIT" --out "$skel" --report "$OUT/$name/fit.json" \
       > "$OUT/$name/import.txt" 2> "$OUT/$name/import.err"
   fi
-  for render in mesh capsules; do
+  for render in ${RENDERS:-mesh capsules}; do
     data="$OUT/$name/$render-data"; res="$OUT/$name/$render-results"
     ok=1
     if [ "$STAGE" = infer ]; then
