@@ -346,16 +346,19 @@ def test_the_state_file_keeps_the_loss_tests_count_and_the_last_good_pose(tmp_pa
     np.testing.assert_array_equal(back.good_centroid, st.good_centroid)
 
 
-def test_probes_and_re_initialisations_are_the_same_alone_or_among_others():
-    """Frames 8-12 of the hard recording (frame 10's cut: a probe and a re-initialisation)
-    tracked with another recording along the batch axis give what they give alone."""
+@pytest.mark.parametrize("searches", [1, 2])
+def test_probes_and_re_initialisations_are_the_same_alone_or_among_others(searches):
+    """Frames 4-11 of the hard recording (frame 10's cut: a probe and a re-initialisation)
+    tracked with another recording along the batch axis give what they give alone, with one
+    full search a start and a re-initialisation or two (the GPU's default)."""
     from warpose.track import track_batch
 
+    cfg = replace(CFG, full_searches=searches)
     seq, pts = _hard_recording(2)
     part = pts[CUT - 6:CUT + 2]
     other = _seq(frames=len(part), seed=5).points
-    alone = list(track(part, "spider", config=CFG, device="cpu"))
-    steps = list(track_batch([other, part], "spider", config=CFG, device="cpu"))
+    alone = list(track(part, "spider", config=cfg, device="cpu"))
+    steps = list(track_batch([other, part], "spider", config=cfg, device="cpu"))
     assert any(a.mode == "reinit" for a in alone), [(a.frame, a.mode) for a in alone]
     for a, s in zip(alone, steps):
         b = s[1]
