@@ -68,7 +68,7 @@ def between_cuts(frames, cuts, n_frames: int, settle: int = 5) -> list[int]:
 def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
     """Track one recording (seed) and its single-image baseline: the measurements and the recording."""
     from warpose.api import infer_batch
-    from warpose.metrics import joint_error, joint_error_sym, recovery
+    from warpose.metrics import body_size, joint_error, joint_error_sym, recovery
     from warpose.search import SearchConfig
     from warpose.synth_sequence import SequenceSpec, cut_frames, render_sequence
     from warpose.track import TrackConfig, track
@@ -104,7 +104,7 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
     fps_tracked = len(tracked) / sum(r["seconds"] for r in tracked) if tracked else float("nan")
     fps_all = len(rows) / wall
     joint = np.array([r["Joint"] for r in rows])
-    size = float(np.max(np.linalg.norm(truth.max(axis=1) - truth.min(axis=1), axis=-1)))  # the body's size [m]
+    size = body_size(truth)  # [m]
     rec = recovery(joint, spec.cuts, size=size, body_joint=[r["JointSym"] for r in rows])  # as warpose eval
 
     # -- the single-image baseline on the same frames ----------------------------------------

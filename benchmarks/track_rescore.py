@@ -21,9 +21,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def body_size(d: dict) -> float:
+def size_of(d: dict) -> float:
+    """The recording's body size: the JSON's, else :func:`warpose.metrics.body_size` of its
+    trajectory drawn again."""
     if d.get("body_size") is not None:
         return float(d["body_size"])
+    from warpose.metrics import body_size
     from warpose.skeleton import load_skeleton
     from warpose.synth import load_intrinsics
     from warpose.synth_sequence import SEQUENCE_STREAM, SequenceSpec, make_trajectory
@@ -31,8 +34,7 @@ def body_size(d: dict) -> float:
     skel = load_skeleton(d["skeleton"])
     spec = SequenceSpec(frames=int(d["frames"]), cuts=tuple(d["cuts"])).validate()
     rng = np.random.default_rng([int(d["seed"]), SEQUENCE_STREAM])
-    truth = skel.pose(np.asarray(make_trajectory(skel, spec, rng, intrinsics=load_intrinsics("paper")))).joints()
-    return float(np.max(np.linalg.norm(truth.max(axis=1) - truth.min(axis=1), axis=-1)))
+    return body_size(skel.pose(np.asarray(make_trajectory(skel, spec, rng, intrinsics=load_intrinsics("paper")))).joints())
 
 
 def main(argv=None) -> int:
@@ -53,7 +55,7 @@ def main(argv=None) -> int:
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise InputError(f"{f}: not a track_bench --out JSON ({type(e).__name__}: {e})") from None
         j = np.array([r["Joint"] for r in rows])
-        size = body_size(d)
+        size = size_of(d)
         for c in recovery(j, cuts, size=size, body_joint=[r["JointSym"] for r in rows]):
             k = c["frame"]
             got = c["frames_to_recover"]

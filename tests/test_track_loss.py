@@ -223,6 +223,15 @@ def test_a_millimetre_track_recovers_within_the_floor_not_within_one_and_a_half_
     assert late["frames_to_recover"] == 2
 
 
+
+def test_the_body_size_is_the_largest_diagonal_of_the_joints_box_over_the_frames():
+    from warpose.metrics import body_size
+
+    one = np.array([[0.0, 0.0, 0.0], [0.3, 0.4, 0.0]])
+    assert body_size(one) == pytest.approx(0.5)
+    assert body_size(np.stack([one, 2 * one])) == pytest.approx(1.0)
+
+
 def test_warpose_eval_of_a_track_off_its_body_says_never_within(job, tmp_path, capsys):  # noqa: F811
     """The eval of a track whose every pose sits 2 m off the body prints "never within" for its cut."""
     from warpose.cli import main
@@ -294,6 +303,20 @@ def test_the_benchmark_counts_spurious_re_initialisations_and_the_frames_between
     assert tb.between_cuts([74, 75, 79, 80, 151], [75, 150], 300) == [74, 80]
 
 
+def _spied(tr, monkeypatch):
+    calls = []
+    real = tr._search
+
+    def spy(clouds, budget, streams, initial=None, **kw):
+        out = real(clouds, budget, streams, initial=initial, **kw)
+        calls.append(dict(budget=budget, clouds=len(clouds), streams=list(streams),
+                          initial=None if initial is None else np.array(initial), elite=kw.get("initial_elite"),
+                          out=out, evals=[r.evals for r in out]))  # as returned (the tracker adds to the kept one's)
+        return out
+
+    monkeypatch.setattr(tr, "_search", spy)
+    return calls
+
 def test_the_re_initialisations_full_search_is_seeded_from_the_track(monkeypatch):
     """The cut's full search gets an initial population whose first row is the last good pose
     moved with the cloud, then its images, then the tracked (and probe's) best; its elite starts
@@ -302,32 +325,24 @@ def test_the_re_initialisations_full_search_is_seeded_from_the_track(monkeypatch
 
     seq, pts = _hard_recording(2)
     tr = Tracker("spider", CFG, device="cpu")
-    calls = []
-    real = tr._search
-
-    def spy(clouds, budget, streams, initial=None, **kw):
-        out = real(clouds, budget, streams, initial=initial, **kw)
-        calls.append((budget, None if initial is None else np.array(initial), kw.get("initial_elite"), out))
-        return out
-
-    monkeypatch.setattr(tr, "_search", spy)
+    calls = _spied(tr, monkeypatch)
     for t in range(CUT):
         tr.step([pts[t]])
-    assert calls[0][0] == CFG.full_budget and calls[0][1] is None  # the start: no initial population
+    assert calls[0]["budget"] == CFG.full_budget and calls[0]["initial"] is None  # the start: no initial population
     good, centroid = tr.states[0].good.copy(), tr.states[0].good_centroid.copy()
     calls.clear()
     r = tr.step([pts[CUT]])[0]
     assert r.mode == "reinit", r.reinit_reason
-    full = [c for c in calls if c[0] == CFG.full_budget]
+    full = [c for c in calls if c["budget"] == CFG.full_budget]
     assert len(full) == 1
-    _, init, elite, _ = full[0]
+    init, elite = full[0]["initial"], full[0]["elite"]
     moved = good.copy()
     moved[0:3] += np.mean(pts[CUT], axis=0) - centroid
     np.testing.assert_allclose(init[0, 0], moved, atol=1e-6)  # the images' quaternion renormalised (float32 genomes)
     T = len(arbitration_images(tr.skeleton)[0])
-    tracked = calls[0][3][0]  # the tracked search's run
+    tracked = calls[0]["out"][0]  # the tracked search's run
     np.testing.assert_allclose(init[0, T], tracked.genome)
-    probe = [c for c in calls if c[0] == tr.config.probe_budget][0][3][0]
+    probe = [c for c in calls if c["budget"] == tr.config.probe_budget][0]["out"][0]
     np.testing.assert_allclose(init[0, T + 1], probe.genome)
     np.testing.assert_allclose(elite[0], probe.genome if probe.fitness > tracked.fitness else tracked.genome)
 
@@ -366,20 +381,6 @@ def test_probes_and_re_initialisations_are_the_same_alone_or_among_others(search
             b.mode, b.suspect, b.probe_fitness, b.reinit_reason)
         np.testing.assert_array_equal(a.result.genome, b.result.genome)
 
-
-def _spied(tr, monkeypatch):
-    calls = []
-    real = tr._search
-
-    def spy(clouds, budget, streams, initial=None, **kw):
-        out = real(clouds, budget, streams, initial=initial, **kw)
-        calls.append(dict(budget=budget, clouds=len(clouds), streams=list(streams),
-                          initial=None if initial is None else np.array(initial), elite=kw.get("initial_elite"),
-                          out=out, evals=[r.evals for r in out]))  # as returned (the tracker adds to the kept one's)
-        return out
-
-    monkeypatch.setattr(tr, "_search", spy)
-    return calls
 
 
 def test_two_full_searches_keep_the_fitter_and_the_first_is_the_single_search(monkeypatch):

@@ -31,7 +31,7 @@ import warp as wp
 
 from .errors import DeviceError
 
-__all__ = ["configure_warp", "init_warp", "resolve_device", "kernel_cache_dir"]
+__all__ = ["configure_warp", "init_warp", "resolve_device", "device_kind", "kernel_cache_dir"]
 
 _CUDA_DRIVER_NOTE = "Could not find or load the NVIDIA CUDA driver"
 
@@ -152,3 +152,13 @@ def resolve_device(device: str | None = None):
     elif name != "cpu":
         raise DeviceError(f"unknown device {name!r}: use 'cpu', 'cuda' or 'cuda:N'")
     return wp.get_device(name)
+
+
+def device_kind(device) -> str:
+    """``cuda`` or ``cpu`` for a Warp device or a device name (None or an empty name: Warp's
+    preferred device): the kind that the device-sized defaults (budgets, populations, the
+    tracker's full searches) are looked up by."""
+    if device is None or isinstance(device, str) and device == "":
+        device = resolve_device(None)
+    cuda = getattr(device, "is_cuda", None)
+    return "cuda" if (cuda if cuda is not None else str(device).startswith("cuda")) else "cpu"

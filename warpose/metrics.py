@@ -56,6 +56,7 @@ __all__ = [
     "pose_metrics",
     "joint_error",
     "joint_error_sym",
+    "body_size",
     "evaluate",
     "evaluate_folder",
     "evaluate_paths",
@@ -305,6 +306,15 @@ OFF_BODY = 0.2
 RECOVERY_FLOOR = 0.01
 
 
+def body_size(joints) -> float:
+    """The body's size [m] that :func:`recovery`'s absolute tests scale with: the largest
+    diagonal of the joints' bounding box, over the frames of (T, J, 3) joints (or one frame's
+    (J, 3))."""
+    j = np.asarray(joints, dtype=np.float64)
+    j = j.reshape((-1,) + j.shape[-2:])
+    return float(np.max(np.linalg.norm(j.max(axis=1) - j.min(axis=1), axis=-1)))
+
+
 def recovery(joint, cuts, *, factor: float = RECOVERY_FACTOR, window: int = RECOVERY_WINDOW,
              size: float | None = None, off_body: float = OFF_BODY, body_joint=None,
              floor: float = RECOVERY_FLOOR) -> list[dict]:
@@ -417,8 +427,7 @@ def evaluate_track(track_path, data_dir) -> dict:
         if np.shape(result.joint_positions) != np.shape(truth.joint_positions):
             raise InputError(f"{track_path}:{n}: the track is of {result.skeleton}, the truth of {truth.skeleton}")
         m = evaluate(result, truth.load_points(), truth.joint_positions)
-        tj = np.asarray(truth.joint_positions, dtype=np.float64)
-        size = max(size, float(np.linalg.norm(tj.max(axis=0) - tj.min(axis=0))))  # the body's size (OFF_BODY)
+        size = max(size, body_size(truth.joint_positions))  # the body's size (OFF_BODY, RECOVERY_FLOOR)
         cut = bool(read_json(tpath, "truth").get("cut", False))
         if cut:
             cuts.append(t)

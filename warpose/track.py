@@ -278,7 +278,8 @@ class Tracker:
         return pop, age
 
     def _rng(self, t: int, k: int) -> np.random.Generator:
-        """Frame t's generator number k (1: the re-initialisation's starts, 2: the probe's)."""
+        """Frame t's generator number k (1: the re-initialisation's starts, 2: the probe's, 2 + j:
+        the starts of a re-initialisation's extra full search j)."""
         return np.random.default_rng([int(self.config.search.seed), int(t), TRACK_STREAM, int(k)])
 
     def _reinit_population(self, state: TrackState, points: np.ndarray, t: int, tracked: _Run,

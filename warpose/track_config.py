@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
+from .device import device_kind
 from .errors import OptionError
 from .search.config import VARIANT_TABLE, SearchConfig
 
@@ -58,12 +59,6 @@ def budget_note(config: "TrackConfig", device) -> str | None:
         return None
     return f"CPU: full searches at {cpu:.0e}; pass --full-budget {PAPER_FULL_BUDGET:.0e} for the paper's budget".replace(
         "e+0", "e")
-
-
-def device_kind(device) -> str:
-    """``cuda`` or ``cpu`` for a Warp device or a device name."""
-    cuda = getattr(device, "is_cuda", None)
-    return "cuda" if (cuda if cuda is not None else str(device).startswith("cuda")) else "cpu"
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..device import resolve_device
+from ..device import device_kind, resolve_device
 from ..errors import OptionError
 from ..search.config import MAX_BUDGET, SearchConfig
 from ..search.model import make_model
@@ -42,31 +42,23 @@ DEVICE_BUDGETS = {"cuda": SearchConfig().budget, "cpu": 1e8}
 DEVICE_POPULATIONS = {"cuda": SearchConfig().population, "cpu": 256}
 
 
-def _kind(device) -> str:
-    """``cuda`` or ``cpu`` for a Warp device or a device name (None: Warp's preferred device)."""
-    if device is None or isinstance(device, str) and device == "":
-        device = resolve_device(None)
-    cuda = getattr(device, "is_cuda", None)
-    return "cuda" if (cuda if cuda is not None else str(device).startswith("cuda")) else "cpu"
-
-
 def default_budget(device) -> float:
     """The evaluations an image gets on ``device`` (a Warp device or its name) when the job
     names no budget (:data:`DEVICE_BUDGETS`)."""
-    return float(DEVICE_BUDGETS[_kind(device)])
+    return float(DEVICE_BUDGETS[device_kind(device)])
 
 
 def default_population(device) -> int:
     """The population of a job's search on ``device`` when the job names none
     (:data:`DEVICE_POPULATIONS`)."""
-    return int(DEVICE_POPULATIONS[_kind(device)])
+    return int(DEVICE_POPULATIONS[device_kind(device)])
 
 
 def budget_note(device, *, budget: bool = True, population: bool = False) -> str | None:
     """The line a command prints when it took the CPU's default budget (``budget``) or
     population (``population``): what it searches at and how to ask for the paper's budget;
     None on a GPU or when it took neither."""
-    if _kind(device) != "cpu" or not (budget or population):
+    if device_kind(device) != "cpu" or not (budget or population):
         return None
     parts = []
     if budget:
