@@ -71,6 +71,9 @@ def main(argv=None):
     ap.add_argument("--replot", default=None, metavar="JSON",
                     help="draw --plot from an earlier --json file (no search: the device it ran on is its own)")
     args = ap.parse_args(argv)
+    for opt, where in (("--json", args.json), ("--plot", args.plot)):  # before any search: not after minutes of it
+        if where:
+            _folder_for(opt, Path(where))
     if args.replot:
         if not args.plot:
             raise OptionError("--replot needs --plot PNG")
@@ -116,11 +119,25 @@ def main(argv=None):
         plot(out, Path(args.plot), args.plot_metric)
 
 
+def _folder_for(opt: str, path: Path) -> None:
+    """Make ``path``'s folder, or refuse in one line naming the option."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OptionError(f"{opt} {path}: cannot make its folder ({e.strerror or e})") from None
+    if path.is_dir():
+        raise OptionError(f"{opt} {path}: is a folder; give a file name")
+
+
 def _write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
+    _folder_for("--json", path)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise InputError(f"--json {path}: cannot write it ({e.strerror or e})") from None
 
 
 def plot(out: dict, path: Path, metric: str = "Joint") -> None:
@@ -144,10 +161,16 @@ def plot(out: dict, path: Path, metric: str = "Joint") -> None:
     ax.set_title(f"warpose budget-accuracy, {out['device_name']}, {out['date']}")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
+    _folder_for("--plot", path)
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise InputError(f"--plot {path}: cannot write it ({e.strerror or e})") from None
+    finally:
+        plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -41,22 +41,23 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("files", nargs="+", type=Path)
     args = ap.parse_args(argv)
+    from warpose.errors import InputError
     from warpose.metrics import recovery, recovery_line
 
-    print("| recording | cut | frames to recover (target <= 5) | Joint at the cut [m] | worst of the next 5 [m] |")
-    print("|---|---|---|---|---|")
-    from warpose.errors import InputError
-
-    for f in args.files:
+    loaded = []
+    for f in args.files:  # every file read and checked before the table starts
         try:
             d = json.loads(f.read_text())
             rows, cuts, seed = d["rows"], d["cuts"], d["seed"]
-            [r["Joint"] for r in rows]
+            joint = np.array([r["Joint"] for r in rows], dtype=np.float64)
+            body = [r["JointSym"] for r in rows]
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise InputError(f"{f}: not a track_bench --out JSON ({type(e).__name__}: {e})") from None
-        j = np.array([r["Joint"] for r in rows])
-        size = size_of(d)
-        for c in recovery(j, cuts, size=size, body_joint=[r["JointSym"] for r in rows]):
+        loaded.append((d, joint, body, cuts, seed))
+    print("| recording | cut | frames to recover (target <= 5) | Joint at the cut [m] | worst of the next 5 [m] |")
+    print("|---|---|---|---|---|")
+    for d, j, body, cuts, seed in loaded:
+        for c in recovery(j, cuts, size=size_of(d), body_joint=body):
             k = c["frame"]
             got = c["frames_to_recover"]
             print(f"| seed {seed} | {k} | {got if got is not None else 'never'} | {j[k]:.3f} | "

@@ -81,3 +81,7 @@ def test_accuracy_curve_replots_a_json_without_searching_and_refuses_another_fil
             capture_output=True, text=True, env=env, cwd=str(ROOT))
     assert p.returncode == 2 and "not an accuracy_curve --json file" in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "no.png").exists()
+    for where, says in ((bad / "x.png", "cannot make its folder"), (tmp_path, "is a folder")):  # before any work
+        p = run([sys.executable, script, "--replot", str(good), "--plot", str(where)], timeout=120,
+                capture_output=True, text=True, env=env, cwd=str(ROOT))
+        assert p.returncode == 2 and f"--plot {where}: {says}" in p.stderr and "Traceback" not in p.stderr, p.stderr
