@@ -26,6 +26,9 @@
 #   models  benchmarks/models_protocol.sh STAGE=infer on MODELS_DIR (default $TMPDIR/models), 16 images at 1e9
 #           (issue 27; the data sets are made on a CPU with STAGE=data and carried)
 #   paper9  warpose paper --variants CEV --images 32 --budget 1e9 (the default; run.json, metrics.json)
+#   profile benchmarks/hill_climb_probe.py --profile-step 1 and 64: GPU time per kernel of a generation (issue 24)
+#   tune    humanoid rows TUNE_ROWS at TUNE_BUDGET (1e8) on TUNE_IMAGES (64) scenes from TUNE_FIRST (32): a tuning set
+#           apart from the 32 scenes every table reports, so that a setting chosen here is then measured on others
 # Rows: H8_ROWS, H9_ROWS, S8_ROWS (space-separated) replace a phase's; H8_T etc. its timeout.
 # Everything lands in $TMPDIR/lease/NAME (TMPDIR default /tmp) and is packed into OUT/lease.tgz after every phase, so
 # that a phase cut off by the call's limit still returns what the others wrote (the device tool
@@ -114,4 +117,13 @@ if has one9ab; then stamp one9ab
 if has h8ab; then stamp h8ab
   ab timeout "${H8_T:-150}" python3 benchmarks/ablation.py --skeleton humanoid --budget 1e8 --images 32 --batch 32 \
     --device cuda:0 --row default 2>&1 | quiet | tee "$r/h8-ab.txt"; pack; fi
+if has profile; then stamp profile
+  for b in 1 64; do timeout 120 python3 benchmarks/hill_climb_probe.py --device cuda:0 --profile-step "$b" 2>&1 | quiet \
+    | tee -a "$r/profile.txt"; done; pack; fi
+if has tune; then stamp tune
+  a=(); for x in ${TUNE_ROWS:-default}; do a+=(--row "$x"); done
+  n=${TUNE_IMAGES:-64}; tb=${TUNE_BUDGET:-1e8}
+  timeout "${TUNE_T:-540}" python3 benchmarks/ablation.py --skeleton humanoid --budget "$tb" --images "$n" --batch "$n" \
+    --first "${TUNE_FIRST:-32}" --device cuda:0 "${a[@]}" --json "$r/tune-$tb.json" 2>&1 | quiet | tee "$r/tune-$tb.txt"
+  pack; fi
 stamp end; pack
