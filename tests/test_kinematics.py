@@ -146,6 +146,70 @@ def test_kernel_matches_reference_for_random_skeletons(device, rng):
         _check_against_reference(skel, g, device)
 
 
+def _pose_link_by_link(skel, genome: np.ndarray):
+    """Skeleton.pose written the plain way for one genome: a link at a time in its order,
+    each rotation entry's quaternion in float arithmetic (origins (L, 3), rotations (L, 4))."""
+    t = skel.table
+    g = [float(v) for v in genome]
+
+    def param(slot):
+        return g[slot] if slot >= 0 else 0.0
+
+    def mul(a, b):
+        ax, ay, az, aw = a
+        bx, by, bz, bw = b
+        return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+
+    n = math.sqrt(sum(v * v for v in g[3:7]))
+    root_q = tuple(v / n for v in g[3:7])
+    origin, rot, length = [], [], []
+    for k in range(t.n_links):
+        length.append(float(t.len_lo[k]) + float(t.len_hi[k] - t.len_lo[k]) * param(int(t.len_slot[k])))
+        local = (0.0, 0.0, 0.0, 1.0)
+        for e in range(int(t.rot_start[k]), int(t.rot_start[k + 1])):
+            ax = [float(v) for v in t.rot_axis[e]]
+            na = math.sqrt(sum(v * v for v in ax))
+            h = 0.5 * float(t.rot_angle[e]) * param(int(t.rot_slot[e]))
+            qa = (ax[0] / na * math.sin(h), ax[1] / na * math.sin(h), ax[2] / na * math.sin(h), math.cos(h))
+            local = mul(local, mul(tuple(float(v) for v in t.rot_q_lo[e]), qa))
+        p = int(t.parent[k])
+        if p < 0:
+            origin.append(g[0:3])
+            rot.append(mul(root_q, local))
+        else:
+            x, y, z, w = rot[p]
+            pz = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))  # R(q) e_z
+            origin.append([origin[p][i] + pz[i] * float(t.attach[k]) * length[p] for i in range(3)])
+            rot.append(mul(rot[p], local))
+    return np.array(origin), np.array(rot), np.array(length)
+
+
+@pytest.mark.parametrize("which", ["spider", "humanoid", "random", "tree64"])
+def test_reference_vectorised_over_links_equals_a_link_at_a_time(rng, which):
+    """Skeleton.pose (the links vectorised, the chain a tree level at a time) equals the plain
+    link-by-link loop for random genomes and genomes at their bounds, and a row of a batched
+    call equals that genome posed alone exactly, for every leading shape."""
+    from warpose.bench import _chain_skeleton
+
+    skel = {"random": lambda: skeleton_from_dict(random_skeleton_dict(rng, 17)),
+            "tree64": lambda: _chain_skeleton(64)}.get(which, lambda: load_skeleton(which))()
+    g = random_genome(skel, rng, 12).reshape(3, 4, -1)
+    g[0, 0, 7:] = 0.0
+    g[0, 1, 7:] = 1.0
+    batch = skel.pose(g)
+    for b in range(3):
+        for i in range(4):
+            o, r, ln = _pose_link_by_link(skel, g[b, i])
+            np.testing.assert_allclose(batch.origin[b, i], o, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(_rotmat(batch.rotation[b, i]), _rotmat(r), rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(batch.length[b, i], ln, rtol=1e-12, atol=1e-12)
+            alone, row = skel.pose(g[b, i]), skel.pose(g[b])
+            for f in ("origin", "rotation", "length", "radius"):
+                assert np.array_equal(getattr(batch.at((b, i)), f), getattr(alone, f)), f
+                assert np.array_equal(getattr(row.at(i), f), getattr(alone, f)), f
+
+
 def test_random_skeleton_generator_covers_the_features(rng):
     """The random skeletons used above really contain ball joints, fixed bounds, zero-length
     links, attach fractions and several children under one parent."""

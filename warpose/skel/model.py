@@ -276,42 +276,55 @@ class Skeleton:
         return g
 
     def pose(self, genome: np.ndarray) -> Pose:
-        """Float64 forward kinematics of (..., G) genomes (the reference the kernels match)."""
+        """Float64 forward kinematics of (..., G) genomes (the reference the kernels match).
+
+        Vectorised over the links: every rotation entry's quaternion at once, each link's
+        local rotation as the product of its entries (padded with exact identities), then the
+        chain one tree level at a time. Each value is the same sequence of float64 operations
+        whatever the leading shape, so a row of a batched call equals that genome posed alone."""
         t = self.table
         g = np.asarray(genome, dtype=np.float64)
         if g.shape[-1] != self.n_genome:
             raise ValueError(f"genome has {g.shape[-1]} slots, skeleton {self.name!r} needs {self.n_genome}")
         lead = g.shape[:-1]
         L = t.n_links
+        G = self.n_genome
         root_pos = g[..., 0:3]
         root_quat = quat_normalize(g[..., 3:7])
+        gz = np.concatenate([g, np.zeros(lead + (1,))], axis=-1)  # slot -1 reads the 0 at the end
 
-        def param(slot):
-            return g[..., slot] if slot >= 0 else np.zeros(lead)
+        def param(slots):
+            return gz[..., np.where(np.asarray(slots) >= 0, slots, G)]
 
+        length = t.len_lo + (t.len_hi - t.len_lo) * param(t.len_slot)  # (..., L)
+        radius = (t.rad_lo + (t.rad_hi - t.rad_lo) * param(t.rad_slot)) * 0.5 * length
+        R = int(t.rot_start[-1])
+        qe = quat_mul(t.rot_q_lo, quat_from_axis_angle(t.rot_axis, t.rot_angle * param(t.rot_slot)))  # (..., R, 4)
+        ident = np.array([0.0, 0.0, 0.0, 1.0])
+        qe = np.concatenate([qe, np.broadcast_to(ident, lead + (1, 4))], axis=-2)  # entry R: the identity
+        count = np.diff(t.rot_start)
+        local = np.broadcast_to(ident, lead + (L, 4))
+        for j in range(int(count.max()) if L else 0):
+            e = np.where(j < count, t.rot_start[:-1] + j, R)
+            local = quat_mul(local, qe[..., e, :])
         origin = np.zeros(lead + (L, 3))
         rot = np.zeros(lead + (L, 4))
-        length = np.zeros(lead + (L,))
-        radius = np.zeros(lead + (L,))
+        depth = np.zeros(L, dtype=np.int64)
         for k in range(L):
-            lk = t.len_lo[k] + (t.len_hi[k] - t.len_lo[k]) * param(t.len_slot[k])
-            fk = t.rad_lo[k] + (t.rad_hi[k] - t.rad_lo[k]) * param(t.rad_slot[k])
-            length[..., k] = lk
-            radius[..., k] = fk * 0.5 * lk
-            local = np.broadcast_to(np.array([0.0, 0.0, 0.0, 1.0]), lead + (4,))
-            for e in range(t.rot_start[k], t.rot_start[k + 1]):
-                ang = t.rot_angle[e] * param(t.rot_slot[e])
-                qe = quat_mul(t.rot_q_lo[e], quat_from_axis_angle(t.rot_axis[e], ang))
-                local = quat_mul(local, qe)
-            p = t.parent[k]
-            if p < 0:
-                origin[..., k, :] = root_pos
-                rot[..., k, :] = quat_mul(root_quat, local)
-            else:
-                pz = quat_rotate(rot[..., p, :], np.array([0.0, 0.0, 1.0]))
-                origin[..., k, :] = origin[..., p, :] + pz * (t.attach[k] * length[..., p])[..., None]
-                rot[..., k, :] = quat_mul(rot[..., p, :], local)
+            depth[k] = depth[t.parent[k]] + 1 if t.parent[k] >= 0 else 0
+        z = np.array([0.0, 0.0, 1.0])
+        for d in range(int(depth.max()) + 1 if L else 0):
+            ks = np.nonzero(depth == d)[0]
+            if d == 0:
+                origin[..., ks, :] = root_pos[..., None, :]
+                rot[..., ks, :] = quat_mul(root_quat[..., None, :], local[..., ks, :])
+                continue
+            ps = t.parent[ks]
+            pz = quat_rotate(rot[..., ps, :], z)
+            origin[..., ks, :] = origin[..., ps, :] + pz * (t.attach[ks] * length[..., ps])[..., None]
+            rot[..., ks, :] = quat_mul(rot[..., ps, :], local[..., ks, :])
         return Pose(origin, rot, length, radius, root_pos, root_quat)
+
 
 
 def build_skeleton(name: str, root: str, links: tuple[Link, ...], epsilon: float, radius_slots=None, solid=None,
