@@ -253,6 +253,32 @@ def test_an_image_gets_the_same_result_alone_and_in_a_batch(device, rng):
         assert_eq1(batch.fitness[b], batch.genome[b], skel, clouds[b])
 
 
+def test_searches_of_one_skeleton_share_its_tables_and_give_the_same_result(device, rng):
+    """The skeleton's device tables (kinematics, symmetry maps, arbitration images) are made once
+    per skeleton object and device and shared by its searches; a search of a fresh copy of the
+    skeleton (its own tables) gives the identical result; a skeleton's entry goes with it."""
+    import gc
+
+    from warpose.search.model import _SKELETON_TABLES, make_model, skeleton_tables
+    from warpose.skeleton import skeleton_from_dict
+
+    skel, clouds = _spider_clouds(rng, [600])
+    cfg = SearchConfig(budget=4e5, population=16, seed=3)
+    m1, m2 = make_model(skel, clouds, cfg, device), make_model(skel, clouds, cfg, device)
+    assert m1.skel is m2.skel and m1.swap_maps is m2.swap_maps and m1.arb_maps is m2.arb_maps
+    assert not m1.arb_maps.flags.writeable
+    copy = skeleton_from_dict(skel.to_dict())
+    assert skeleton_tables(copy, device)[0] is not m1.skel
+    a, b = run_search(skel, clouds, cfg, device), run_search(copy, clouds, cfg, device)
+    np.testing.assert_array_equal(a.genome, b.genome)
+    assert a.fitness[0] == b.fitness[0]
+    key = id(copy)
+    assert key in _SKELETON_TABLES
+    del copy, b
+    gc.collect()
+    assert key not in _SKELETON_TABLES
+
+
 def test_same_seed_same_result_and_another_seed_another(device, rng):
     skel, clouds = _spider_clouds(rng, [700])
     cfg = SearchConfig(budget=5e5, population=16, seed=11)

@@ -8,6 +8,7 @@ letters" of ``docs/architecture.md`` lists them all, with the few others (N, C, 
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +23,7 @@ from ..skeleton import Skeleton
 from .config import SearchConfig, Variant
 from .streams import cloud_stream, half_bits, image_keys
 
-__all__ = ["SearchModel", "make_model", "skeleton_model", "make_images", "cloud_sigma", "tree_levels", "symmetry_maps",
+__all__ = ["SearchModel", "make_model", "skeleton_model", "skeleton_tables", "make_images", "cloud_sigma", "tree_levels", "symmetry_maps",
            "arbitration_images", "symmetric_images", "dof_pairs", "jacobian_order"]
 
 
@@ -343,6 +344,34 @@ class SearchModel:
         return self.M - 1 if self.variant.genetic else -1
 
 
+_SKELETON_TABLES: dict = {}  # id(skeleton) -> (weak reference to it, {device alias: its tables there})
+
+
+def skeleton_tables(skel: Skeleton, device, *, arbitration: bool = True) -> tuple:
+    """(:func:`skeleton_model`, the symmetry moves' maps on the device, the arbitration's maps and
+    turns or None, None without ``arbitration``) of ``skel`` on ``device``, made once per skeleton
+    object and device and shared by every search of it (a tracker's frames, a job's chunks):
+    model arrays, which no kernel writes (``tests/test_kernel_roles.py``); the host arrays are
+    read-only."""
+    device = wp.get_device(device)
+    key = id(skel)
+    hit = _SKELETON_TABLES.get(key)
+    if hit is None or hit[0]() is not skel:
+        hit = (weakref.ref(skel, lambda _ref, k=key: _SKELETON_TABLES.pop(k, None)), {})
+        _SKELETON_TABLES[key] = hit
+    cache = hit[1]
+    if device.alias not in cache:
+        cache[device.alias] = (skeleton_model(skel, device), wp.array(symmetry_maps(skel), dtype=wp.int32, device=device))
+    if not arbitration:
+        return cache[device.alias] + (None, None)
+    if "arbitration" not in cache:
+        maps, turns = arbitration_images(skel)
+        maps.setflags(write=False)
+        turns.setflags(write=False)
+        cache["arbitration"] = (maps, turns)
+    return cache[device.alias] + cache["arbitration"]
+
+
 def make_model(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, streams=None, sigma=None) -> SearchModel:
     """The :class:`SearchModel` of a search of ``clouds`` (B arrays (N_b, 3) [m]) with ``cfg``
     (``sigma``: the clouds' sigmas (B,) when computed already)."""
@@ -357,10 +386,10 @@ def make_model(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, strea
     M = P + n_children + 1 if variant.genetic else P
     Q = 1 if variant.predictors == "random" else int(cfg.n_predictors)
     arbitrates = bool(cfg.elite) and int(cfg.arbitrate) > 0 and variant.searches
-    arb_maps, arb_turns = arbitration_images(skel) if arbitrates else (None, None)
+    skel_model, swap_maps, arb_maps, arb_turns = skeleton_tables(skel, device, arbitration=arbitrates)
     return SearchModel(
         skeleton=skel,
-        skel=skeleton_model(skel, device),
+        skel=skel_model,
         images=images,
         variant=variant,
         counts=counts,
@@ -380,7 +409,7 @@ def make_model(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, strea
         predictor_bits=half_bits(Q),
         max_links=size_class(skel.n_links),
         max_genome=size_class(skel.n_genome),
-        swap_maps=wp.array(symmetry_maps(skel), dtype=wp.int32, device=device),
+        swap_maps=swap_maps,
         device=device,
         arb_maps=arb_maps,
         arb_turns=arb_turns,
