@@ -45,13 +45,14 @@ the articulated Jacobian, the stages of a step and their two drivers (the wide l
 import warp as wp
 
 from .batch import Clock, Images, active
-from .fitness import collision_count
+from .fitness import collision_count, pair_collides
 from .kinematics import SkeletonModel
 from .random import below, key_of
 from .tree_factor import tree_factor, tree_solve, tri
 
 __all__ = ["GaussNewtonScratch", "FLOOR_SHARE", "pose_with_axes", "nearest_capsule", "point_jacobian",
-           "gn_begin", "gn_points", "gn_normal", "gn_solve", "gn_trial_points", "gn_accept", "gn_rows",
+           "gn_begin", "gn_points", "gn_normal", "gn_solve", "gn_solve_tiled_kernel", "SOLVE_BLOCK", "SOLVE_MAX_PAIRS",
+           "gn_trial_points", "gn_accept", "gn_rows",
            "chain_dofs", "jacobian_rows"]
 
 FLOOR_SHARE = wp.constant(0.02)  # IRLS floor of |d| as a share of sigma (about 1 cm on a person)
@@ -370,7 +371,14 @@ def _solve_trial(model: SkeletonModel, genome: wp.array3d[float], s: GaussNewton
     for x in range(D):
         s.delta[b, i, x] = -s.rhs[b, i, x]
     tree_solve(model.dof_parent, D, s.normal, s.delta, b, i)
-    # the trial genome
+    _trial_genome(model, genome, s, b, i)
+
+
+@wp.func
+def _trial_genome(model: SkeletonModel, genome: wp.array3d[float], s: GaussNewtonScratch, b: int, i: int):
+    """Row (b, i)'s trial genome from its step ``delta`` (the root's translation added, its
+    rotation turned by the exponential map, link parameters clamped to [0, 1]) and its pose."""
+    G = genome.shape[2]
     for x in range(3):
         s.trial[b, i, x] = genome[b, i, x] + s.delta[b, i, x]
     wv = wp.vec3(s.delta[b, i, 3], s.delta[b, i, 4], s.delta[b, i, 5])
@@ -541,6 +549,132 @@ def gn_solve(
     hits = collision_count(model, s.seg_a, s.seg_b, s.radius, s.length, b, i)
     s.f_cur[b, i] = -(1.0 + model.epsilon * float(hits)) * acc / float(n)
     _solve_trial(model, genome_in, s, b, i, s.lam[b, i])
+
+
+SOLVE_BLOCK = 32  # threads of gn_solve_tiled's block: one warp a row
+SOLVE_MAX_PAIRS = 8192  # the most dof pairs its shared memory holds (32 KB); more: gn_solve
+_SOLVE_KERNELS: dict = {}
+
+
+def gn_solve_tiled_kernel(max_pairs: int, max_dofs: int):
+    """``gn_solve`` with a block of threads a row and the damped normal equations in shared
+    memory (compiled per size class: at most ``max_pairs`` dof pairs and ``max_dofs`` dofs).
+
+    ``gn_solve`` factors each row's matrix in global memory in one thread, a chain of some
+    11,000 dependent read-modify-writes for the humanoid; here the structural entries (one per
+    dof pair, ``model.pair_x`` / ``pair_a``) are loaded into shared memory, the factorization
+    runs a dof at a time with that dof's updates (``model.fac_*``,
+    :func:`warpose.search.model.factor_schedule`) shared out among the threads, and the solve's
+    sweeps likewise. Every entry receives the same operations in the same order as in
+    :func:`kernels.tree_factor.tree_factor` and ``tree_solve`` (the last sweep's sums run in one
+    thread's order), the collision count is a count and the damping's scale a maximum, so the
+    step is ``gn_solve``'s bit for bit where the compiler forms the same products
+    (``tests/test_gauss_newton.py``)."""
+    key = (int(max_pairs), int(max_dofs))
+    if key in _SOLVE_KERNELS:
+        return _SOLVE_KERNELS[key]
+    NP = int(max_pairs)
+    ND = int(max_dofs)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def gn_solve_tiled(
+        # Model:
+        model: SkeletonModel,
+        clock: Clock,
+        # Data in:
+        genome_in: wp.array3d[float],  # (B, M, G)
+        row0: int,
+        # Data in/out:
+        scratch_inout: GaussNewtonScratch,  # in: normal, rhs, loss, current pose, lam; out: f_cur, delta, trial, t_*
+    ):
+        b, r, lane = wp.tid()
+        i = r + row0
+        if not active(clock, b):
+            return
+        s = scratch_inout
+        bd = wp.block_dim()
+        D = genome_in.shape[2] - 1
+        n_q = model.pair_start[D]
+        a_t = wp.tile_zeros(shape=NP, dtype=float, storage="shared")  # the damped matrix, then its factors, by pair
+        x_t = wp.tile_zeros(shape=ND, dtype=float, storage="shared")  # -g, then after two sweeps z
+        y_t = wp.tile_zeros(shape=ND, dtype=float, storage="shared")  # delta
+        # the current pose's collisions (a count) and the diagonal's largest entry (mu's scale)
+        hits = float(0.0)
+        for c in range(lane, model.n_pairs, bd):
+            if pair_collides(model, c, s.seg_a, s.seg_b, s.radius, s.length, b, i):
+                hits += 1.0
+        big = float(0.0)
+        for x in range(lane, D, bd):
+            big = wp.max(big, s.normal[b, i, tri(x, x)])
+        hits_t = wp.tile_sum(wp.tile(hits))
+        big_t = wp.tile_max(wp.tile(big))
+        lam = s.lam[b, i]
+        mu = 1.0e-6 * big_t[0] + 1.0e-12
+        for base in range(0, n_q, bd):
+            q = base + lane
+            qc = wp.min(q, n_q - 1)
+            xq = model.pair_x[qc]
+            aq = model.pair_a[qc]
+            v = s.normal[b, i, tri(xq, aq)]
+            if aq == xq:
+                v = v * (1.0 + lam) + mu
+            wp.tile_scatter_masked(a_t, qc, v, q < n_q)
+        for base in range(0, D, bd):
+            x = base + lane
+            xc = wp.min(x, D - 1)
+            wp.tile_scatter_masked(x_t, xc, -s.rhs[b, i, xc], x < D)
+        # L^T diag L, a dof at a time from the last: its pivot, its updates of its ancestors'
+        # entries (all at once: none reads another's target), then its own row scaled
+        for st in range(D):
+            k = D - 1 - st
+            qk = model.pair_start[k]
+            q1 = model.pair_start[k + 1]
+            dk = wp.max(a_t[qk], 1.0e-30)
+            wp.tile_scatter_masked(a_t, qk, dk, lane == 0)
+            u0 = model.fac_start[st]
+            u1 = model.fac_start[st + 1]
+            for base in range(u0, u1, bd):
+                u = base + lane
+                uc = wp.min(u, u1 - 1)
+                tq = model.fac_target[uc]
+                v = a_t[tq] - (a_t[model.fac_pivot[uc]] / dk) * a_t[model.fac_source[uc]]
+                wp.tile_scatter_masked(a_t, tq, v, u < u1)
+            for base in range(qk + 1, q1, bd):
+                q = base + lane
+                qc = wp.min(q, q1 - 1)
+                wp.tile_scatter_masked(a_t, qc, a_t[qc] / dk, q < q1)
+        # L^T y = x (a dof's ancestors at once), diag z = y, then L delta = z (each dof's sum over
+        # its ancestors in one thread's order, as tree_solve)
+        for st in range(D):
+            k = D - 1 - st
+            v = x_t[k]
+            q1 = model.pair_start[k + 1]
+            for base in range(model.pair_start[k] + 1, q1, bd):
+                q = base + lane
+                qc = wp.min(q, q1 - 1)
+                ac = model.pair_a[qc]
+                wp.tile_scatter_masked(x_t, ac, x_t[ac] - a_t[qc] * v, q < q1)
+        for base in range(0, D, bd):
+            x = base + lane
+            xc = wp.min(x, D - 1)
+            wp.tile_scatter_masked(x_t, xc, x_t[xc] / a_t[model.pair_start[xc]], x < D)
+        for k in range(D):
+            v = x_t[k]
+            for q in range(model.pair_start[k] + 1, model.pair_start[k + 1]):
+                v -= a_t[q] * y_t[model.pair_a[q]]
+            wp.tile_scatter_masked(y_t, k, v, lane == 0)
+        if lane == 0:
+            n = s.loss.shape[2]
+            acc = float(0.0)
+            for m in range(n):
+                acc += s.loss[b, i, m]
+            s.f_cur[b, i] = -(1.0 + model.epsilon * hits_t[0]) * acc / float(n)
+            for x in range(D):
+                s.delta[b, i, x] = y_t[x]
+            _trial_genome(model, genome_in, s, b, i)
+
+    _SOLVE_KERNELS[key] = gn_solve_tiled
+    return gn_solve_tiled
 
 
 @wp.kernel

@@ -41,6 +41,12 @@ class SkeletonModel:
     dof_parent: wp.array[wp.int32]  # (G - 1,) previous degree of freedom on the chain from the root (-1: none)
     pair_start: wp.array[wp.int32]  # (D + 1,) dof x's pairs (x, each ancestor from x itself up) start here
     pair_first: wp.array[wp.int32]  # (n_dof_pairs,) 1: x comes before that ancestor in a point's Jacobian row
+    pair_x: wp.array[wp.int32]  # (n_dof_pairs,) the dof x of pair (x, a)
+    pair_a: wp.array[wp.int32]  # (n_dof_pairs,) its ancestor a (x itself first)
+    fac_start: wp.array[wp.int32]  # (D + 1,) the factorization's step s (dof D - 1 - s): updates fac_start[s]..
+    fac_target: wp.array[wp.int32]  # (U,) pair updated: (p, c) -= ((k, p) / d_k) (k, c) (warpose.search.model.factor_schedule)
+    fac_source: wp.array[wp.int32]  # (U,) pair (k, c)
+    fac_pivot: wp.array[wp.int32]  # (U,) pair (k, p)
     dof_link: wp.array[wp.int32]  # (G - 1,) the link whose genome slot the dof is (-1: the root's)
     dof_radius: wp.array[wp.int32]  # (G - 1,) 1: the dof is its link's radius
     n_pairs: int

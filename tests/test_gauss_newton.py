@@ -316,3 +316,72 @@ def test_the_wide_and_the_one_thread_a_row_steps_agree(device, name):
         np.testing.assert_array_equal(out[0], out[1])
     else:
         np.testing.assert_allclose(out[0], out[1], atol=1e-4)
+
+
+def _solve_case(name):
+    """(skeleton, a genome, a cloud on its surface) of ``name``: a preset, or chain-N, a tree of
+    N links of two rotations each (warpose.bench's link sweep)."""
+    from warpose.bench import _chain_skeleton
+
+    rng = np.random.default_rng(21)
+    skel = _chain_skeleton(int(name.split("-")[1])) if name.startswith("chain-") else load_skeleton(name)
+    truth = skel.random_genomes(rng, 1)[0]
+    truth[0:3] = (0.0, 1.0, 0.0)
+    return skel, truth, sample_surface(skel, truth, 1200, rng)
+
+
+@pytest.mark.parametrize("name", ["humanoid", "spider", "chain-1", "chain-33", "chain-64"])
+def test_the_solve_a_block_a_row_equals_the_solve_a_thread_a_row(device, name):
+    """gn_solve_tiled (a block a row, the normal equations in shared memory, the factorization
+    a dof at a time with its updates shared out) against gn_solve (one thread a row in global
+    memory) on the same normal equations: the same step, trial genome, trial pose and current
+    fitness, bit for bit on the CPU and to float32 rounding on a GPU; and the step against
+    numpy's float64 solve of the damped matrix, for skeletons of 1, 8, 17, 33 and 64 links."""
+    from warpose.kernels.search import size_class
+
+    skel, truth, cloud = _solve_case(name)
+    rng = np.random.default_rng(5)
+    M = 6
+    g = _perturbed_rows(truth, M, rng, 0.1, 0.04)
+    subset = rng.choice(len(cloud), size=48, replace=False)
+    _, cfg, model, state = _local_setup(device, g, cloud, subset, 1, extra=16, skeleton=skel)
+    sc, sk, clock, d = state.local, model.skel, state.clock, model.device
+    n, D = sc.loss.shape[2], model.G - 1
+    wp.launch(kgn.gn_begin, dim=(1, M), inputs=[sk, clock, state.genome, 1, 0.01, 0], outputs=[sc], device=d)
+    wp.launch(kgn.gn_points, dim=(1, M, n), inputs=[sk, model.images, clock, state.subsets, state.current, state.genome,
+                                                     7, 0], outputs=[sc], device=d)
+    wp.launch(kgn.gn_normal, dim=(1, M, D), inputs=[sk, clock, 0], outputs=[sc], device=d)
+    normal = sc.normal.numpy().copy()
+    rhs = sc.rhs.numpy()[0].astype(np.float64)
+    fields = ("delta", "trial", "f_cur", "t_seg_a", "t_seg_b", "t_radius", "t_length", "t_rot")
+    out = []
+    for tiled in (False, True):
+        sc.normal.assign(normal)
+        for f in fields:
+            getattr(sc, f).zero_()
+        if tiled:
+            kernel = kgn.gn_solve_tiled_kernel(size_class(sk.pair_x.shape[0]), size_class(D))
+            wp.launch_tiled(kernel, dim=(1, M), inputs=[sk, clock, state.genome, 0], outputs=[sc],
+                            block_dim=kgn.SOLVE_BLOCK, device=d)
+        else:
+            wp.launch(kgn.gn_solve, dim=(1, M), inputs=[sk, clock, state.genome, 0], outputs=[sc], device=d)
+        out.append({f: getattr(sc, f).numpy()[0, :M].copy() for f in fields})
+    assert np.any(out[0]["delta"] != 0.0)
+    for f in fields:
+        if wp.get_device(device).is_cpu:
+            np.testing.assert_array_equal(out[1][f], out[0][f], err_msg=f)
+        else:
+            np.testing.assert_allclose(out[1][f], out[0][f], rtol=1e-4, atol=1e-6, err_msg=f)
+    # the float64 reference: the damped matrix J^T W J (1 + lam) on its diagonal + mu, solved for -g
+    r_idx, c_idx = np.tril_indices(D)
+    lam = float(sc.lam.numpy()[0, 0])
+    for i in range(M):
+        packed = normal[0, i].astype(np.float64)
+        A = np.zeros((D, D))
+        A[r_idx, c_idx] = packed[r_idx * (r_idx + 1) // 2 + c_idx]
+        A = A + np.tril(A, -1).T
+        big = np.max(np.diag(A))
+        A[np.diag_indices(D)] = np.diag(A) * (1.0 + lam) + 1e-6 * big + 1e-12
+        want = np.linalg.solve(A, -rhs[i])
+        got = out[1]["delta"][i].astype(np.float64)
+        assert np.linalg.norm(got - want) <= 2e-3 * np.linalg.norm(want) + 1e-9, (i, got, want)

@@ -24,7 +24,7 @@ from .config import SearchConfig, Variant
 from .streams import cloud_stream, half_bits, image_keys
 
 __all__ = ["SearchModel", "make_model", "skeleton_model", "skeleton_tables", "make_images", "cloud_sigma", "tree_levels", "symmetry_maps",
-           "arbitration_images", "symmetric_images", "dof_pairs", "jacobian_order"]
+           "arbitration_images", "symmetric_images", "dof_pairs", "jacobian_order", "factor_schedule"]
 
 
 def tree_levels(parent: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -195,6 +195,49 @@ def dof_pairs(t) -> tuple[np.ndarray, np.ndarray]:
     return start, np.array(first, dtype=np.int32)
 
 
+def factor_schedule(t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The L^T diag L factorization along the dof tree (:func:`kernels.tree_factor.tree_factor`)
+    written out on the compact storage of the pairs (pair q = pair_start[x] + j holds (x, a),
+    a the j-th dof up the chain from x), for a block of threads to run it one dof at a time:
+    (pair_dof (n_dof_pairs,) the a of every pair, fac_start (D + 1,), fac_target, fac_source,
+    fac_pivot (U,)) int32. Step s eliminates dof k = D - 1 - s: its updates u in
+    fac_start[s]..fac_start[s + 1] are entry[fac_target[u]] -= (entry[fac_pivot[u]] / d_k) x
+    entry[fac_source[u]], i.e. (p, c) -= ((k, p) / d_k) (k, c) for each ancestor p of k and each c from
+    p up, in tree_factor's order; no two of one step share a target, and none reads another's
+    target, so a step's updates may run at once."""
+    par = dof_parents(t)
+    D = len(par)
+    start, _ = dof_pairs(t)
+    depth = np.zeros(D, dtype=np.int64)
+    for x in range(D):
+        depth[x] = depth[par[x]] + 1 if par[x] >= 0 else 0
+    pair_dof = np.zeros(int(start[D]), dtype=np.int32)
+    for x in range(D):
+        a, q = x, int(start[x])
+        while a >= 0:
+            pair_dof[q] = a
+            a, q = int(par[a]), q + 1
+
+    def q(x, a):
+        return int(start[x] + depth[x] - depth[a])
+
+    fac_start, target, source, pivot = [0], [], [], []
+    for s in range(D):
+        k = D - 1 - s
+        p = int(par[k])
+        while p >= 0:
+            c = p
+            while c >= 0:
+                target.append(q(p, c))
+                source.append(q(k, c))
+                pivot.append(q(k, p))
+                c = int(par[c])
+            p = int(par[p])
+        fac_start.append(len(target))
+    as32 = lambda v: np.array(v, dtype=np.int32)  # noqa: E731
+    return pair_dof, as32(fac_start), as32(target), as32(source), as32(pivot)
+
+
 def skeleton_model(skel: Skeleton, device) -> kkin.SkeletonModel:
     """The skeleton's DofTable as a :class:`kernels.kinematics.SkeletonModel` on ``device``."""
     t = skel.table
@@ -234,6 +277,14 @@ def skeleton_model(skel: Skeleton, device) -> kkin.SkeletonModel:
     pair_start, pair_first = dof_pairs(t)
     m.pair_start = a(pair_start, wp.int32)
     m.pair_first = a(pair_first, wp.int32)
+    pair_dof, fac_start, fac_target, fac_source, fac_pivot = factor_schedule(t)
+    m.pair_x = a(np.repeat(np.arange(len(pair_start) - 1), np.diff(pair_start)).astype(np.int32), wp.int32)
+    m.pair_a = a(pair_dof, wp.int32)
+    m.fac_start = a(fac_start, wp.int32)
+    one = np.zeros(1, dtype=np.int32)  # a skeleton with no updates still gets arrays to launch with
+    m.fac_target = a(fac_target if len(fac_target) else one, wp.int32)
+    m.fac_source = a(fac_source if len(fac_source) else one, wp.int32)
+    m.fac_pivot = a(fac_pivot if len(fac_pivot) else one, wp.int32)
     dof_link = np.full(len(pair_start) - 1, -1, dtype=np.int32)
     dof_link[6:] = t.slot_node[7:] - 1
     dof_radius = np.zeros_like(dof_link)

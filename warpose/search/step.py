@@ -22,7 +22,7 @@ from ..kernels import operators as kops
 from ..kernels import predictors as kpred
 from ..kernels import random as krand
 from ..kernels import select as ksel
-from ..kernels.search import hill_climb_kernel
+from ..kernels.search import hill_climb_kernel, size_class
 from .launch import LaunchPolicy
 from .model import SearchModel
 from .state import FULL_CHUNK, Capsules, SearchState, as_int32
@@ -34,6 +34,7 @@ __all__ = [
     "offspring",
     "hill_climb",
     "local_search",
+    "gn_solve",
     "select",
     "random_predictor",
     "evolve_predictors",
@@ -171,7 +172,7 @@ def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, c
             wp.launch(kgn.gn_points, dim=(model.B, R, n),
                       inputs=[sk, im, clock, state.subsets, state.current, genome, purpose, r0], outputs=[sc], device=d)
             wp.launch(kgn.gn_normal, dim=(model.B, R, D), inputs=[sk, clock, r0], outputs=[sc], device=d)
-            wp.launch(kgn.gn_solve, dim=(model.B, R), inputs=[sk, clock, genome, r0], outputs=[sc], device=d)
+            gn_solve(model, clock, genome, r0, R, sc)
             wp.launch(kgn.gn_trial_points, dim=(model.B, R, n),
                       inputs=[sk, im, clock, state.subsets, state.current, purpose, r0], outputs=[sc], device=d)
             wp.launch(kgn.gn_accept, dim=(model.B, R), inputs=[sk, clock, r0, sc], outputs=[genome, counters[copy]],
@@ -180,6 +181,21 @@ def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, c
     policy.parallel([lambda c=c, a=a, b=b: launch(c, a, b) for c, (a, b) in enumerate(parts)])
     for c in counters[1:]:
         wp.launch(_add_counts, dim=model.B, inputs=[c], outputs=[state.evals], device=model.device)
+
+
+def gn_solve(model: SearchModel, clock, genome, r0: int, rows: int, scratch) -> None:
+    """A local step's solve of rows r0..r0+rows-1: on a CUDA device a block a row with the
+    normal equations in shared memory (``kernels.gauss_newton.gn_solve_tiled_kernel``) where
+    they fit, else one thread a row (``gn_solve``: the same step). The CPU keeps the thread a
+    row: its tile kernels keep their storage module-wide, and its launch threads run at once."""
+    n_q = model.skel.pair_x.shape[0]
+    if model.device.is_cuda and n_q <= kgn.SOLVE_MAX_PAIRS:
+        kernel = kgn.gn_solve_tiled_kernel(size_class(n_q), size_class(model.G - 1))
+        wp.launch_tiled(kernel, dim=(model.B, rows), inputs=[model.skel, clock, genome, int(r0)], outputs=[scratch],
+                        block_dim=kgn.SOLVE_BLOCK, device=model.device)
+    else:
+        wp.launch(kgn.gn_solve, dim=(model.B, rows), inputs=[model.skel, clock, genome, int(r0)], outputs=[scratch],
+                  device=model.device)
 
 
 def _counters(state: SearchState, parts: int) -> list:
