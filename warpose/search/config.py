@@ -86,7 +86,11 @@ class SearchConfig:
             limbs exchanged (a symmetry move; not in the paper; 0.05, measured with ``exchange``).
         hill_climb_steps: random steps per individual and generation; a generation scores
             every individual once and then takes these steps, (steps + 1) x rows x predictor
-            size evaluations.
+            size evaluations (8; 16 until 2026-12-25: with the local search, fewer random steps
+            leave more generations of gradient steps; on an H100, 32 humanoid images at 1e8
+            Joint 0.185 -> 0.090 m and Fit -0.0098 -> -0.0071, 1e7 0.536 -> 0.440, and on 64
+            other scenes at 1e8 0.133 -> 0.107; at 1e9 0.009 -> 0.013, within the target,
+            ``benchmarks/results/h100-2026-12-25b/``).
         local_steps: Levenberg-Marquardt steps of the gradient local search per individual and
             generation (:mod:`kernels.gauss_newton`), taken before the random steps on the
             current predictor's points and ``local_points`` points drawn from the cloud, each
@@ -156,7 +160,7 @@ class SearchConfig:
     recombination: float = 0.5
     exchange: float = 0.05
     half_turn: float = 0.05
-    hill_climb_steps: int = 16
+    hill_climb_steps: int = 8
     local_steps: int = 2
     local_points: int = 64
     local_damping: float = 0.01
