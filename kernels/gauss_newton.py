@@ -488,40 +488,38 @@ def gn_normal(
         return
     s = scratch_inout
     n = s.loss.shape[2]
+    p0 = model.pair_start[x]
     lx = model.dof_link[x]
-    g = float(0.0)
-    # one pass over the points for each ancestor a (x itself first), its entry summed in a
-    # register and stored once: each entry's sum runs over the points in the same order and
-    # forms the same products as a serial accumulation, with no read-modify-write of memory
     a = x
-    k = model.pair_start[x]
     while a >= 0:
-        acc = float(0.0)
-        own = model.dof_radius[a] == 0
-        la = model.dof_link[a]
-        first = model.pair_first[k] != 0
-        for m in range(n):
-            j = s.link[b, i, m]
-            if j < 0:
-                continue
-            if lx >= 0:  # a link's dof: on the point's chain, and a radius only on its own link
-                if j < lx or j >= model.subtree_end[lx]:
-                    continue
-                if model.dof_radius[x] != 0 and j != lx:
-                    continue
-            if own or la == j:
-                jx = s.jac[b, i, m, x]
-                w = s.weight[b, i, m]
-                ja = s.jac[b, i, m, a]
-                if first:
-                    acc = acc + (w * jx) * ja
-                else:
-                    acc = acc + (w * ja) * jx
-                if a == x:
-                    g += (w * jx) * s.dist[b, i, m]
-        s.normal[b, i, tri(x, a)] = acc
+        s.normal[b, i, tri(x, a)] = 0.0
         a = model.dof_parent[a]
-        k += 1
+    g = float(0.0)
+    for m in range(n):
+        j = s.link[b, i, m]
+        if j < 0:
+            continue
+        if lx >= 0:  # a link's dof: on the point's chain, and a radius only on its own link
+            if j < lx or j >= model.subtree_end[lx]:
+                continue
+            if model.dof_radius[x] != 0 and j != lx:
+                continue
+        jx = s.jac[b, i, m, x]
+        w = s.weight[b, i, m]
+        wx = w * jx
+        g += wx * s.dist[b, i, m]
+        a = x
+        k = p0
+        while a >= 0:
+            if model.dof_radius[a] == 0 or model.dof_link[a] == j:
+                t = tri(x, a)
+                ja = s.jac[b, i, m, a]
+                if model.pair_first[k] != 0:
+                    s.normal[b, i, t] = s.normal[b, i, t] + wx * ja
+                else:
+                    s.normal[b, i, t] = s.normal[b, i, t] + (w * ja) * jx
+            a = model.dof_parent[a]
+            k += 1
     s.rhs[b, i, x] = g
 
 
