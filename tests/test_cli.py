@@ -443,8 +443,8 @@ def test_infer_on_the_cpu_without_a_budget_takes_the_cpus_default_and_says_so(sm
             "--no-picture", "--no-usd", "--time-limit", "1"]
     proc = ok(warpose(*args, "--out", tmp_path / "a"))
     notes = [line for line in proc.stderr.splitlines() if "CPU: searches at" in line]
-    assert notes == ["warpose: note: CPU: searches at 1e8 evaluations an image (the CPU's default); pass --budget 1e9 "
-                     "for the paper's budget"], proc.stderr
+    assert notes == ["warpose: note: CPU: searches at 1e8 evaluations an image with 16 hill-climbing steps a generation "
+                     "(the CPU's defaults); pass --budget 1e9 for the paper's budget"], proc.stderr
     assert result(tmp_path / "a" / "cloud_ply_result.json")["budget"] == DEVICE_BUDGETS["cpu"]
     proc = ok(warpose(*args, "--budget", "3e5", "--out", tmp_path / "b"))
     assert "CPU: searches at" not in proc.stderr
@@ -459,9 +459,12 @@ def test_infer_on_the_cpu_without_a_population_takes_the_cpus_and_records_it(sma
     args = ["infer", small["dir"] / "cloud_ply.ply", "--skeleton", "spider", "--budget", "3e6", "--device", "cpu",
             "--no-picture", "--no-usd", "--time-limit", "1"]
     proc = ok(warpose(*args, "--out", tmp_path / "a"))
-    assert "warpose: note: CPU: a population of 256 (the CPU's default)" in proc.stderr.splitlines(), proc.stderr
+    assert ("warpose: note: CPU: a population of 256 and 16 hill-climbing steps a generation (the CPU's defaults)"
+            in proc.stderr.splitlines()), proc.stderr
     record = json.loads((tmp_path / "a" / "warpose-run.json").read_text())
     assert record["settings"]["population"] == DEVICE_POPULATIONS["cpu"] == 256
-    proc = ok(warpose(*args, "--population", "16", "--out", tmp_path / "b"))
-    assert "CPU: a population" not in proc.stderr
-    assert json.loads((tmp_path / "b" / "warpose-run.json").read_text())["settings"]["population"] == 16
+    assert record["settings"]["hill_climb_steps"] == 16
+    proc = ok(warpose(*args, "--population", "16", "--hill-climb-steps", "4", "--out", tmp_path / "b"))
+    assert "CPU: a population" not in proc.stderr and "hill-climbing steps" not in proc.stderr
+    settings = json.loads((tmp_path / "b" / "warpose-run.json").read_text())["settings"]
+    assert settings["population"] == 16 and settings["hill_climb_steps"] == 4

@@ -167,6 +167,18 @@ def test_the_default_population_is_the_devices_and_the_note_names_what_was_taken
     assert wjobs.budget_note("cuda", budget=True, population=True) is None
 
 
+def test_the_default_hill_climb_steps_are_the_devices_and_the_note_names_them():
+    """A GPU's job keeps the search's own steps (8); the CPU's its population was measured with (16)."""
+    assert wjobs.default_hill_climb_steps("cuda:0") == wjobs.DEVICE_HILL_CLIMB_STEPS["cuda"] == SearchConfig().hill_climb_steps == 8
+    assert wjobs.default_hill_climb_steps("cpu") == wjobs.DEVICE_HILL_CLIMB_STEPS["cpu"] == 16
+    assert (wjobs.budget_note("cpu", budget=True, population=True, steps=True)
+            == "CPU: searches at 1e8 evaluations an image with a population of 256 and 16 hill-climbing steps a generation "
+               "(the CPU's defaults); pass --budget 1e9 for the paper's budget")
+    assert wjobs.budget_note("cpu", budget=False, population=False, steps=True) == \
+        "CPU: 16 hill-climbing steps a generation (the CPU's default)"
+    assert wjobs.budget_note("cuda", steps=True) is None
+
+
 def test_minimum_budget_is_where_the_search_starts_refusing():
     """The least the job layer computes is the search's own limit: at it the search runs one
     generation or more, one evaluation less it refuses; check_budget refuses the same."""

@@ -19,7 +19,8 @@ from ..device import resolve_device
 from ..distributed.cluster import looks_like_address, parse_address
 from ..errors import OptionError, SkeletonError
 from ..io import to_json
-from ..jobs import DEVICE_BUDGETS, DEVICE_POPULATIONS, INPUT_EXTENSIONS, budget_note, default_budget, default_population, with_config
+from ..jobs import (DEVICE_BUDGETS, DEVICE_HILL_CLIMB_STEPS, DEVICE_POPULATIONS, INPUT_EXTENSIONS, budget_note, default_budget,
+                    default_hill_climb_steps, default_population, with_config)
 from ..kernel_cache import compile_kernels
 from ..search.config import MAX_BUDGET, MAX_SEED, VARIANTS, SearchConfig
 from ..skeleton import load_skeleton
@@ -203,17 +204,21 @@ BUDGET_HELP = ("fitness evaluations per image (one pose against one point counts
 
 
 def device_defaults_arg(args, device, rep: "Reporter | None" = None) -> str | None:
-    """``args.budget`` and ``args.population`` left out: the device's defaults
-    (:func:`warpose.jobs.default_budget`, :func:`warpose.jobs.default_population`). Returns the
-    line that says so where they are the CPU's (:func:`warpose.jobs.budget_note`), printed on
-    stderr when ``rep`` is given; None where both were given or on a GPU."""
+    """``args.budget``, ``args.population`` and ``args.hill_climb_steps`` left out: the device's
+    defaults (:func:`warpose.jobs.default_budget`, :func:`warpose.jobs.default_population`,
+    :func:`warpose.jobs.default_hill_climb_steps`). Returns the line that says so where they are
+    the CPU's (:func:`warpose.jobs.budget_note`), printed on stderr when ``rep`` is given; None
+    where all were given or on a GPU."""
     took_budget = getattr(args, "budget", None) is None
     took_population = hasattr(args, "population") and args.population is None
+    took_steps = hasattr(args, "hill_climb_steps") and args.hill_climb_steps is None
     if took_budget:
         args.budget = default_budget(device)
     if took_population:
         args.population = default_population(device)
-    note = budget_note(device, budget=took_budget, population=took_population)
+    if took_steps:
+        args.hill_climb_steps = default_hill_climb_steps(device)
+    note = budget_note(device, budget=took_budget, population=took_population, steps=took_steps)
     if note is not None:
         note = f"warpose: note: {note}"
         if rep is not None:
@@ -235,7 +240,9 @@ def add_common(p: argparse.ArgumentParser, *, search: bool = True) -> None:
         s.add_argument("--population", type=positive_int(2), default=None, help="population size after selection "
                        f"(default: {DEVICE_POPULATIONS['cuda']} on a GPU, {DEVICE_POPULATIONS['cpu']} on the CPU, where a "
                        "generation's fixed cost makes a larger population quicker for the same evaluations)")
-        s.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and generation (default: the engine's)")
+        s.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and generation "
+                       f"(default: {DEVICE_HILL_CLIMB_STEPS['cuda']} on a GPU, {DEVICE_HILL_CLIMB_STEPS['cpu']} on the CPU, the steps its "
+                       "population was measured with)")
         s.add_argument("--hypotheses", type=nonneg_int, default=None, help="runner-up poses kept in the result, each "
                        f"differing from the result and the others (default: the engine's, {DEFAULTS.hypotheses}; 0: none)")
         s.add_argument("--seed", type=seed_arg, default=DEFAULTS.seed, help="random seed, 0..2**32-1 (same seed, inputs and device give the same result)")

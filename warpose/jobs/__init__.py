@@ -18,8 +18,8 @@ that track a sequence or spread a job over machines.
   folders, resumable), on :class:`warpose.track.Tracker`.
 """
 
-from .budget import (DEVICE_BUDGETS, DEVICE_POPULATIONS, PAPER_BUDGET, budget_note, check_budget, default_budget,
-                     default_population, minimum_budget)
+from .budget import (DEVICE_BUDGETS, DEVICE_HILL_CLIMB_STEPS, DEVICE_POPULATIONS, PAPER_BUDGET, budget_note, check_budget,
+                     default_budget, default_hill_climb_steps, default_population, minimum_budget)
 from .inputs import (
     INPUT_EXTENSIONS,
     Input,
@@ -71,6 +71,8 @@ __all__ = [
     "DEFAULT_CUDA_BATCH",
     "DEVICE_BUDGETS",
     "DEVICE_POPULATIONS",
+    "DEVICE_HILL_CLIMB_STEPS",
+    "default_hill_climb_steps",
     "PAPER_BUDGET",
     "default_budget",
     "default_population",

@@ -23,7 +23,8 @@ from ..search.model import make_model
 from ..search.schedule import make_schedule
 from ..skeleton import Skeleton, load_skeleton
 
-__all__ = ["DEVICE_BUDGETS", "DEVICE_POPULATIONS", "PAPER_BUDGET", "default_budget", "default_population", "budget_note",
+__all__ = ["DEVICE_BUDGETS", "DEVICE_POPULATIONS", "DEVICE_HILL_CLIMB_STEPS", "PAPER_BUDGET", "default_budget",
+           "default_population", "default_hill_climb_steps", "budget_note",
            "minimum_budget", "check_budget"]
 
 #: The paper's budget for one image (Section 4.2), which a CPU note points to.
@@ -40,6 +41,12 @@ DEVICE_BUDGETS = {"cuda": SearchConfig().budget, "cpu": 1e8}
 #: the time, and on the demo's scenes (seeds 0-9 at 1e8) it found 9 within 0.15 m where 64 found
 #: 7 (``benchmarks/results/cpu-2026-12-25/``).
 DEVICE_POPULATIONS = {"cuda": SearchConfig().population, "cpu": 256}
+#: The hill-climbing steps a generation of a job's search when the job names none, by device
+#: kind. A GPU keeps the search's own default (``SearchConfig().hill_climb_steps``, 8, measured
+#: on an H100 at population 64). The CPU's is 16, the steps its population of 256 was measured
+#: with: on the demo's scenes (seeds 0-9 at 1e8) 16 steps found 9 within 0.15 m and 8 steps 8
+#: (``benchmarks/results/cpu-2026-12-25b/``).
+DEVICE_HILL_CLIMB_STEPS = {"cuda": SearchConfig().hill_climb_steps, "cpu": 16}
 
 
 def default_budget(device) -> float:
@@ -54,20 +61,30 @@ def default_population(device) -> int:
     return int(DEVICE_POPULATIONS[device_kind(device)])
 
 
-def budget_note(device, *, budget: bool = True, population: bool = False) -> str | None:
-    """The line a command prints when it took the CPU's default budget (``budget``) or
-    population (``population``): what it searches at and how to ask for the paper's budget;
-    None on a GPU or when it took neither."""
-    if device_kind(device) != "cpu" or not (budget or population):
+def default_hill_climb_steps(device) -> int:
+    """The hill-climbing steps a generation of a job's search on ``device`` when the job names
+    none (:data:`DEVICE_HILL_CLIMB_STEPS`)."""
+    return int(DEVICE_HILL_CLIMB_STEPS[device_kind(device)])
+
+
+def budget_note(device, *, budget: bool = True, population: bool = False, steps: bool = False) -> str | None:
+    """The line a command prints when it took the CPU's default budget (``budget``), population
+    (``population``) or hill-climbing steps (``steps``): what it searches at and how to ask for the
+    paper's budget; None on a GPU or when it took none."""
+    if device_kind(device) != "cpu" or not (budget or population or steps):
         return None
-    parts = []
-    if budget:
-        parts.append(f"searches at {_e(default_budget(device))} evaluations an image")
+    search = []
     if population:
-        parts.append(f"a population of {default_population(device)}")
-    what = "the CPU's default" + ("s" if budget and population else "")
+        search.append(f"a population of {default_population(device)}")
+    if steps:
+        search.append(f"{default_hill_climb_steps(device)} hill-climbing steps a generation")
+    text = " and ".join(search)
+    if budget:
+        head = f"searches at {_e(default_budget(device))} evaluations an image"
+        text = f"{head} with {text}" if text else head
+    what = "the CPU's default" + ("s" if int(budget) + int(population) + int(steps) > 1 else "")
     tail = f"; pass --budget {_e(PAPER_BUDGET)} for the paper's budget" if budget else ""
-    return f"CPU: {' with '.join(parts)} ({what}){tail}"
+    return f"CPU: {text} ({what}){tail}"
 
 
 def _e(x: float) -> str:
