@@ -29,13 +29,16 @@ def main(argv=None) -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--reps", type=int, default=20)
     args = ap.parse_args(argv)
-    import warp as wp
-
+    from warpose.device import resolve_device
     from warpose.search import Search, SearchConfig
     from warpose.skeleton import load_skeleton
     from warpose.synth import random_scene
 
-    wp.init()
+    args.device = str(resolve_device(args.device))  # an unknown device: one line (DeviceError), exit 2
+    if args.reps < 1:
+        from warpose.errors import OptionError
+
+        raise OptionError(f"--reps must be at least 1, got {args.reps}")
     skel = load_skeleton("humanoid")
     rng = np.random.default_rng(0)
     scene = random_scene(skel, np.random.default_rng([7, 0]), device=args.device)

@@ -26,7 +26,7 @@ def test_a_benchmark_given_an_unknown_skeleton_says_so_in_one_line(name):
     assert f"{name}.py: error: unknown skeleton 'no-such-skeleton'" in p.stderr, p.stderr[-2000:]
 
 
-@pytest.mark.parametrize("name", ["local_step_bench", "accuracy_curve", "demo_scenes", "retarget_probe"])
+@pytest.mark.parametrize("name", ["local_step_bench", "accuracy_curve", "demo_scenes", "retarget_probe", "host_overhead"])
 def test_a_benchmark_given_an_unknown_device_says_so_in_one_line(name):
     env = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     p = run([sys.executable, str(ROOT / "benchmarks" / f"{name}.py"), "--device", "no-such-device"],
