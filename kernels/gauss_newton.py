@@ -15,7 +15,8 @@ launches, each as wide as its work (:func:`warpose.search.step.local_search` run
    the search's degrees of freedom (:func:`point_jacobian`);
    ``gn_normal``, a thread a (row, dof): that dof's row of ``w J^T J`` and entry of ``w d J``,
    summed over the points in their order (bit for bit what one thread per row would sum);
-3. ``gn_solve``, a thread a row: solves (J^T W J + lambda diag(J^T W J) + mu I) delta = -g by an
+3. ``gn_solve``, a thread a row (on CUDA ``gn_solve_tiled``, a warp a row with the matrix in
+   shared memory, the same operations: :func:`gn_solve_tiled_kernel`): solves (J^T W J + lambda diag(J^T W J) + mu I) delta = -g by an
    L^T diag L factorization along the tree of degrees of freedom (``model.dof_parent``:
    J^T W J couples a dof only with its ancestors, so
    nothing fills in; for the humanoid 11,441 multiply-adds instead of a dense Cholesky's
@@ -37,8 +38,8 @@ by each ancestor's rotation entries about that ancestor's origin, by each ancest
 along that ancestor's axis (through the child's attachment), and by its own length and
 radius along its own axis.
 
-One cohesive thing, and so one file (about 690 lines): the local search's step, its scratch,
-the articulated Jacobian, the stages of a step and their two drivers (the wide launches and
+One cohesive thing, and so one file (about 830 lines): the local search's step, its scratch,
+the articulated Jacobian, the stages of a step (the solve in two forms) and their two drivers (the wide launches and
 ``gn_rows``), which share every function so that both form the same sums bit for bit.
 """
 
