@@ -443,8 +443,8 @@ def test_infer_on_the_cpu_without_a_budget_takes_the_cpus_default_and_says_so(sm
             "--no-picture", "--no-usd", "--time-limit", "1"]
     proc = ok(warpose(*args, "--out", tmp_path / "a"))
     notes = [line for line in proc.stderr.splitlines() if "CPU: searches at" in line]
-    assert notes == ["warpose: note: CPU: searches at 1e8 evaluations an image with 16 hill-climbing steps a generation "
-                     "(the CPU's defaults); pass --budget 1e9 for the paper's budget"], proc.stderr
+    assert notes == ["warpose: note: CPU: searches at 1e8 evaluations an image (the CPU's default); pass --budget 1e9 "
+                     "for the paper's budget"], proc.stderr
     assert result(tmp_path / "a" / "cloud_ply_result.json")["budget"] == DEVICE_BUDGETS["cpu"]
     proc = ok(warpose(*args, "--budget", "3e5", "--out", tmp_path / "b"))
     assert "CPU: searches at" not in proc.stderr
@@ -464,7 +464,10 @@ def test_infer_on_the_cpu_without_a_population_takes_the_cpus_and_records_it(sma
     record = json.loads((tmp_path / "a" / "warpose-run.json").read_text())
     assert record["settings"]["population"] == DEVICE_POPULATIONS["cpu"] == 256
     assert record["settings"]["hill_climb_steps"] == 16
-    proc = ok(warpose(*args, "--population", "16", "--hill-climb-steps", "4", "--out", tmp_path / "b"))
+    proc = ok(warpose(*args, "--population", "16", "--out", tmp_path / "b"))  # its population: the search's own steps
     assert "CPU: a population" not in proc.stderr and "hill-climbing steps" not in proc.stderr
     settings = json.loads((tmp_path / "b" / "warpose-run.json").read_text())["settings"]
-    assert settings["population"] == 16 and settings["hill_climb_steps"] == 4
+    assert settings["population"] == 16 and settings["hill_climb_steps"] == 8
+    ok(warpose(*args, "--hill-climb-steps", "4", "--out", tmp_path / "c"))  # its steps: the CPU's population
+    settings = json.loads((tmp_path / "c" / "warpose-run.json").read_text())["settings"]
+    assert settings["population"] == 256 and settings["hill_climb_steps"] == 4

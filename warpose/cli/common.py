@@ -204,14 +204,17 @@ BUDGET_HELP = ("fitness evaluations per image (one pose against one point counts
 
 
 def device_defaults_arg(args, device, rep: "Reporter | None" = None) -> str | None:
-    """``args.budget``, ``args.population`` and ``args.hill_climb_steps`` left out: the device's
-    defaults (:func:`warpose.jobs.default_budget`, :func:`warpose.jobs.default_population`,
-    :func:`warpose.jobs.default_hill_climb_steps`). Returns the line that says so where they are
-    the CPU's (:func:`warpose.jobs.budget_note`), printed on stderr when ``rep`` is given; None
-    where all were given or on a GPU."""
+    """``args.budget`` and ``args.population`` left out: the device's defaults
+    (:func:`warpose.jobs.default_budget`, :func:`warpose.jobs.default_population`), and with the
+    population ``args.hill_climb_steps`` too where it is left out
+    (:func:`warpose.jobs.default_hill_climb_steps`: the steps that population was measured with).
+    Returns the line that says so where they are the CPU's (:func:`warpose.jobs.budget_note`),
+    printed on stderr when ``rep`` is given; None where both were given or on a GPU."""
     took_budget = getattr(args, "budget", None) is None
     took_population = hasattr(args, "population") and args.population is None
-    took_steps = hasattr(args, "hill_climb_steps") and args.hill_climb_steps is None
+    # the CPU's steps go with the CPU's population they were measured with: a job that names its
+    # population gets the search's own steps, as the Python API's search does
+    took_steps = took_population and hasattr(args, "hill_climb_steps") and args.hill_climb_steps is None
     if took_budget:
         args.budget = default_budget(device)
     if took_population:
@@ -241,8 +244,8 @@ def add_common(p: argparse.ArgumentParser, *, search: bool = True) -> None:
                        f"(default: {DEVICE_POPULATIONS['cuda']} on a GPU, {DEVICE_POPULATIONS['cpu']} on the CPU, where a "
                        "generation's fixed cost makes a larger population quicker for the same evaluations)")
         s.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and generation "
-                       f"(default: {DEVICE_HILL_CLIMB_STEPS['cuda']} on a GPU, {DEVICE_HILL_CLIMB_STEPS['cpu']} on the CPU, the steps its "
-                       "population was measured with)")
+                       f"(default: {DEVICE_HILL_CLIMB_STEPS['cuda']}; on the CPU without --population {DEVICE_HILL_CLIMB_STEPS['cpu']}, the "
+                       "steps its default population was measured with)")
         s.add_argument("--hypotheses", type=nonneg_int, default=None, help="runner-up poses kept in the result, each "
                        f"differing from the result and the others (default: the engine's, {DEFAULTS.hypotheses}; 0: none)")
         s.add_argument("--seed", type=seed_arg, default=DEFAULTS.seed, help="random seed, 0..2**32-1 (same seed, inputs and device give the same result)")
