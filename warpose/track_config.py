@@ -20,7 +20,7 @@ from .device import device_kind
 from .errors import OptionError
 from .search.config import VARIANT_TABLE, SearchConfig
 
-__all__ = ["TrackConfig", "with_overrides", "budget_note", "device_kind", "DEVICE_BUDGETS", "PAPER_FULL_BUDGET",
+__all__ = ["TrackConfig", "TRACK_HILL_CLIMB_STEPS", "with_overrides", "budget_note", "device_kind", "DEVICE_BUDGETS", "PAPER_FULL_BUDGET",
            "PROBE_BUDGETS", "DEVICE_FULL_SEARCHES", "MAX_FULL_SEARCHES"]
 
 #: The budgets a :class:`TrackConfig` left at None gets on each kind of device: on a GPU a full
@@ -59,6 +59,14 @@ def budget_note(config: "TrackConfig", device) -> str | None:
         return None
     return f"CPU: full searches at {cpu:.0e}; pass --full-budget {PAPER_FULL_BUDGET:.0e} for the paper's budget".replace(
         "e+0", "e")
+
+
+#: Hill-climbing steps a generation of a tracker's searches by default (its full searches, and its
+#: tracked frames unless ``track_steps`` says otherwise): 16, the steps issue 28's figures were
+#: measured with (README, Tracking); a single image's search takes 8 since 2026-12-25, chosen at
+#: 1e7-1e8 on a GPU, where at 1e9, a tracker's full search, 16 was a little better (0.009 against
+#: 0.013 m on 32 humanoid images, ``benchmarks/results/h100-2026-12-25b/``).
+TRACK_HILL_CLIMB_STEPS = 16
 
 
 @dataclass(frozen=True)
@@ -107,7 +115,7 @@ class TrackConfig:
             at the same frame rate: a tracked frame's time is not its generation count.
     """
 
-    search: SearchConfig = field(default_factory=SearchConfig)
+    search: SearchConfig = field(default_factory=lambda: SearchConfig(hill_climb_steps=TRACK_HILL_CLIMB_STEPS))
     budget: float | None = None
     full_budget: float | None = None
     fresh_fraction: float = 0.1
