@@ -347,6 +347,8 @@ def test_the_solve_a_block_a_row_equals_the_solve_a_thread_a_row(device, name):
     _, cfg, model, state = _local_setup(device, g, cloud, subset, 1, extra=16, skeleton=skel)
     sc, sk, clock, d = state.local, model.skel, state.clock, model.device
     n, D = sc.loss.shape[2], model.G - 1
+    # the factorization's pairs are laid out as the normal equations' (dof_pairs: x's pairs from pair_start[x])
+    np.testing.assert_array_equal(sk.pair_x.numpy(), np.repeat(np.arange(D), np.diff(sk.pair_start.numpy())))
     wp.launch(kgn.gn_begin, dim=(1, M), inputs=[sk, clock, state.genome, 1, 0.01, 0], outputs=[sc], device=d)
     wp.launch(kgn.gn_points, dim=(1, M, n), inputs=[sk, model.images, clock, state.subsets, state.current, state.genome,
                                                      7, 0], outputs=[sc], device=d)

@@ -195,27 +195,28 @@ def dof_pairs(t) -> tuple[np.ndarray, np.ndarray]:
     return start, np.array(first, dtype=np.int32)
 
 
-def factor_schedule(t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def factor_schedule(t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The L^T diag L factorization along the dof tree (:func:`kernels.tree_factor.tree_factor`)
     written out on the compact storage of the pairs (pair q = pair_start[x] + j holds (x, a),
-    a the j-th dof up the chain from x), for a block of threads to run it one dof at a time:
-    (pair_dof (n_dof_pairs,) the a of every pair, fac_start (D + 1,), fac_target, fac_source,
-    fac_pivot (U,)) int32. Step s eliminates dof k = D - 1 - s: its updates u in
-    fac_start[s]..fac_start[s + 1] are entry[fac_target[u]] -= (entry[fac_pivot[u]] / d_k) x
-    entry[fac_source[u]], i.e. (p, c) -= ((k, p) / d_k) (k, c) for each ancestor p of k and each c from
-    p up, in tree_factor's order; no two of one step share a target, and none reads another's
-    target, so a step's updates may run at once."""
+    a the j-th dof up the chain from x, as :func:`dof_pairs` orders them), for a block of threads
+    to run it one dof at a time: (pair_x, pair_a (n_dof_pairs,) the x and the a of every pair,
+    fac_start (D + 1,), fac_target, fac_source, fac_pivot (U,)) int32. Step s eliminates dof
+    k = D - 1 - s: its updates u in fac_start[s]..fac_start[s + 1] are entry[fac_target[u]] -=
+    (entry[fac_pivot[u]] / d_k) x entry[fac_source[u]], i.e. (p, c) -= ((k, p) / d_k) (k, c) for
+    each ancestor p of k and each c from p up, in tree_factor's order; no two of one step share
+    a target, and none reads another's target, so a step's updates may run at once."""
     par = dof_parents(t)
     D = len(par)
-    start, _ = dof_pairs(t)
     depth = np.zeros(D, dtype=np.int64)
     for x in range(D):
         depth[x] = depth[par[x]] + 1 if par[x] >= 0 else 0
-    pair_dof = np.zeros(int(start[D]), dtype=np.int32)
+    start = np.concatenate([[0], np.cumsum(depth + 1)])  # dof x holds depth[x] + 1 pairs: x itself and its ancestors
+    pair_x = np.repeat(np.arange(D), depth + 1).astype(np.int32)
+    pair_a = np.zeros(int(start[D]), dtype=np.int32)
     for x in range(D):
         a, q = x, int(start[x])
         while a >= 0:
-            pair_dof[q] = a
+            pair_a[q] = a
             a, q = int(par[a]), q + 1
 
     def q(x, a):
@@ -235,7 +236,7 @@ def factor_schedule(t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, 
             p = int(par[p])
         fac_start.append(len(target))
     as32 = lambda v: np.array(v, dtype=np.int32)  # noqa: E731
-    return pair_dof, as32(fac_start), as32(target), as32(source), as32(pivot)
+    return pair_x, pair_a, as32(fac_start), as32(target), as32(source), as32(pivot)
 
 
 def skeleton_model(skel: Skeleton, device) -> kkin.SkeletonModel:
@@ -277,9 +278,9 @@ def skeleton_model(skel: Skeleton, device) -> kkin.SkeletonModel:
     pair_start, pair_first = dof_pairs(t)
     m.pair_start = a(pair_start, wp.int32)
     m.pair_first = a(pair_first, wp.int32)
-    pair_dof, fac_start, fac_target, fac_source, fac_pivot = factor_schedule(t)
-    m.pair_x = a(np.repeat(np.arange(len(pair_start) - 1), np.diff(pair_start)).astype(np.int32), wp.int32)
-    m.pair_a = a(pair_dof, wp.int32)
+    pair_x, pair_a, fac_start, fac_target, fac_source, fac_pivot = factor_schedule(t)
+    m.pair_x = a(pair_x, wp.int32)
+    m.pair_a = a(pair_a, wp.int32)
     m.fac_start = a(fac_start, wp.int32)
     one = np.zeros(1, dtype=np.int32)  # a skeleton with no updates still gets arrays to launch with
     m.fac_target = a(fac_target if len(fac_target) else one, wp.int32)
@@ -395,7 +396,7 @@ class SearchModel:
         return self.M - 1 if self.variant.genetic else -1
 
 
-_SKELETON_TABLES: dict = {}  # id(skeleton) -> (weak reference to it, {device alias: its tables there})
+_SKELETON_TABLES: dict = {}  # id(skeleton) -> (weak reference, {device alias: its tables there}, [arbitration images])
 
 
 def skeleton_tables(skel: Skeleton, device, *, arbitration: bool = True) -> tuple:
@@ -408,19 +409,20 @@ def skeleton_tables(skel: Skeleton, device, *, arbitration: bool = True) -> tupl
     key = id(skel)
     hit = _SKELETON_TABLES.get(key)
     if hit is None or hit[0]() is not skel:
-        hit = (weakref.ref(skel, lambda _ref, k=key: _SKELETON_TABLES.pop(k, None)), {})
+        hit = (weakref.ref(skel, lambda _ref, k=key: _SKELETON_TABLES.pop(k, None)), {}, [])
         _SKELETON_TABLES[key] = hit
-    cache = hit[1]
-    if device.alias not in cache:
-        cache[device.alias] = (skeleton_model(skel, device), wp.array(symmetry_maps(skel), dtype=wp.int32, device=device))
+    _, per_device, arbitration_cache = hit
+    if device.alias not in per_device:
+        per_device[device.alias] = (skeleton_model(skel, device),
+                                    wp.array(symmetry_maps(skel), dtype=wp.int32, device=device))
     if not arbitration:
-        return cache[device.alias] + (None, None)
-    if "arbitration" not in cache:
+        return per_device[device.alias] + (None, None)
+    if not arbitration_cache:  # host arrays: one copy for every device
         maps, turns = arbitration_images(skel)
         maps.setflags(write=False)
         turns.setflags(write=False)
-        cache["arbitration"] = (maps, turns)
-    return cache[device.alias] + cache["arbitration"]
+        arbitration_cache.extend((maps, turns))
+    return per_device[device.alias] + tuple(arbitration_cache)
 
 
 def make_model(skel: Skeleton, clouds: list, cfg: SearchConfig, device, *, streams=None, sigma=None) -> SearchModel:
