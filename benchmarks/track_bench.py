@@ -72,10 +72,10 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
     from warpose.search import SearchConfig
     from warpose.synth_sequence import SequenceSpec, cut_frames, render_sequence
     from warpose.track import TrackConfig, track
-    from warpose.track_config import TRACK_HILL_CLIMB_STEPS
+    from warpose.track_config import track_search
 
     spec = SequenceSpec(frames=args.frames, cuts=cut_frames(args.frames, args.cuts))
-    cfg = TrackConfig(search=SearchConfig(population=args.population, seed=seed, hill_climb_steps=TRACK_HILL_CLIMB_STEPS),
+    cfg = TrackConfig(search=track_search(population=args.population, seed=seed),
                       budget=args.budget, full_budget=args.full_budget, track_steps=args.track_steps, probe_budget=args.probe_budget,
                       full_searches=args.full_searches)
     t0 = time.perf_counter()
@@ -241,7 +241,7 @@ def main(argv=None) -> int:
     from warpose.device import resolve_device
     from warpose.synth_sequence import SequenceSpec, cut_frames, render_sequence
     from warpose.track import TrackConfig, track_batch
-    from warpose.track_config import TRACK_HILL_CLIMB_STEPS
+    from warpose.track_config import track_search
     from warpose.search import SearchConfig
 
     dev = resolve_device(args.device)
@@ -263,8 +263,7 @@ def main(argv=None) -> int:
     multi = None
     if args.recordings > 0:
         spec = SequenceSpec(frames=args.frames, cuts=cut_frames(args.frames, args.cuts))
-        cfg = TrackConfig(search=SearchConfig(population=args.population, seed=args.seed,
-                                              hill_climb_steps=TRACK_HILL_CLIMB_STEPS),
+        cfg = TrackConfig(search=track_search(population=args.population, seed=args.seed),
                           budget=args.budget, full_budget=args.full_budget, track_steps=args.track_steps, probe_budget=args.probe_budget,
                       full_searches=args.full_searches)
         seqs = [seq0] + [render_sequence(args.skeleton, spec, seed=args.seed + r, device=str(dev))

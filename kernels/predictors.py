@@ -26,6 +26,7 @@ __all__ = [
     "choose_predictor",
     "random_predictor",
     "trainer_keys",
+    "trainer_roll",
     "elite_update",
     "history_write",
 ]
@@ -227,6 +228,35 @@ def trainer_keys(
     if i == best_in[b, 0]:
         k = 3.0e38
     key_out[b, i] = k
+
+
+@wp.kernel
+def trainer_roll(
+    # Model:
+    clock: Clock,
+    # Data in:
+    genome_in: wp.array3d[float],  # (B, 1, G) the new trainer
+    exact_in: wp.array2d[float],  # (B, 1) its full-cloud fitness
+    on_predictors_in: wp.array3d[float],  # (B, 1, Q) its fitness on every predictor
+    # Data in/out:
+    rolls_inout: wp.array[wp.int32],  # (B,) trainers rolled in so far
+    trainer_genome_inout: wp.array3d[float],  # (B, T, G)
+    trainer_exact_inout: wp.array2d[float],  # (B, T)
+    trainer_on_predictors_inout: wp.array3d[float],  # (B, T, Q)
+):
+    """One trainer rolled in: the new one takes the oldest's slot (rolls % T), with its exact
+    fitness and its fitness on every predictor; the count of rolls goes up by one."""
+    b = wp.tid()
+    if not active(clock, b):
+        return
+    T = trainer_genome_inout.shape[1]
+    t = rolls_inout[b] % T
+    for s in range(genome_in.shape[2]):
+        trainer_genome_inout[b, t, s] = genome_in[b, 0, s]
+    for q in range(on_predictors_in.shape[2]):
+        trainer_on_predictors_inout[b, t, q] = on_predictors_in[b, 0, q]
+    trainer_exact_inout[b, t] = exact_in[b, 0]
+    rolls_inout[b] = rolls_inout[b] + 1
 
 
 @wp.kernel

@@ -451,20 +451,20 @@ def test_infer_on_the_cpu_without_a_budget_takes_the_cpus_default_and_says_so(sm
     assert result(tmp_path / "b" / "cloud_ply_result.json")["budget"] == 3e5
 
 
-def test_infer_on_the_cpu_without_a_population_takes_the_cpus_and_records_it(small, tmp_path):
-    """No --population on the CPU: the CPU's default (256), said on stderr and recorded in the
-    folder's run record; --population given: that one, and no note."""
+def test_infer_on_the_cpu_without_a_population_takes_the_searchs_and_records_it(small, tmp_path):
+    """No --population on the CPU: the search's own (64, 8 steps; the CPU has none of its own
+    since 2026-12-25 (c)), recorded in the folder's run record and not named in a note;
+    --population given: that one, with the search's own steps."""
     from warpose.jobs import DEVICE_POPULATIONS
 
     args = ["infer", small["dir"] / "cloud_ply.ply", "--skeleton", "spider", "--budget", "3e6", "--device", "cpu",
             "--no-picture", "--no-usd", "--time-limit", "1"]
     proc = ok(warpose(*args, "--out", tmp_path / "a"))
-    assert ("warpose: note: CPU: a population of 256 and 16 hill-climbing steps a generation (the CPU's defaults)"
-            in proc.stderr.splitlines()), proc.stderr
+    assert "a population" not in proc.stderr and "hill-climbing steps" not in proc.stderr, proc.stderr
     record = json.loads((tmp_path / "a" / "warpose-run.json").read_text())
-    assert record["settings"]["population"] == DEVICE_POPULATIONS["cpu"] == 256
-    assert record["settings"]["hill_climb_steps"] == 16
-    proc = ok(warpose(*args, "--population", "16", "--out", tmp_path / "b"))  # its population: the search's own steps
+    assert record["settings"]["population"] == DEVICE_POPULATIONS["cpu"] == 64
+    assert record["settings"]["hill_climb_steps"] == 8
+    proc = ok(warpose(*args, "--population", "16", "--out", tmp_path / "b"))
     assert "CPU: a population" not in proc.stderr and "hill-climbing steps" not in proc.stderr
     settings = json.loads((tmp_path / "b" / "warpose-run.json").read_text())["settings"]
     assert settings["population"] == 16 and settings["hill_climb_steps"] == 8

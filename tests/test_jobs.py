@@ -156,27 +156,37 @@ def test_the_default_budget_is_the_devices_and_the_cpu_says_so():
     assert wjobs.budget_note("cuda") is None  # a GPU's default is the search's own: nothing to say
 
 
-def test_the_default_population_is_the_devices_and_the_note_names_what_was_taken():
+def test_the_default_population_is_the_searchs_on_both_and_the_note_names_only_the_budget():
+    """Since 2026-12-25 (c) a job's population is the search's own on the CPU too: the CPU's note
+    names its budget and not the population or the steps it shares with a GPU."""
     assert wjobs.default_population("cuda:0") == wjobs.DEVICE_POPULATIONS["cuda"] == SearchConfig().population == 64
-    assert wjobs.default_population("cpu") == wjobs.DEVICE_POPULATIONS["cpu"] == 256
-    both = wjobs.budget_note("cpu", budget=True, population=True)
-    assert both.startswith("CPU: searches at 1e8 evaluations an image with a population of 256 (the CPU's defaults)")
-    assert "--budget 1e9" in both
-    assert wjobs.budget_note("cpu", budget=False, population=True) == "CPU: a population of 256 (the CPU's default)"
-    assert wjobs.budget_note("cpu", budget=False, population=False) is None
+    assert wjobs.default_population("cpu") == wjobs.DEVICE_POPULATIONS["cpu"] == 64
+    both = wjobs.budget_note("cpu", budget=True, population=True, steps=True)
+    assert both == "CPU: searches at 1e8 evaluations an image (the CPU's default); pass --budget 1e9 for the paper's budget"
+    assert wjobs.budget_note("cpu", budget=False, population=True, steps=True) is None
     assert wjobs.budget_note("cuda", budget=True, population=True) is None
 
 
-def test_the_default_hill_climb_steps_are_the_devices_and_the_note_names_them():
-    """A GPU's job keeps the search's own steps (8); the CPU's its population was measured with (16)."""
-    assert wjobs.default_hill_climb_steps("cuda:0") == wjobs.DEVICE_HILL_CLIMB_STEPS["cuda"] == SearchConfig().hill_climb_steps == 8
-    assert wjobs.default_hill_climb_steps("cpu") == wjobs.DEVICE_HILL_CLIMB_STEPS["cpu"] == 16
+def test_a_cpu_population_or_steps_of_its_own_are_named_in_the_note(monkeypatch):
+    """Where the CPU's population and steps differ from the search's, the note names them."""
+    from warpose.jobs import budget as wbudget
+
+    monkeypatch.setitem(wbudget.DEVICE_POPULATIONS, "cpu", 256)
+    monkeypatch.setitem(wbudget.DEVICE_HILL_CLIMB_STEPS, "cpu", 16)
+    assert wjobs.default_population("cpu") == 256 and wjobs.default_hill_climb_steps("cpu") == 16
     assert (wjobs.budget_note("cpu", budget=True, population=True, steps=True)
             == "CPU: searches at 1e8 evaluations an image with a population of 256 and 16 hill-climbing steps a generation "
                "(the CPU's defaults); pass --budget 1e9 for the paper's budget")
+    assert wjobs.budget_note("cpu", budget=False, population=True) == "CPU: a population of 256 (the CPU's default)"
     assert wjobs.budget_note("cpu", budget=False, population=False, steps=True) == \
         "CPU: 16 hill-climbing steps a generation (the CPU's default)"
-    assert wjobs.budget_note("cuda", steps=True) is None
+    assert wjobs.budget_note("cpu", budget=False, population=False) is None
+    assert wjobs.budget_note("cuda", steps=True, population=True) is None
+
+
+def test_the_default_hill_climb_steps_are_the_searchs_on_both():
+    assert wjobs.default_hill_climb_steps("cuda:0") == wjobs.DEVICE_HILL_CLIMB_STEPS["cuda"] == SearchConfig().hill_climb_steps == 8
+    assert wjobs.default_hill_climb_steps("cpu") == wjobs.DEVICE_HILL_CLIMB_STEPS["cpu"] == 8
 
 
 def test_minimum_budget_is_where_the_search_starts_refusing():

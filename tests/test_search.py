@@ -239,6 +239,47 @@ def test_budget_is_never_exceeded_and_the_device_count_equals_the_schedule(devic
         assert np.all(out.evals <= budget) and np.all(out.evals > 0.5 * budget), (out.evals, budget)
 
 
+@pytest.mark.parametrize("variant", ["CEV", "CHV"])
+def test_trainers_rolled_in_one_at_a_time_are_counted_as_the_schedule_says(device, rng, variant):
+    """trainer_roll: the device's count equals the schedule's, within the budget, with T times
+    as many (cheaper) trainer changes as the paper's refresh."""
+    skel, clouds = _spider_clouds(rng, [600, 1300])
+    cfg = SearchConfig(variant=variant, budget=1.3e6, population=16, seed=2, trainer_every=2e5, trainer_roll=True)
+    out = run_search(skel, clouds, cfg, device)
+    np.testing.assert_array_equal(out.evals, out.planned_evals)
+    assert np.all(out.evals <= 1.3e6) and np.all(out.evals > 0.5 * 1.3e6), out.evals
+    s = Search(skel, clouds, cfg, device)
+    paper = Search(skel, clouds, SearchConfig(**{**cfg.__dict__, "trainer_roll": False}), device)
+    assert s.schedule.refresh_every * s.model.T == pytest.approx(paper.schedule.refresh_every, rel=0.5)
+
+
+def test_a_rolled_in_trainer_is_the_most_disputed_individual_in_the_oldest_slot(device, rng):
+    """After the first roll: the count of rolls is 1, slot 0 holds the population's row with
+    the largest spread of its predicted fitnesses, its exact fitness is Eq. 1 of that pose on
+    the full cloud, and the other trainers are as they were."""
+    skel, clouds = _spider_clouds(rng, [700])
+    cfg = SearchConfig(budget=2e6, population=16, seed=4, trainer_every=1e5, trainer_roll=True)
+    s = Search(skel, clouds, cfg, device)
+    s.start()
+    before = s.state.trainer_genome.numpy().copy()
+    g = 0
+    while not s.schedule.plan(g).refresh:
+        s.generation(g)
+        g += 1
+    s.generation(g)
+    st = s.state
+    assert st.trainer_rolls.numpy().tolist() == [1]
+    preds = st.population_on_predictors.numpy()[0]  # (P, Q) the survivors on every predictor
+    spread = np.std(preds.astype(np.float64), axis=1)
+    row = int(np.argmax(spread))
+    after = st.trainer_genome.numpy()
+    np.testing.assert_array_equal(after[0, 0], st.genome.numpy()[0, row])
+    np.testing.assert_array_equal(after[0, 1:], before[0, 1:])
+    exact = float(st.trainers.exact.numpy()[0, 0])
+    ref = eq1_ref(skel, after[0, 0].astype(np.float64), clouds[0])
+    assert exact == pytest.approx(ref, rel=1e-4, abs=1e-7)
+
+
 def test_an_image_gets_the_same_result_alone_and_in_a_batch(device, rng):
     """Counter-based random streams and per-image clocks: an image searched alone and the same
     image in a batch of clouds of other sizes give the identical genome and fitness, and the

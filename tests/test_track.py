@@ -25,6 +25,7 @@ from warpose.camera import Intrinsics
 from warpose.errors import InputError, OptionError
 from warpose.metrics import joint_error, joint_error_sym, recovery
 from warpose.search import SearchConfig
+from warpose.track_config import track_search
 from warpose.sequence import open_recording
 from warpose.synth_sequence import SequenceSpec, make_trajectory, render_sequence, write_sequence
 from warpose.jobs.track import run_track
@@ -34,7 +35,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 SMALL = Intrinsics.from_fov(160, 120, 57.0, 48.0)
 # one cheap setting for every test: 32 individuals, 2e5 evaluations a tracked frame, 2e6 a full search
-CFG = TrackConfig(search=SearchConfig(population=32, seed=0, hill_climb_steps=16), budget=2e5, full_budget=2e6)
+CFG = TrackConfig(search=track_search(population=32, seed=0), budget=2e5, full_budget=2e6)
 JOINT_STAR_BOUND = 0.08  # [m] mean Joint* of the 20-frame spider track (its legs reach 0.34 m)
 BAG_BOUND = 0.12  # [m] mean Joint* of the 8-frame .bag track (its first frame is the recording's second)
 
@@ -504,7 +505,7 @@ def test_a_kill_between_the_state_and_its_line_or_mid_line_resumes_too(job, tmp_
 
     data, out, args = job
     whole = [_stable(x) for x in (out / "track.jsonl").read_text().splitlines()]
-    kw = dict(skeleton="spider", config=TrackConfig(search=SearchConfig(population=32, seed=0, hill_climb_steps=16), budget=2e5,
+    kw = dict(skeleton="spider", config=TrackConfig(search=track_search(population=32, seed=0), budget=2e5,
                                                     full_budget=2e6),
               device="cpu", usd=False, video=False, plot=False)
     target = tmp_path / "s"

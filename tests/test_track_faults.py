@@ -24,13 +24,12 @@ from warpose.sequence import MAX_FPS, MIN_FPS, open_recording, recording_name  #
 from warpose.synth_sequence import SequenceSpec, write_sequence  # noqa: E402
 from warpose.jobs.track import recording_folders, run_track  # noqa: E402
 from warpose.track import DEVICE_BUDGETS, TrackConfig, Tracker  # noqa: E402
-from warpose.track_config import TRACK_HILL_CLIMB_STEPS  # noqa: E402
+from warpose.track_config import track_search  # noqa: E402
 
 TINY = ["--skeleton", "spider", "--budget", "3e5", "--full-budget", "3e5", "--population", "16", "--device", "cpu",
         "--clean", "off", "--no-usd", "--no-video", "--no-plot"]
 # the settings TINY gives on the command line (a resume by the API matches a run by the CLI)
-API = dict(skeleton="spider", config=TrackConfig(search=SearchConfig(population=16, seed=0, budget=3e5,
-                                                                   hill_climb_steps=TRACK_HILL_CLIMB_STEPS),
+API = dict(skeleton="spider", config=TrackConfig(search=track_search(population=16, seed=0, budget=3e5),
                                                  budget=3e5, full_budget=3e5),
            device="cpu", usd=False, video=False, plot=False)
 

@@ -20,7 +20,7 @@ from .device import device_kind
 from .errors import OptionError
 from .search.config import VARIANT_TABLE, SearchConfig
 
-__all__ = ["TrackConfig", "TRACK_HILL_CLIMB_STEPS", "with_overrides", "budget_note", "device_kind", "DEVICE_BUDGETS", "PAPER_FULL_BUDGET",
+__all__ = ["TrackConfig", "TRACK_HILL_CLIMB_STEPS", "TRACK_SEARCH", "track_search", "with_overrides", "budget_note", "device_kind", "DEVICE_BUDGETS", "PAPER_FULL_BUDGET",
            "PROBE_BUDGETS", "DEVICE_FULL_SEARCHES", "MAX_FULL_SEARCHES"]
 
 #: The budgets a :class:`TrackConfig` left at None gets on each kind of device: on a GPU a full
@@ -67,6 +67,19 @@ def budget_note(config: "TrackConfig", device) -> str | None:
 #: 1e7-1e8 on a GPU, where at 1e9, a tracker's full search, 16 was a little better (0.009 against
 #: 0.013 m on 32 humanoid images, ``benchmarks/results/h100-2026-12-25b/``).
 TRACK_HILL_CLIMB_STEPS = 16
+#: The search settings a tracker's searches take by default, where they differ from a single
+#: image's (:class:`~warpose.search.SearchConfig`): those issue 28's figures were measured with
+#: (README, Tracking), the co-evolved predictors of 64 points, 64 cloud points a local step, no
+#: cloud-read starts and :data:`TRACK_HILL_CLIMB_STEPS`. A single image's search takes a fresh
+#: 16-point sample a generation since 2026-12-25 (c), chosen on a GPU at 1e7-1e8; a tracker's
+#: searches have not been measured with it.
+TRACK_SEARCH = dict(variant="CEV", predictor_size=64, local_points=64, cloud_starts=0.0,
+                    hill_climb_steps=TRACK_HILL_CLIMB_STEPS)
+
+
+def track_search(**overrides) -> SearchConfig:
+    """A tracker's default search settings (:data:`TRACK_SEARCH`) with ``overrides``."""
+    return SearchConfig(**{**TRACK_SEARCH, **overrides})
 
 
 @dataclass(frozen=True)
@@ -115,7 +128,7 @@ class TrackConfig:
             at the same frame rate: a tracked frame's time is not its generation count.
     """
 
-    search: SearchConfig = field(default_factory=lambda: SearchConfig(hill_climb_steps=TRACK_HILL_CLIMB_STEPS))
+    search: SearchConfig = field(default_factory=track_search)
     budget: float | None = None
     full_budget: float | None = None
     fresh_fraction: float = 0.1

@@ -241,11 +241,13 @@ def add_common(p: argparse.ArgumentParser, *, search: bool = True) -> None:
         s.add_argument("--budget", type=budget_arg, default=None, help=BUDGET_HELP)
         s.add_argument("--time-limit", type=positive_float, default=None, help="optional wall-clock limit per batch [s]")
         s.add_argument("--population", type=positive_int(2), default=None, help="population size after selection "
-                       f"(default: {DEVICE_POPULATIONS['cuda']} on a GPU, {DEVICE_POPULATIONS['cpu']} on the CPU, where a "
-                       "generation's fixed cost makes a larger population quicker for the same evaluations)")
+                       + (f"(default: {DEVICE_POPULATIONS['cuda']})" if DEVICE_POPULATIONS["cuda"] == DEVICE_POPULATIONS["cpu"]
+                          else f"(default: {DEVICE_POPULATIONS['cuda']} on a GPU, {DEVICE_POPULATIONS['cpu']} on the CPU)"))
         s.add_argument("--hill-climb-steps", type=nonneg_int, default=None, help="hill-climbing steps per individual and generation "
-                       f"(default: {DEVICE_HILL_CLIMB_STEPS['cuda']}; on the CPU without --population {DEVICE_HILL_CLIMB_STEPS['cpu']}, the "
-                       "steps its default population was measured with)")
+                       + (f"(default: {DEVICE_HILL_CLIMB_STEPS['cuda']})"
+                          if DEVICE_HILL_CLIMB_STEPS["cuda"] == DEVICE_HILL_CLIMB_STEPS["cpu"]
+                          else f"(default: {DEVICE_HILL_CLIMB_STEPS['cuda']}; on the CPU without --population "
+                               f"{DEVICE_HILL_CLIMB_STEPS['cpu']}, the steps its default population was measured with)"))
         s.add_argument("--hypotheses", type=nonneg_int, default=None, help="runner-up poses kept in the result, each "
                        f"differing from the result and the others (default: the engine's, {DEFAULTS.hypotheses}; 0: none)")
         s.add_argument("--seed", type=seed_arg, default=DEFAULTS.seed, help="random seed, 0..2**32-1 (same seed, inputs and device give the same result)")

@@ -34,19 +34,17 @@ PAPER_BUDGET = 1e9
 #: humanoid depth image in about 22 s on one core of the 2-core development machine (load 2;
 #: 4 images in about 1.5 minutes), where the paper's 1e9 takes ten times as long.
 DEVICE_BUDGETS = {"cuda": SearchConfig().budget, "cpu": 1e8}
-#: The population a job's search keeps when the job names none, by device kind. A GPU keeps
-#: the search's own default (``SearchConfig().population``, 64). The CPU's is 256: a generation
-#: has a fixed cost (the elite scored on the whole cloud, the predictor rounds, the launches) that
-#: a CPU pays in series, so four times the population runs the same evaluations in about half
-#: the time, and on the demo's scenes (seeds 0-9 at 1e8) it found 9 within 0.15 m where 64 found
-#: 7 (``benchmarks/results/cpu-2026-12-25/``).
-DEVICE_POPULATIONS = {"cuda": SearchConfig().population, "cpu": 256}
+#: The population a job's search keeps when the job names none, by device kind: the search's own
+#: default (``SearchConfig().population``, 64) on both since 2026-12-25 (c). The CPU kept 256
+#: while the search scored 64-point co-evolved predictors (9 of the demo's seeds 0-9 within 0.15
+#: m at 1e8, against 7 with 64, ``benchmarks/results/cpu-2026-12-25/``); with today's 16-point
+#: samples the search's own 64 (and 8 steps) found all 10, at a mean Joint of 0.008 m, where 256
+#: with 16 steps found all 10 at 0.014 m (``benchmarks/results/cpu-2026-12-25c/``).
+DEVICE_POPULATIONS = {"cuda": SearchConfig().population, "cpu": SearchConfig().population}
 #: The hill-climbing steps a generation of a job's search when the job names none, by device
-#: kind. A GPU keeps the search's own default (``SearchConfig().hill_climb_steps``, 8, measured
-#: on an H100 at population 64). The CPU's is 16, the steps its population of 256 was measured
-#: with: on the demo's scenes (seeds 0-9 at 1e8) 16 steps found 9 within 0.15 m and 8 steps 8
-#: (``benchmarks/results/cpu-2026-12-25b/``).
-DEVICE_HILL_CLIMB_STEPS = {"cuda": SearchConfig().hill_climb_steps, "cpu": 16}
+#: kind: the search's own default (``SearchConfig().hill_climb_steps``, 8) on both since
+#: 2026-12-25 (c); the CPU kept 16 with its population of 256 (above).
+DEVICE_HILL_CLIMB_STEPS = {"cuda": SearchConfig().hill_climb_steps, "cpu": SearchConfig().hill_climb_steps}
 
 
 def default_budget(device) -> float:
@@ -71,6 +69,9 @@ def budget_note(device, *, budget: bool = True, population: bool = False, steps:
     """The line a command prints when it took the CPU's default budget (``budget``), population
     (``population``) or hill-climbing steps (``steps``): what it searches at and how to ask for the
     paper's budget; None on a GPU or when it took none."""
+    # a population or steps the CPU shares with the search's own default are not the CPU's to name
+    population = population and default_population(device) != SearchConfig().population
+    steps = steps and default_hill_climb_steps(device) != SearchConfig().hill_climb_steps
     if device_kind(device) != "cpu" or not (budget or population or steps):
         return None
     search = []

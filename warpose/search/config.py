@@ -71,7 +71,12 @@ class SearchConfig:
     """Settings of one search (the paper's values from Section 4.2 where it gives them).
 
     Attributes:
-        variant: one of CEV, REV, CHV, CEL, Static (Table 1).
+        variant: one of CEV, REV, CHV, CEL, Static (Table 1). REV by default since 2026-12-25 (c):
+            with the local search in the loop, a fresh random sample of ``predictor_size``
+            points each generation beat the co-evolved predictors at every budget tried (64
+            tuning scenes on an H100, 16-point samples: Joint 0.136 against 0.411 m at 1e7 on
+            the CPU; the paper's 64 points: 0.081 against 0.107 m at 1e8). CEV, the paper's
+            co-evolution, stays one ``variant="CEV"`` away, and ``faithful()`` runs it as written.
         budget: pose-point fitness evaluations per image (one pose against one point counts
             one; the paper: 1e9).
         time_limit: optional wall-clock limit [s].
@@ -98,15 +103,25 @@ class SearchConfig:
             on 32 humanoid images at 1e8 on an H200 it took Joint from 0.38 m (off) to 0.20 m
             with one step of 192 points and 0.12 m with two of 64, the same evaluations; at 1e9
             one step of 192 reached 0.014 m, docs/paper.md).
-        local_points: points drawn from the cloud for each individual's local search (64).
+        local_points: points drawn from the cloud for each individual's local search (16; 64
+            until 2026-12-25 (c): with 16-point predictors, 16 points a step gave more steps for
+            the same evaluations, the tuning grid's pick, ``benchmarks/results/h100-2026-12-25c/``).
         local_damping: the Levenberg-Marquardt damping of a call's first step (relative to
             the normal equations' diagonal).
-        n_predictors, predictor_size, n_trainers: 8, 64, 8.
+        n_predictors, predictor_size, n_trainers: 8, 16, 8 (the paper: 8, 64, 8, as ``faithful()``
+            has it). predictor_size is also the size of REV's fresh sample; 16 since 2026-12-25 (c):
+            a smaller sample buys more generations for the same evaluations, and on 64 tuning
+            scenes on an H100 REV's Joint at 1e7 went 0.510 (64 points) -> 0.388 (32) -> 0.300
+            (16), at 1e8 0.081 -> 0.035 -> 0.017; 8 points was worse at 1e8 (0.027).
         predictor_every: evaluations of the population's search per round of predictor
             evolution (Algorithm 1 evolves the predictors once per iteration of about 1e5
             evaluations); a generation larger than this runs several rounds.
         trainer_every: evaluations between trainer refreshes (Section 4.2: every 100
             iterations, about 1e7).
+        trainer_roll: instead of replacing all T trainers every ``trainer_every`` evaluations,
+            roll one new trainer in every ``trainer_every / T``, in place of the oldest: the
+            population's individual the predictors disagree on most (the predictor method's
+            trainer population; issue 23, item 4). False: the paper's refresh.
         initial_predictor_rounds: rounds of predictor evolution on the first trainers.
         elite: keep an elite, the best pose ever scored on the full cloud: every generation the
             population's best (by predictor) is scored on the full cloud, and the trainers are
@@ -135,9 +150,10 @@ class SearchConfig:
             its hill-climbing (on the current predictor and ``local_points`` cloud points).
         cloud_starts: share of the initial population whose root is read from the cloud (its
             centroid and principal axes, :mod:`search.starts`) instead of drawn as in the
-            paper (0: none). 0.5 helps at small budgets: on 16 humanoid images at 1e7 on the CPU
-            Joint 0.62 -> 0.38 m; at 1e8 it did not (8 images: Joint 0.171 -> 0.185 m; the demo's
-            seeds 0-9: 6 within 0.15 m instead of 7), so it stays off.
+            paper (0: none). 0.25 since 2026-12-25 (c): with REV's 16-point samples it helped at
+            both 1e7 and 1e8 on 64 tuning scenes (H100: 0.203 -> 0.126 m and 0.019 -> 0.010 m);
+            with the co-evolved 64-point predictors it had helped at 1e7 only (0.514 -> 0.428 m,
+            1e8 0.107 -> 0.183 m), so it was off.
         arbitrate_inject: images put into the population at an arbitration.
         arbitrate_retarget: Levenberg-Marquardt steps (host, float64) that re-fit the image
             which relabels the limbs and turns the body half a turn, before its polish, so that
@@ -152,7 +168,7 @@ class SearchConfig:
             the CPU it changes nothing.
     """
 
-    variant: str = "CEV"
+    variant: str = "REV"
     budget: float = 1e8
     time_limit: float | None = None
     population: int = 64
@@ -162,13 +178,14 @@ class SearchConfig:
     half_turn: float = 0.05
     hill_climb_steps: int = 8
     local_steps: int = 2
-    local_points: int = 64
+    local_points: int = 16
     local_damping: float = 0.01
     n_predictors: int = 8
-    predictor_size: int = 64
+    predictor_size: int = 16
     n_trainers: int = 8
     predictor_every: float = 1e5
     trainer_every: float = 1e7
+    trainer_roll: bool = False
     initial_predictor_rounds: int = 4
     elite: bool = True
     polish_fraction: float = 0.02
@@ -179,7 +196,7 @@ class SearchConfig:
     arbitrate_local_steps: int = 8
     arbitrate_inject: int = 0
     arbitrate_retarget: int = 0
-    cloud_starts: float = 0.0
+    cloud_starts: float = 0.25
     history_per_decade: int = 10
     seed: int = 0
     block_dim: int = 32
@@ -190,9 +207,9 @@ class SearchConfig:
         population of 256 scored once and hill-climbed two steps), the predictors evolved
         every iteration, trainers refreshed every 100 iterations, the best individual by the
         predictor returned, no elite archive, no refinement."""
-        kw = dict(population=256, hill_climb_steps=2, predictor_every=1e5, trainer_every=1e7, initial_predictor_rounds=1,
+        kw = dict(variant="CEV", predictor_size=64, local_points=64, population=256, hill_climb_steps=2, predictor_every=1e5, trainer_every=1e7, initial_predictor_rounds=1,
                   elite=False, polish_fraction=0.0, exchange=0.0, half_turn=0.0, hypotheses=0, arbitrate=0, cloud_starts=0.0,
-                  local_steps=0)
+                  local_steps=0, trainer_roll=False)
         kw.update(overrides)
         return cls(**kw)
 
@@ -237,6 +254,8 @@ class SearchConfig:
             (integer(self.initial_predictor_rounds, 0),
              f"initial predictor rounds must be an integer >= 0, got {self.initial_predictor_rounds!r}"),
             (isinstance(self.elite, (bool, np.bool_)), f"elite must be true or false, got {self.elite!r}"),
+            (isinstance(self.trainer_roll, (bool, np.bool_)),
+             f"trainer roll must be true or false, got {self.trainer_roll!r}"),
             (integer(self.hypotheses, 0), f"hypotheses must be an integer >= 0, got {self.hypotheses!r}"),
             (number(self.hypothesis_distance) and self.hypothesis_distance >= 0,
              f"hypothesis distance must be >= 0 m, got {self.hypothesis_distance!r}"),

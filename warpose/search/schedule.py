@@ -42,7 +42,8 @@ class Schedule:
             (rows x (2 local steps (K + local points) + (steps + 1) K)).
         predictor_rounds: rounds of predictor evolution in a generation that evolves them.
         evolve_every: generations between generations that evolve the predictors (0: never).
-        refresh_every: generations between trainer refreshes (0: never).
+        refresh_every: generations between trainer refreshes, or between trainers rolled in
+            one at a time (``trainer_roll``) (0: never).
         record_after: sorted generations after which a checkpoint is recorded.
         round_cost: evaluations of one predictor round (children x trainers x K).
         elite_cost: (B,) evaluations per generation of scoring the population's best on the
@@ -138,9 +139,14 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
             rounds, evolve_every = max(1, int(round(gen_cost / every))), 1
         else:
             rounds, evolve_every = 1, max(1, int(round(every / gen_cost)))
-        refresh_every = max(1, int(round(float(cfg.trainer_every) / gen_cost)))
-        refresh_cost = P * Q * K + T * N + T * Q * K
-        init_cost = refresh_cost + int(cfg.initial_predictor_rounds) * round_cost
+        full_refresh = P * Q * K + T * N + T * Q * K
+        if cfg.trainer_roll:  # one trainer at a time, T times as often (step.roll_trainer)
+            refresh_every = max(1, int(round(float(cfg.trainer_every) / (T * gen_cost))))
+            refresh_cost = P * Q * K + N + Q * K
+        else:
+            refresh_every = max(1, int(round(float(cfg.trainer_every) / gen_cost)))
+            refresh_cost = full_refresh
+        init_cost = full_refresh + int(cfg.initial_predictor_rounds) * round_cost
     else:
         rounds = evolve_every = refresh_every = 0
         refresh_cost = np.zeros(B, dtype=np.int64)

@@ -80,6 +80,10 @@ class SearchState:
         children_on_trainers: (B, T, 2 (Q // 2)) float32.
         usage: (B, N_max) int32 how often each point sat in the current predictor (Fig. 8).
         rounds: (B,) int32 rounds of predictor evolution done (the stream of the next round).
+        trainer_rolls: (B,) int32 trainers rolled in one at a time so far (the next replaces
+            the oldest, slot trainer_rolls % T); one_on_predictors: (B, 1, Q) float32 the
+            rolled-in trainer on every predictor; no_row: (B, 1) int32 all -1 (no fittest row
+            set first in a roll's disagreement keys).
     Trainers:
         trainer_genome: (B, T, G) float32; trainers: their capsules and exact fitness (B, T).
         trainer_on_predictors: (B, T, Q) float32.
@@ -158,6 +162,9 @@ class SearchState:
     arb_clock: kbatch.Clock | None = None
     local: kgn.GaussNewtonScratch | None = None
     rounds: wp.array | None = None
+    trainer_rolls: wp.array | None = None
+    one_on_predictors: wp.array | None = None
+    no_row: wp.array | None = None
     history_slots: int = 0
     thread_evals: wp.array | None = None
 
@@ -291,6 +298,8 @@ def make_state(model: SearchModel, *, history_slots: int = 1, threads: int | Non
         steps=wp.array(np.full(B, model.S, dtype=np.int32), dtype=wp.int32, device=d),
         no_steps=z(B, wp.int32),
         rounds=z(B, wp.int32),
+        trainer_rolls=z(B, wp.int32), one_on_predictors=z((B, 1, Q), float),
+        no_row=wp.array(np.full((B, 1), -1, dtype=np.int32), dtype=wp.int32, device=d),
         history_slots=int(history_slots),
         local=local_scratch(B, max(M, A), L, model.E, G, d, n_sample=K + model.X_local)
         if model.S_local > 0 or model.S_arb_local > 0 else None,

@@ -39,6 +39,7 @@ __all__ = [
     "random_predictor",
     "evolve_predictors",
     "refresh_trainers",
+    "roll_trainer",
     "pose",
     "pose_capsules",
     "score_full",
@@ -342,6 +343,38 @@ def refresh_trainers(model: SearchModel, state: SearchState, policy: LaunchPolic
     choose_predictor(model, state)
 
 
+def roll_trainer(model: SearchModel, state: SearchState, policy: LaunchPolicy) -> None:
+    """One new trainer in place of the oldest (the predictor method's trainer population,
+    Schmidt and Lipson): the population's individual the predictors disagree on most (the
+    largest spread of its Q predicted fitnesses), its exact fitness, its fitness on every
+    predictor; the predictors re-scored on the trainers; the elite offered the new one.
+    Costs P Q K + N + Q K evaluations, where :func:`refresh_trainers` costs P Q K + T N + T Q K."""
+    d = model.device
+    B, P, T = model.B, model.P, model.T
+    pc = state.population_caps
+    pose(model, state.genome, pc, P)
+    score_predictors(model, state, policy, pc, P, state.subsets, state.population_on_predictors)
+    wp.launch(kpred.trainer_keys, dim=(B, P),
+              inputs=[state.clock, state.population_on_predictors, state.current, state.no_row],
+              outputs=[state.population_key], device=d)
+    wp.launch(ksel.top_rows, dim=(B, P), inputs=[state.population_key, P, 1], outputs=[state.best_row], device=d)
+    wp.launch(ksel.gather_rows, dim=(B, 1, model.G), inputs=[state.genome, state.best_row], outputs=[state.one],
+              device=d)
+    pose(model, state.one, state.one_caps, 1)
+    score_full(model, state, state.one_caps)
+    score_predictors(model, state, policy, state.one_caps, 1, state.subsets, state.one_on_predictors)
+    wp.launch(kpred.trainer_roll, dim=B,
+              inputs=[state.clock, state.one, state.one_caps.exact, state.one_on_predictors],
+              outputs=[state.trainer_rolls, state.trainer_genome, state.trainers.exact, state.trainer_on_predictors],
+              device=d)
+    pose(model, state.trainer_genome, state.trainers, T)
+    wp.launch(kpred.predictor_scores, dim=(B, model.Q),
+              inputs=[state.clock, state.trainer_on_predictors, state.trainers.exact], outputs=[state.score], device=d)
+    wp.launch(kpred.elite_update, dim=B, inputs=[state.clock, state.one, state.one_caps.exact],
+              outputs=[state.elite_genome, state.elite_fitness], device=d)
+    choose_predictor(model, state)
+
+
 @wp.kernel
 def _column(
     # Model:
@@ -476,7 +509,10 @@ def step(model: SearchModel, state: SearchState, policy: LaunchPolicy, cfg, plan
     if v.coevolved and plan.predictor_rounds:
         evolve_predictors(model, state, policy, plan.predictor_rounds)
     if v.coevolved and plan.refresh:
-        refresh_trainers(model, state, policy)
+        if cfg.trainer_roll:
+            roll_trainer(model, state, policy)
+        else:
+            refresh_trainers(model, state, policy)
     if plan.record:
         record(model, state, policy, elite=bool(cfg.elite))
     advance(model, state)
