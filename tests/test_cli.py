@@ -399,18 +399,18 @@ def test_demo_refuses_a_budget_too_small_before_the_wait_for_the_searchs_kernels
     def compiled():
         return sorted(p.name for p in (tmp_path / "cache").rglob("wp_*") if p.is_dir())
 
-    p = demo("--budget", "1e5")
+    p = demo("--budget", "1e4")
     assert p.returncode == 2 and p.stdout == "", p.stderr
     lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("warpose: error: budget 1e+05 evaluations is below the"), lines
+    assert len(lines) == 1 and lines[0].startswith("warpose: error: budget 1e+04 evaluations is below the"), lines
     assert "any search of humanoid" in lines[0]
     assert compiled() == []  # nothing compiled, nothing ray-traced
-    # above what any search of a population of 64 takes (about 2.7e5), below the demo's cloud's (about 6.2e5); the
-    # CPU's default population (256) would need 1e6 for any search
-    p = demo("--budget", "4e5", "--population", "64")
+    # above what any search of the default (REV, a population of 64) takes (about 3.6e4), below what the demo's
+    # cloud needs (about 2.6e5)
+    p = demo("--budget", "1e5")
     assert p.returncode == 2 and p.stdout == "", p.stderr
     err = p.stderr.strip().splitlines()
-    assert err[-1].startswith("warpose: error: budget 4e+05 evaluations is below the") and " points " in err[-1], err
+    assert err[-1].startswith("warpose: error: budget 1e+05 evaluations is below the") and " points " in err[-1], err
     assert any("compiling the ray tracer's kernels (first run only)" in line for line in err), err
     assert any(line.startswith("rendering") for line in err), err
     assert not any("compiling kernels" in line for line in err), err  # the search's kernels were never waited for
