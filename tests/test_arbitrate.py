@@ -14,6 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_search import humanoid_cloud, sample_surface  # noqa: E402
 
 from warpose import metrics  # noqa: E402
+from warpose.errors import OptionError  # noqa: E402
 from warpose.quat import quat_rotate  # noqa: E402
 from warpose.search import SearchConfig, run_search  # noqa: E402
 from warpose.search.model import arbitration_images, symmetric_images  # noqa: E402
@@ -190,3 +191,56 @@ def test_retargeting_brings_the_relabelled_turned_image_near_the_body_it_means(r
     assert np.all(e_fit <= e_rigid + 1e-12)
     assert np.mean(e_fit) <= 0.5 * np.mean(e_rigid), (e_rigid, e_fit)
     assert np.all((fitted[:, 7:] >= 0) & (fitted[:, 7:] <= 1)) and np.array_equal(fitted[:, :7], rigid[:, :7])
+
+
+def test_the_trunk_is_the_branching_links_and_the_first_link_of_each_limb():
+    from warpose.search.starts import trunk_links
+
+    h = load_skeleton("humanoid")
+    assert [h.link_names[i] for i in trunk_links(h)] == ["pelvis", "torso", "head", "clavicle_l", "clavicle_r",
+                                                         "hip_l", "hip_r"]
+    s = load_skeleton("spider")
+    assert [s.link_names[i] for i in trunk_links(s)] == [f"upper_{k}" for k in range(len(s.link_names) // 2)]
+
+
+def test_trunk_starts_are_counted_in_the_budget_and_the_device_count_agrees(device, rng):
+    """A search with trunk-fitted starts spends the fit's evaluations (trunk_start_cost, from
+    the start) and the device's count equals the schedule's; the share's rows differ from the
+    paper's draw in the root slots alone."""
+    from warpose.search import Search
+    from warpose.search.starts import trunk_start_cost
+
+    skel = load_skeleton("humanoid")
+    _, _, cloud = humanoid_cloud(5, 600)
+    cfg = SearchConfig(budget=3e6, population=16, seed=2, cloud_starts=0.5, cloud_start_fit="trunk")
+    s = Search(skel, [cloud], cfg, device)
+    assert int(s.schedule.start_cost[0]) == trunk_start_cost(len(cloud)) > 0
+    assert int(s.state.evals.numpy()[0]) == trunk_start_cost(len(cloud))
+    a = Search(skel, [cloud], SearchConfig(budget=3e6, population=16, seed=2, cloud_starts=0.5), device)
+    np.testing.assert_array_equal(s.state.genome.numpy()[:, :8, 7:], a.state.genome.numpy()[:, :8, 7:])
+    out = run_search(skel, [cloud], cfg, device)
+    assert out.evals[0] == out.planned_evals[0] <= 3e6
+    with pytest.raises(OptionError, match="cloud start fit must be one of axes, trunk"):
+        SearchConfig(cloud_start_fit="pca").validate()
+
+
+@pytest.mark.slow
+def test_trunk_starts_find_the_roots_orientation_on_80_percent_of_32_synthetic_humanoids():
+    """Issue 23's must-show: on the 32 standard synthetic humanoid scenes, among 32 trunk-fitted
+    starts one is within 30 degrees of the truth's root orientation on at least 80 % of the
+    images, and every start's root lies within the cloud's box (5 cm of slack). (The principal
+    axes reach 13 of 32, benchmarks/cloud_starts_check.py --fit axes.)"""
+    from warpose import synth
+    from warpose.quat import quat_conj, quat_mul
+    from warpose.search.starts import trunk_starts
+
+    skel = load_skeleton("humanoid")
+    hits = 0
+    for i in range(32):
+        sc = synth.random_scene(skel, np.random.default_rng([7, i]), intrinsics="paper", device="cpu")
+        starts = trunk_starts(skel, sc.points, 32, np.random.default_rng(i))
+        lo, hi = sc.points.min(0) - 0.05, sc.points.max(0) + 0.05
+        assert np.all((starts[:, :3] >= lo) & (starts[:, :3] <= hi)), i
+        d = quat_mul(starts[:, 3:7], quat_conj(sc.genome[3:7]))
+        hits += bool(np.degrees(2 * np.arccos(np.clip(np.abs(d[:, 3]), 0, 1))).min() <= 30)
+    assert hits >= 26, hits  # 80 % of 32 is 25.6

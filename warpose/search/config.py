@@ -20,6 +20,7 @@ __all__ = ["Variant", "VARIANTS", "VARIANT_TABLE", "SearchConfig", "MAX_BUDGET",
 
 MAX_BUDGET = 1e15  # evaluations per image: about a day of one GPU; more is a typo
 MAX_SEED = 2**32 - 1  # seeds key 32-bit random streams
+CLOUD_START_FITS = ("axes", "trunk")  # SearchConfig.cloud_start_fit
 
 
 @dataclass(frozen=True)
@@ -154,6 +155,11 @@ class SearchConfig:
             both 1e7 and 1e8 on 64 tuning scenes (H100: 0.203 -> 0.126 m and 0.019 -> 0.010 m);
             with the co-evolved 64-point predictors it had helped at 1e7 only (0.514 -> 0.428 m,
             1e8 0.107 -> 0.183 m), so it was off.
+        cloud_start_fit: how the cloud starts read the root: ``"axes"`` (the cloud's centroid and
+            principal axes, no evaluations counted) or ``"trunk"`` (the skeleton's trunk fitted to
+            the cloud from many orientations, each kept one also turned half a turn about the
+            body's three axes; :func:`search.starts.trunk_starts`, its evaluations,
+            :func:`search.starts.trunk_start_cost`, about 9e5 an image, counted in the budget).
         arbitrate_inject: images put into the population at an arbitration.
         arbitrate_retarget: Levenberg-Marquardt steps (host, float64) that re-fit the image
             which relabels the limbs and turns the body half a turn, before its polish, so that
@@ -197,6 +203,7 @@ class SearchConfig:
     arbitrate_inject: int = 0
     arbitrate_retarget: int = 0
     cloud_starts: float = 0.25
+    cloud_start_fit: str = "axes"
     history_per_decade: int = 10
     seed: int = 0
     block_dim: int = 32
@@ -268,6 +275,8 @@ class SearchConfig:
             (integer(self.arbitrate_inject, 0), f"arbitrate inject must be an integer >= 0, got {self.arbitrate_inject!r}"),
             (number(self.cloud_starts) and 0.0 <= self.cloud_starts <= 1.0,
              f"cloud starts must be a share in [0, 1], got {self.cloud_starts!r}"),
+            (self.cloud_start_fit in CLOUD_START_FITS,
+             f"cloud start fit must be one of {', '.join(CLOUD_START_FITS)}, got {self.cloud_start_fit!r}"),
             (integer(self.history_per_decade, 1), f"history per decade must be an integer >= 1, got {self.history_per_decade!r}"),
             (number(self.polish_fraction) and 0.0 <= self.polish_fraction < 1.0,
              f"polish fraction must be in [0, 1), got {self.polish_fraction!r}"),

@@ -9,7 +9,7 @@ between is launches, replayed as CUDA graphs on a GPU.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import warp as wp
@@ -21,7 +21,7 @@ from .config import SearchConfig
 from .launch import LaunchPolicy
 from .model import SearchModel, make_model, symmetric_images
 from .retarget import relabelled_joints, retarget, retarget_rows
-from .starts import cloud_starts
+from .starts import cloud_starts, trunk_starts
 from .schedule import Schedule, make_schedule
 from .state import Capsules, SearchState, as_int32, make_state
 
@@ -83,6 +83,8 @@ class Search:
                  streams=None, policy: LaunchPolicy | None = None, keep_population: bool = False, initial_elite=None,
                  sigma=None):
         self.cfg = cfg.validate()
+        if initial is not None and self.cfg.cloud_starts > 0:
+            self.cfg = replace(self.cfg, cloud_starts=0.0)  # a given population has no starts to read (nor count)
         self.model: SearchModel = make_model(skel, clouds, self.cfg, device, streams=streams, sigma=sigma)
         m = self.model
         self.policy = policy or LaunchPolicy(m.device, block_dim=self.cfg.block_dim)
@@ -131,14 +133,18 @@ class Search:
             self.state.polish_rate.assign(as_int32(self.schedule.polish_rate, "polish steps per 1000 generations"))
 
     def _cloud_starts(self, clouds, n: int) -> None:
-        """Rows 0..n-1 of the initial population take their root from the cloud."""
+        """Rows 0..n-1 of the initial population take their root from the cloud; a trunk fit's
+        evaluations (the schedule's ``start_cost``) are added to the device's count."""
         m, s = self.model, self.state
         keys = m.images.key.numpy()
         g = s.genome.numpy()
         for b in range(m.B):
             rng = np.random.default_rng([int(self.cfg.seed), int(keys[b]), 23])
-            g[b, :n, 0:7] = cloud_starts(m.skeleton, clouds[b], n, rng).astype(np.float32)
+            read = trunk_starts if self.cfg.cloud_start_fit == "trunk" else cloud_starts
+            g[b, :n, 0:7] = read(m.skeleton, clouds[b], n, rng).astype(np.float32)
         s.genome.assign(g)
+        if np.any(self.schedule.start_cost > 0):
+            s.evals.assign(s.evals.numpy() + self.schedule.start_cost)
 
     # -- the phases -------------------------------------------------------------------------
     def start(self) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 from ..errors import OptionError
 from .config import SearchConfig
 from .model import SearchModel
+from .starts import trunk_start_cost
 from .step import GenerationPlan
 
 __all__ = ["Schedule", "make_schedule", "checkpoints", "ARBITRATE_FIRST", "MAX_GENERATIONS"]
@@ -50,6 +51,8 @@ class Schedule:
             full cloud for the elite, and the polished elite again when there is a polish
             (N_b or 2 N_b, or 0 without an elite).
         polish_rate: (B,) full-cloud hill-climbing steps of the elite per 1000 generations.
+        start_cost: (B,) evaluations of reading the starts from the cloud (a trunk fit,
+            :func:`search.starts.trunk_start_cost`; 0 otherwise), part of ``init_cost``.
         refresh_cost, record_cost, init_cost, final_cost: (B,) evaluations of a trainer
             refresh, a checkpoint, the start (first trainers and predictor rounds) and the end
             (scoring the final best on the full cloud, without an elite; the candidates of
@@ -75,6 +78,7 @@ class Schedule:
     refresh_cost: np.ndarray
     record_cost: np.ndarray
     init_cost: np.ndarray
+    start_cost: np.ndarray
     final_cost: np.ndarray
     counts: np.ndarray
     arbitrate_after: np.ndarray = None
@@ -151,6 +155,10 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
         rounds = evolve_every = refresh_every = 0
         refresh_cost = np.zeros(B, dtype=np.int64)
         init_cost = np.zeros(B, dtype=np.int64)
+    n_cloud = int(round(float(cfg.cloud_starts) * P))
+    start_cost = np.array([trunk_start_cost(int(n)) for n in N], dtype=np.int64) \
+        if n_cloud > 0 and cfg.cloud_start_fit == "trunk" and v.searches else np.zeros(B, dtype=np.int64)
+    init_cost = init_cost + start_cost
     elite = bool(cfg.elite)
     polish = elite and float(cfg.polish_fraction) > 0
     elite_cost = (2 * N if polish else N) if elite else np.zeros(B, dtype=np.int64)
@@ -175,6 +183,7 @@ def make_schedule(model: SearchModel, cfg: SearchConfig) -> Schedule:
                      round_cost=int(round_cost), elite_cost=elite_cost.astype(np.int64), polish_rate=polish_rate,
                      refresh_cost=np.broadcast_to(refresh_cost, (B,)).astype(np.int64),
                      record_cost=record_cost, init_cost=np.broadcast_to(init_cost, (B,)).astype(np.int64),
+                     start_cost=start_cost,
                      final_cost=final_cost.astype(np.int64), counts=N, arbitrate_after=arb_after,
                      arbitrate_cost=arb_cost)
     # the largest generation count that fits, per image (costs grow with g: bisection), at
