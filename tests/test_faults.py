@@ -276,7 +276,7 @@ def test_fewer_points_than_a_predictor_needs(tmp_path, scene):
     pts = scene.points[:10]
     p = tmp_path / "ten.npy"
     np.save(p, pts)
-    api_refuses(InputError, warpose.infer, pts, "spider", **API_FAST, names=["10 points", "64", "predictor"])
+    api_refuses(InputError, warpose.infer, pts, "spider", **API_FAST, names=["10 points", "16", "predictor"])
     api_refuses(InputError, warpose.infer_batch, [scene.points, pts], "spider", sources=["a", "ten.npy"],
                 **API_FAST, names=["ten.npy", "10 points"])
     line = infer_refuses(tmp_path, p, names=["ten.npy", "10 points", "predictor"])

@@ -26,6 +26,7 @@ def _clouds(rng, sizes, centre=(0.0, 2.0, 0.0)):
 def _search(name, device, rng, *, sizes=(300, 170), seed=5, **cfg):
     skel = load_skeleton(name)
     clouds = _clouds(rng, sizes)
+    cfg.setdefault("variant", "CEV")  # these kernels are the co-evolved variants' (the default is REV since 2026-12-25)
     c = SearchConfig(seed=seed, **cfg).validate()
     model = make_model(skel, clouds, c, device)
     state = make_state(model)
