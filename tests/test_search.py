@@ -253,12 +253,18 @@ def test_trainers_rolled_in_one_at_a_time_are_counted_as_the_schedule_says(devic
     assert s.schedule.refresh_every * s.model.T == pytest.approx(paper.schedule.refresh_every, rel=0.5)
 
 
+def test_a_trainer_roll_without_trainers_is_refused():
+    with pytest.raises(OptionError, match="trainer roll needs co-evolved predictors .* REV has no trainers"):
+        SearchConfig(trainer_roll=True).validate()
+    assert SearchConfig(variant="CEL", trainer_roll=True).validate().trainer_roll
+
+
 def test_a_rolled_in_trainer_is_the_most_disputed_individual_in_the_oldest_slot(device, rng):
     """After the first roll: the count of rolls is 1, slot 0 holds the population's row with
     the largest spread of its predicted fitnesses, its exact fitness is Eq. 1 of that pose on
     the full cloud, and the other trainers are as they were."""
     skel, clouds = _spider_clouds(rng, [700])
-    cfg = SearchConfig(budget=2e6, population=16, seed=4, trainer_every=1e5, trainer_roll=True)
+    cfg = SearchConfig(variant="CEV", budget=2e6, population=16, seed=4, trainer_every=1e5, trainer_roll=True)
     s = Search(skel, clouds, cfg, device)
     s.start()
     before = s.state.trainer_genome.numpy().copy()

@@ -263,6 +263,8 @@ class SearchConfig:
             (isinstance(self.elite, (bool, np.bool_)), f"elite must be true or false, got {self.elite!r}"),
             (isinstance(self.trainer_roll, (bool, np.bool_)),
              f"trainer roll must be true or false, got {self.trainer_roll!r}"),
+            (not self.trainer_roll or VARIANT_TABLE[v].coevolved,
+             f"trainer roll needs co-evolved predictors (CEV, CHV or CEL); {v} has no trainers"),
             (integer(self.hypotheses, 0), f"hypotheses must be an integer >= 0, got {self.hypotheses!r}"),
             (number(self.hypothesis_distance) and self.hypothesis_distance >= 0,
              f"hypothesis distance must be >= 0 m, got {self.hypothesis_distance!r}"),
