@@ -1,7 +1,9 @@
 """The built-in demo finds the pose (issue 26): ``warpose demo --seed S --json --device cpu``
-at its default budget and population (the CPU's: 1e8 evaluations, a population of 256), run
-as a user runs it, for seeds 0-9; Joint <= 0.15 m on the default seed and on at least 9 of the
-ten. About 20 s a seed on the 2-core development machine (13 s of it the search)."""
+at its default budget and search (the CPU's: 1e8 evaluations, the search's defaults since
+2026-12-25: REV's 16-point samples, a population of 64, 8 hill-climbing steps), run as a user
+runs it, for seeds 0-9; Joint <= 0.15 m on the default seed and on at least 9 of the ten (all
+ten were within 0.016 m when this was written, benchmarks/results/cpu-2026-12-25c/). About 30 s
+a seed on the 2-core development machine."""
 
 from __future__ import annotations
 

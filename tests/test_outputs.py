@@ -278,7 +278,7 @@ def test_resume_with_other_settings_is_refused_naming_the_difference(tmp_path, s
     assert record["format"] == "warpose-run/1"
     s = record["settings"]
     assert (s["seed"], s["budget"], s["population"], s["variant"], s["skeleton"], s["device"]) == (
-        3, 3e5, 16, "CEV", "spider", "cpu")
+        3, 3e5, 16, "REV", "spider", "cpu")
     before = {n: (out / n).read_bytes() for n in files_under(out)}
 
     src2 = tmp_path / "other.ply"

@@ -90,7 +90,7 @@ def test_no_two_predictor_rounds_of_an_image_draw_the_same_stream(rng, monkeypat
 
     skel = load_skeleton("spider")
     clouds = _clouds(rng, (200, 150))
-    cfg = SearchConfig(budget=1e5, population=16, n_predictors=16, predictor_size=8, initial_predictor_rounds=4,
+    cfg = SearchConfig(variant="CEV", budget=1e5, population=16, n_predictors=16, predictor_size=8, initial_predictor_rounds=4,
                        predictor_every=1500.0, hypotheses=0, seed=3).validate()
     search = Search(skel, clouds, cfg, "cpu")
     assert search.schedule.predictor_rounds >= 2 and search.schedule.evolve_every == 1

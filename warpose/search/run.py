@@ -143,7 +143,7 @@ class Search:
             read = trunk_starts if self.cfg.cloud_start_fit == "trunk" else cloud_starts
             g[b, :n, 0:7] = read(m.skeleton, clouds[b], n, rng).astype(np.float32)
         s.genome.assign(g)
-        if np.any(self.schedule.start_cost > 0):
+        if self.schedule is not None and np.any(self.schedule.start_cost > 0):
             s.evals.assign(s.evals.numpy() + self.schedule.start_cost)
 
     # -- the phases -------------------------------------------------------------------------

@@ -62,7 +62,7 @@ def cloud_starts(skel: Skeleton, points: np.ndarray, n: int, rng: np.random.Gene
     Start i uses sign pattern i % 4 of the axes (major +/-, second +/-), turned by a random
     rotation of about ``jitter`` rad, and the position jittered by a tenth of the cloud's
     spread."""
-    rest = skel.pose(skel.neutral_genome()).joints()
+    rest = skel.pose(skel.neutral_genome()[None]).joints()[0]  # posed as a batch of one, as results are
     rc, raxes = principal_axes(rest)
     cc, caxes = principal_axes(points)
     spread = float(np.sqrt(np.mean(np.sum((np.asarray(points) - cc) ** 2, axis=1))))
@@ -216,7 +216,7 @@ def trunk_starts(skel: Skeleton, points: np.ndarray, n: int, rng: np.random.Gene
     n is larger. Host float64; :func:`trunk_start_cost` evaluations."""
     pts_all = np.asarray(points, dtype=np.float64)
     trunk = trunk_links(skel)
-    rest = skel.pose(skel.neutral_genome())
+    rest = skel.pose(skel.neutral_genome()[None]).at(0)  # posed as a batch of one, as results are
     a_all, b_all = rest.segments()
     a0, b0, r0 = a_all[trunk], b_all[trunk], rest.radius[trunk]
     pts = pts_all[rng.choice(len(pts_all), min(fit.points, len(pts_all)), replace=False)]
