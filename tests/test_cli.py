@@ -468,6 +468,6 @@ def test_infer_on_the_cpu_without_a_population_takes_the_searchs_and_records_it(
     assert "CPU: a population" not in proc.stderr and "hill-climbing steps" not in proc.stderr
     settings = json.loads((tmp_path / "b" / "warpose-run.json").read_text())["settings"]
     assert settings["population"] == 16 and settings["hill_climb_steps"] == 8
-    ok(warpose(*args, "--hill-climb-steps", "4", "--out", tmp_path / "c"))  # its steps: the CPU's population
+    ok(warpose(*args, "--hill-climb-steps", "4", "--out", tmp_path / "c"))  # its steps, the search's population
     settings = json.loads((tmp_path / "c" / "warpose-run.json").read_text())["settings"]
-    assert settings["population"] == 256 and settings["hill_climb_steps"] == 4
+    assert settings["population"] == 64 and settings["hill_climb_steps"] == 4
