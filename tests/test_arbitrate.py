@@ -231,7 +231,7 @@ def test_trunk_starts_find_the_roots_orientation_on_80_percent_of_32_synthetic_h
     images, and every start's root lies within the cloud's box (5 cm of slack). (The principal
     axes reach 13 of 32, benchmarks/cloud_starts_check.py --fit axes.)"""
     from warpose import synth
-    from warpose.quat import quat_conj, quat_mul
+    from warpose.quat import quat_angle
     from warpose.search.starts import trunk_starts
 
     skel = load_skeleton("humanoid")
@@ -241,6 +241,5 @@ def test_trunk_starts_find_the_roots_orientation_on_80_percent_of_32_synthetic_h
         starts = trunk_starts(skel, sc.points, 32, np.random.default_rng(i))
         lo, hi = sc.points.min(0) - 0.05, sc.points.max(0) + 0.05
         assert np.all((starts[:, :3] >= lo) & (starts[:, :3] <= hi)), i
-        d = quat_mul(starts[:, 3:7], quat_conj(sc.genome[3:7]))
-        hits += bool(np.degrees(2 * np.arccos(np.clip(np.abs(d[:, 3]), 0, 1))).min() <= 30)
+        hits += bool(np.degrees(quat_angle(starts[:, 3:7], sc.genome[3:7])).min() <= 30)
     assert hits >= 26, hits  # 80 % of 32 is 25.6

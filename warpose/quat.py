@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-__all__ = ["quat_mul", "quat_conj", "quat_rotate", "quat_from_axis_angle", "quat_normalize", "rotation_between", "Z_AXIS"]
+__all__ = ["quat_mul", "quat_conj", "quat_rotate", "quat_angle", "quat_from_axis_angle", "quat_normalize", "rotation_between", "Z_AXIS"]
 
 #: A link's own axis: local +Z.
 Z_AXIS = np.array([0.0, 0.0, 1.0])
@@ -59,6 +59,12 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     w = q[..., 3:4]
     t = 2.0 * np.cross(u, v)
     return v + w * t + np.cross(u, t)
+
+
+def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The angle [rad] of the rotation between unit quaternions a and b (..., 4), in [0, pi]."""
+    d = quat_mul(a, quat_conj(b))
+    return 2.0 * np.arccos(np.clip(np.abs(d[..., 3]), 0.0, 1.0))
 
 
 def quat_from_axis_angle(axis, angle) -> np.ndarray:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..quat import quat_conj, quat_from_axis_angle, quat_mul, quat_normalize, quat_rotate
+from ..quat import quat_angle, quat_from_axis_angle, quat_mul, quat_normalize, quat_rotate
 from ..skeleton import Skeleton
 
 __all__ = ["principal_axes", "cloud_starts", "trunk_links", "trunk_starts", "trunk_start_cost", "TRUNK_FIT"]
@@ -152,28 +152,13 @@ def trunk_start_cost(n_points: int, fit: TrunkFit = TRUNK_FIT) -> int:
     return int(fit.candidates * ((fit.icp + 1) * s + c) + tries * ((fit.refine_icp + 1) * s + c))
 
 
-def _rotations(q: np.ndarray) -> np.ndarray:
-    """(M, 3, 3) rotation matrices of (M, 4) unit quaternions (x, y, z, w)."""
-    x, y, z, w = np.moveaxis(q, -1, 0)
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-                     np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-                     np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
-def _turn_angle(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """Angles [rad] between unit quaternions (..., 4)."""
-    d = quat_mul(q1, quat_conj(q2))
-    return 2.0 * np.arccos(np.clip(np.abs(d[..., 3]), 0.0, 1.0))
-
-
 def _trunk_loss(q, t, a0, b0, r0, pts, cover, fit: TrunkFit, icp: int):
     """(loss (M,), translation (M, 3)) of the rest trunk (cores a0-b0 (L, 3), radii r0 (L,))
     turned by q (M, 4) and moved from t (M, 3) by ``icp`` robust ICP steps onto pts (S, 3):
     the mean truncated log distance of the points to the trunk's surface plus that of the
     trunk's cores to the cover points beyond the radius and 2 cm."""
-    rot = _rotations(q)
-    a = np.einsum("mij,lj->mli", rot, a0)
-    b = np.einsum("mij,lj->mli", rot, b0)
+    a = quat_rotate(q[:, None], a0[None])  # (M, L, 3)
+    b = quat_rotate(q[:, None], b0[None])
     ab = b - a
     l2 = np.maximum(np.sum(ab * ab, -1), 1e-18)
     for it in range(icp + 1):
@@ -227,7 +212,7 @@ def trunk_starts(skel: Skeleton, points: np.ndarray, n: int, rng: np.random.Gene
     loss, t = _trunk_loss(q, t0, a0, b0, r0, pts, cover, fit, fit.icp)
     kept = []
     for i in np.argsort(loss, kind="stable"):
-        if all(_turn_angle(q[i], q[j]) > np.radians(30.0) for j in kept):
+        if all(quat_angle(q[i], q[j]) > np.radians(30.0) for j in kept):
             kept.append(int(i))
         if len(kept) == fit.keep:
             break

@@ -315,15 +315,33 @@ def evolve_predictors(model: SearchModel, state: SearchState, policy: LaunchPoli
     choose_predictor(model, state)
 
 
+def _population_on_predictors(model: SearchModel, state: SearchState, policy: LaunchPolicy) -> None:
+    """The population posed and scored on every predictor (state.population_on_predictors),
+    where new trainers are chosen from."""
+    pose(model, state.genome, state.population_caps, model.P)
+    score_predictors(model, state, policy, state.population_caps, model.P, state.subsets,
+                     state.population_on_predictors)
+
+
+def _after_new_trainers(model: SearchModel, state: SearchState, offered, offered_exact) -> None:
+    """After the trainers changed: the predictors re-scored on them, the elite offered the new
+    ones (``offered`` (B, n, G), their full-cloud fitness ``offered_exact`` (B, n)), the current
+    predictor chosen again."""
+    d = model.device
+    wp.launch(kpred.predictor_scores, dim=(model.B, model.Q),
+              inputs=[state.clock, state.trainer_on_predictors, state.trainers.exact], outputs=[state.score], device=d)
+    wp.launch(kpred.elite_update, dim=model.B, inputs=[state.clock, offered, offered_exact],
+              outputs=[state.elite_genome, state.elite_fitness], device=d)
+    choose_predictor(model, state)
+
+
 def refresh_trainers(model: SearchModel, state: SearchState, policy: LaunchPolicy) -> None:
     """New trainers from the population: its fittest on the current predictor, then those the
     predictors disagree on most; their exact fitness; the predictors re-scored on them; the
     elite updated with them."""
     d = model.device
     B, P, T = model.B, model.P, model.T
-    pc = state.population_caps
-    pose(model, state.genome, pc, P)
-    score_predictors(model, state, policy, pc, P, state.subsets, state.population_on_predictors)
+    _population_on_predictors(model, state, policy)
     wp.launch(_column, dim=(B, P), inputs=[state.clock, state.population_on_predictors, state.current],
               outputs=[state.population_key], device=d)
     wp.launch(ksel.top_rows, dim=(B, P), inputs=[state.population_key, P, 1], outputs=[state.best_row], device=d)
@@ -336,11 +354,7 @@ def refresh_trainers(model: SearchModel, state: SearchState, policy: LaunchPolic
     pose(model, state.trainer_genome, state.trainers, T)
     score_full(model, state, state.trainers)
     score_predictors(model, state, policy, state.trainers, T, state.subsets, state.trainer_on_predictors)
-    wp.launch(kpred.predictor_scores, dim=(B, model.Q),
-              inputs=[state.clock, state.trainer_on_predictors, state.trainers.exact], outputs=[state.score], device=d)
-    wp.launch(kpred.elite_update, dim=B, inputs=[state.clock, state.trainer_genome, state.trainers.exact],
-              outputs=[state.elite_genome, state.elite_fitness], device=d)
-    choose_predictor(model, state)
+    _after_new_trainers(model, state, state.trainer_genome, state.trainers.exact)
 
 
 def roll_trainer(model: SearchModel, state: SearchState, policy: LaunchPolicy) -> None:
@@ -351,9 +365,7 @@ def roll_trainer(model: SearchModel, state: SearchState, policy: LaunchPolicy) -
     Costs P Q K + N + Q K evaluations, where :func:`refresh_trainers` costs P Q K + T N + T Q K."""
     d = model.device
     B, P, T = model.B, model.P, model.T
-    pc = state.population_caps
-    pose(model, state.genome, pc, P)
-    score_predictors(model, state, policy, pc, P, state.subsets, state.population_on_predictors)
+    _population_on_predictors(model, state, policy)
     wp.launch(kpred.trainer_keys, dim=(B, P),
               inputs=[state.clock, state.population_on_predictors, state.current, state.no_row],
               outputs=[state.population_key], device=d)
@@ -368,11 +380,7 @@ def roll_trainer(model: SearchModel, state: SearchState, policy: LaunchPolicy) -
               outputs=[state.trainer_rolls, state.trainer_genome, state.trainers.exact, state.trainer_on_predictors],
               device=d)
     pose(model, state.trainer_genome, state.trainers, T)
-    wp.launch(kpred.predictor_scores, dim=(B, model.Q),
-              inputs=[state.clock, state.trainer_on_predictors, state.trainers.exact], outputs=[state.score], device=d)
-    wp.launch(kpred.elite_update, dim=B, inputs=[state.clock, state.one, state.one_caps.exact],
-              outputs=[state.elite_genome, state.elite_fitness], device=d)
-    choose_predictor(model, state)
+    _after_new_trainers(model, state, state.one, state.one_caps.exact)
 
 
 @wp.kernel
