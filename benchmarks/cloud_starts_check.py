@@ -20,7 +20,8 @@ import time
 import numpy as np
 
 from warpose import synth
-from warpose.quat import quat_conj, quat_mul
+from warpose.cli.common import positive_int
+from warpose.quat import quat_angle
 from warpose.search.starts import cloud_starts, trunk_start_cost, trunk_starts
 from warpose.skeleton import load_skeleton
 
@@ -29,14 +30,13 @@ COUNTS = (4, 8, 16, 32)
 
 def start_angles(starts: np.ndarray, truth_quat: np.ndarray) -> np.ndarray:
     """Angles [deg] of each start's root quaternion to the truth's."""
-    d = quat_mul(starts[:, 3:7], quat_conj(truth_quat))
-    return np.degrees(2 * np.arccos(np.clip(np.abs(d[:, 3]), 0, 1)))
+    return np.degrees(quat_angle(starts[:, 3:7], truth_quat))
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--skeleton", default="humanoid")
-    ap.add_argument("--images", type=int, default=32)
+    ap.add_argument("--images", type=positive_int(1), default=32)
     ap.add_argument("--fit", choices=("axes", "trunk"), default="trunk")
     ap.add_argument("--device", default="cpu", help="the ray tracer's device")
     args = ap.parse_args(argv)

@@ -6,16 +6,34 @@ every table reports.
     python3 benchmarks/tune_pick.py OUT/tune-1e7.json OUT/tune-1e8.json
 """
 
+import argparse
 import json
-import sys
 
 import numpy as np
 
+from warpose.errors import InputError
+
+
+def read_table(path: str) -> dict:
+    """{row: mean Joint} of one ablation.py --json file."""
+    try:
+        with open(path) as f:
+            rows = json.load(f)["rows"]
+        return {r["row"]: float(np.mean(r["joint"])) for r in rows}
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e.strerror})") from None
+    except (ValueError, KeyError, TypeError):
+        raise InputError(f"{path}: not an ablation.py --json file (rows with their row and joint)") from None
+
 
 def main(argv=None) -> None:
-    paths = argv if argv is not None else sys.argv[1:]
-    tables = [{r["row"]: float(np.mean(r["joint"])) for r in json.load(open(p))["rows"]} for p in paths]
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("json", nargs="+", help="ablation.py --json files, one a budget")
+    args = ap.parse_args(argv)
+    tables = [read_table(p) for p in args.json]
     names = [n for n in tables[0] if all(n in t for t in tables)]
+    if not names:
+        raise InputError(f"no row is in every one of {', '.join(args.json)}")
     score = {n: sum(t[n] / min(t[m] for m in names) for t in tables) for n in names}
     print(min(names, key=lambda n: score[n]))
 

@@ -3,6 +3,7 @@ exit status 2, no traceback (warpose.errors.run_script)."""
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 from pathlib import Path
@@ -85,3 +86,18 @@ def test_accuracy_curve_replots_a_json_without_searching_and_refuses_another_fil
         p = run([sys.executable, script, "--replot", str(good), "--plot", str(where)], timeout=120,
                 capture_output=True, text=True, env=env, cwd=str(ROOT))
         assert p.returncode == 2 and f"--plot {where}: {says}" in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
+def test_tune_pick_picks_the_row_best_over_every_budget_and_refuses_a_bad_file_in_one_line(tmp_path):
+    env = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps({"rows": [{"row": "default", "joint": [0.2, 0.4]}, {"row": "x=1", "joint": [0.3, 0.3]},
+                                      {"row": "only-a", "joint": [0.01]}]}))
+    b.write_text(json.dumps({"rows": [{"row": "default", "joint": [0.02]}, {"row": "x=1", "joint": [0.01]}]}))
+    script = str(ROOT / "benchmarks" / "tune_pick.py")
+    p = run([sys.executable, script, str(a), str(b)], capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 0 and p.stdout.strip() == "x=1", (p.stdout, p.stderr)  # 1 + 1 against 1 + 2
+    p = run([sys.executable, script, str(a), str(tmp_path / "missing.json")], capture_output=True, text=True,
+            env=env, timeout=120)
+    assert p.returncode == 2 and p.stderr.strip().splitlines()[-1].startswith("tune_pick.py: error: ") \
+        and "missing.json: cannot read" in p.stderr and "Traceback" not in p.stderr, p.stderr
