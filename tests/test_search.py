@@ -529,15 +529,21 @@ def test_a_search_can_start_from_a_kept_population_with_its_ages(device, rng):
 def test_hypotheses_are_distinct_sorted_and_do_not_change_the_result(device, rng):
     """The runner-up hypotheses are sorted by full-cloud fitness, each differs from the result
     and from the others by more than the threshold (mean joint distance), their fitness is
-    Eq. 1 on the cloud, and asking for them leaves the returned pose unchanged. The budget is
-    one generation's: a population that has converged (as a longer search on a GPU did, its
-    fast-math trajectory ending nearer the truth) may hold no pose 5 cm from the result, and
-    then none is returned; here the candidates lie 0.16-0.17 m apart on the CPU."""
+    Eq. 1 on the cloud, and asking for them changes the returned pose only through the budget
+    their scoring takes: with the budget raised by their 16 x N evaluations the pose is the
+    same, and at the same budget the search may lose its last generation (9 against 10 on
+    the CPU for the first rng seed of a plain generator). The budget is a few generations':
+    a population that has converged (as a longer search on a GPU did, its fast-math
+    trajectory ending nearer the truth) may hold no pose 5 cm from the result, and then none
+    is returned."""
     skel, clouds = _spider_clouds(rng, [900])
-    kw = dict(budget=3e5, population=48, seed=5)
-    none = warpose.infer(clouds[0], skel, device=device, config=SearchConfig(hypotheses=0, **kw))
-    res = warpose.infer(clouds[0], skel, device=device, config=SearchConfig(hypotheses=4, hypothesis_distance=0.05, **kw))
+    kw = dict(population=48, seed=5)
+    cost = min(4 * 4, 48) * len(clouds[0])  # the 16 candidates' full-cloud scoring
+    none = warpose.infer(clouds[0], skel, device=device, config=SearchConfig(budget=3e5, hypotheses=0, **kw))
+    res = warpose.infer(clouds[0], skel, device=device,
+                        config=SearchConfig(budget=3e5 + cost, hypotheses=4, hypothesis_distance=0.05, **kw))
     np.testing.assert_array_equal(none.genome, res.genome)
+    assert res.evals == none.evals + cost  # the same generations, and the candidates' scoring on top
     hyp = res.hypotheses
     assert 1 <= len(hyp) <= 4
     fits = [h["fitness"] for h in hyp]
@@ -550,7 +556,7 @@ def test_hypotheses_are_distinct_sorted_and_do_not_change_the_result(device, rng
         assert_eq1(h["fitness"], np.asarray(h["genome"]), skel, clouds[0])
     scored = score_poses(skel, clouds[:1], np.array([[h["genome"] for h in hyp]]), device)[0][0]
     np.testing.assert_array_equal(scored, fits)  # the search's own numbers, by the one scoring path
-    assert res.evals <= 3e5
+    assert res.evals <= 3e5 + cost
     back = warpose.InferResult.from_dict(json.loads(json.dumps(res.to_dict())))
     assert len(back.hypotheses) == len(hyp)
 

@@ -136,7 +136,9 @@ class SearchConfig:
         hypotheses: runner-up poses returned beside the best: at the end the final population's
             4 k best by predictor are scored on the full cloud and the k best that differ from
             the result and from each other by more than ``hypothesis_distance`` (mean joint
-            distance [m]) are kept (0: none; the result itself never changes).
+            distance [m]) are kept (0: none). Their scoring, min(4 k, P) x N evaluations, is paid
+            from the budget like every other, so asking for them can cost the search its last
+            generation; with the budget raised by that much the result is the same as without.
         hypothesis_distance: that threshold [m].
         arbitrate: poses whose symmetric images are tried at the arbitration marks (after 16,
             32, 64 and 128 generations, then every 128): the elite and the population's best by predictor, each
