@@ -13,8 +13,9 @@ launches, each as wide as its work (:func:`warpose.search.step.local_search` run
    ``w`` = rho'(|d|) / |d| of rho(|d|) = ln(1 + |d| / sigma) (|d| floored at
    ``FLOOR_SHARE * sigma``) and the row of the articulated Jacobian of ``d`` with respect to
    the search's degrees of freedom (:func:`point_jacobian`);
-   ``gn_normal``, a thread a (row, dof): that dof's row of ``w J^T J`` and entry of ``w d J``,
-   summed over the points in their order (bit for bit what one thread per row would sum);
+   ``gn_normal``, a thread a (row, entry): one structural entry of ``w J^T J`` (a dof and one of
+   its ancestors) or one entry of ``w d J``, summed over the points in their order in a
+   register (bit for bit what one thread per row would sum);
 3. ``gn_solve``, a thread a row (on CUDA ``gn_solve_tiled``, a warp a row with the matrix in
    shared memory, the same operations: :func:`gn_solve_tiled_kernel`): solves (J^T W J + lambda diag(J^T W J) + mu I) delta = -g by an
    L^T diag L factorization along the tree of degrees of freedom (``model.dof_parent``:
@@ -474,54 +475,66 @@ def gn_normal(
     clock: Clock,
     row0: int,
     # Data in/out:
-    scratch_inout: GaussNewtonScratch,  # in: jac, link, weight, dist; out: normal (row x), rhs[x]
+    scratch_inout: GaussNewtonScratch,  # in: jac, link, weight, dist; out: normal (the pairs'), rhs
 ):
-    """One thread a (row, dof x) pair: row x of the normal equations, (J^T W J)[x, a] = sum over the
-    sample of w J[x] J[a] for x and each of its ancestors a, and g[x] = sum of w J[x] d, over
-    the points whose Jacobian row holds x (those on a link of x's link's subtree; a radius:
-    on its own link; ``jac`` holds stale values elsewhere). The points are summed in their
-    order and each product is formed as a single thread forming the whole matrix would (the
-    earlier of the two dofs of a point's row times w first, ``model.pair_first``), so the sums
-    are those of a serial accumulation, bit for bit."""
-    b, r, x = wp.tid()
+    """One thread a (row, entry) pair, the entries the structural pairs q < n_q of the normal
+    equations (``model.pair_x`` / ``pair_a``: a dof x and one of its ancestors a, x itself
+    included) and then the D entries of g: (J^T W J)[x, a] = sum over the sample of w J[x] J[a],
+    g[x] = sum of w J[x] d, over the points whose Jacobian row holds both dofs (those on a link
+    of x's link's subtree; a radius: on its own link; ``jac`` holds stale values elsewhere).
+    Each entry is summed in a register, the points in their order, each product formed as a
+    single thread forming the whole matrix would (the earlier of the two dofs of a point's row
+    times w first, ``model.pair_first``), so the sums are those of a serial accumulation, bit
+    for bit (``gn_rows``'). A thread an entry rather than a dof: no read-modify-write of
+    global memory a point, and n_q + D threads a row (1,372 for the humanoid) rather than D."""
+    b, r, q = wp.tid()
     i = r + row0
     if not active(clock, b):
         return
     s = scratch_inout
     n = s.loss.shape[2]
-    p0 = model.pair_start[x]
-    lx = model.dof_link[x]
+    n_q = model.pair_x.shape[0]
+    pair = q < n_q
+    x = q - n_q
     a = x
-    while a >= 0:
-        s.normal[b, i, tri(x, a)] = 0.0
-        a = model.dof_parent[a]
-    g = float(0.0)
+    first = int(1)
+    if pair:
+        x = model.pair_x[q]
+        a = model.pair_a[q]
+        first = model.pair_first[q]
+    lx = model.dof_link[x]
+    hi = int(0)  # x's link's subtree is links lx .. hi - 1
+    if lx >= 0:
+        hi = model.subtree_end[lx]
+    x_own = model.dof_radius[x] != 0  # a radius: only its own link's points
+    a_own = model.dof_radius[a] != 0
+    la = model.dof_link[a]
+    acc = float(0.0)
     for m in range(n):
         j = s.link[b, i, m]
         if j < 0:
             continue
         if lx >= 0:  # a link's dof: on the point's chain, and a radius only on its own link
-            if j < lx or j >= model.subtree_end[lx]:
+            if j < lx or j >= hi:
                 continue
-            if model.dof_radius[x] != 0 and j != lx:
+            if x_own and j != lx:
                 continue
-        jx = s.jac[b, i, m, x]
         w = s.weight[b, i, m]
-        wx = w * jx
-        g += wx * s.dist[b, i, m]
-        a = x
-        k = p0
-        while a >= 0:
-            if model.dof_radius[a] == 0 or model.dof_link[a] == j:
-                t = tri(x, a)
-                ja = s.jac[b, i, m, a]
-                if model.pair_first[k] != 0:
-                    s.normal[b, i, t] = s.normal[b, i, t] + wx * ja
-                else:
-                    s.normal[b, i, t] = s.normal[b, i, t] + (w * ja) * jx
-            a = model.dof_parent[a]
-            k += 1
-    s.rhs[b, i, x] = g
+        jx = s.jac[b, i, m, x]
+        if pair:
+            if a_own and la != j:
+                continue
+            ja = s.jac[b, i, m, a]
+            if first != 0:
+                acc = acc + (w * jx) * ja
+            else:
+                acc = acc + (w * ja) * jx
+        else:
+            acc = acc + (w * jx) * s.dist[b, i, m]
+    if pair:
+        s.normal[b, i, tri(x, a)] = acc
+    else:
+        s.rhs[b, i, x] = acc
 
 
 @wp.kernel

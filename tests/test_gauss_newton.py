@@ -352,7 +352,7 @@ def test_the_solve_a_block_a_row_equals_the_solve_a_thread_a_row(device, name):
     wp.launch(kgn.gn_begin, dim=(1, M), inputs=[sk, clock, state.genome, 1, 0.01, 0], outputs=[sc], device=d)
     wp.launch(kgn.gn_points, dim=(1, M, n), inputs=[sk, model.images, clock, state.subsets, state.current, state.genome,
                                                      7, 0], outputs=[sc], device=d)
-    wp.launch(kgn.gn_normal, dim=(1, M, D), inputs=[sk, clock, 0], outputs=[sc], device=d)
+    wp.launch(kgn.gn_normal, dim=(1, M, sk.pair_x.shape[0] + D), inputs=[sk, clock, 0], outputs=[sc], device=d)
     normal = sc.normal.numpy().copy()
     rhs = sc.rhs.numpy()[0].astype(np.float64)
     fields = ("delta", "trial", "f_cur", "t_seg_a", "t_seg_b", "t_radius", "t_length", "t_rot")
@@ -387,3 +387,47 @@ def test_the_solve_a_block_a_row_equals_the_solve_a_thread_a_row(device, name):
         want = np.linalg.solve(A, -rhs[i])
         got = out[1]["delta"][i].astype(np.float64)
         assert np.linalg.norm(got - want) <= 2e-3 * np.linalg.norm(want) + 1e-9, (i, got, want)
+
+
+@pytest.mark.parametrize("name", ["humanoid", "spider", "chain-17"])
+def test_the_normal_equations_are_float64_numpys_of_the_jacobian_rows(device, name):
+    """gn_normal (a thread an entry: a structural pair (x, a) of J^T W J, or an entry of g)
+    against float64 NumPy on the same inputs (the scratch's Jacobian rows, weights, distances
+    and nearest links after gn_points): every pair of a dof and its ancestor is
+    sum_m w_m J[m, x] J[m, a] over the points whose row holds both dofs, g[x] = sum_m w_m J[m, x]
+    d_m; the entries that are no pair are never written (they stay at a marker)."""
+    skel, truth, cloud = _solve_case(name)
+    rng = np.random.default_rng(9)
+    M = 5
+    g = _perturbed_rows(truth, M, rng, 0.1, 0.04)
+    subset = rng.choice(len(cloud), size=40, replace=False)
+    _, cfg, model, state = _local_setup(device, g, cloud, subset, 1, extra=24, skeleton=skel)
+    sc, sk, clock, d = state.local, model.skel, state.clock, model.device
+    n, D = sc.loss.shape[2], model.G - 1
+    wp.launch(kgn.gn_begin, dim=(1, M), inputs=[sk, clock, state.genome, 1, 0.01, 0], outputs=[sc], device=d)
+    wp.launch(kgn.gn_points, dim=(1, M, n), inputs=[sk, model.images, clock, state.subsets, state.current, state.genome,
+                                                     7, 0], outputs=[sc], device=d)
+    sc.normal.fill_(-7.0)
+    wp.launch(kgn.gn_normal, dim=(1, M, sk.pair_x.shape[0] + D), inputs=[sk, clock, 0], outputs=[sc], device=d)
+    got, got_g = sc.normal.numpy()[0].astype(np.float64), sc.rhs.numpy()[0].astype(np.float64)
+    jac, w = sc.jac.numpy()[0].astype(np.float64), sc.weight.numpy()[0].astype(np.float64)
+    dist, link = sc.dist.numpy()[0].astype(np.float64), sc.link.numpy()[0]
+    dof_link, sub_end = sk.dof_link.numpy(), sk.subtree_end.numpy()
+    radius = sk.dof_radius.numpy() != 0
+    px, pa = sk.pair_x.numpy(), sk.pair_a.numpy()
+
+    def holds(x, j):  # whether a point nearest link j has dof x in its Jacobian row
+        lx = dof_link[x]
+        return lx < 0 or (lx <= j < sub_end[lx] and (not radius[x] or j == lx))
+
+    tri = px * (px + 1) // 2 + pa
+    assert np.all(got[:, np.setdiff1d(np.arange(got.shape[1]), tri)] == -7.0)  # the rest untouched
+    assert np.sum(link[:M] >= 0) > M * n // 2  # most points found a link
+    for i in range(M):
+        on = [[link[i, m] >= 0 and holds(x, link[i, m]) for m in range(n)] for x in range(D)]
+        on = np.array(on)  # (D, n)
+        want_g = np.array([np.sum((w[i] * jac[i, :, x] * dist[i])[on[x]]) for x in range(D)])
+        want = np.array([np.sum((w[i] * jac[i, :, x] * jac[i, :, a])[on[x] & on[a]]) for x, a in zip(px, pa)])
+        scale = np.max(np.abs(want)) + 1e-30
+        np.testing.assert_allclose(got[i, tri], want, rtol=1e-4, atol=1e-5 * scale)
+        np.testing.assert_allclose(got_g[i], want_g, rtol=1e-4, atol=1e-5 * (np.max(np.abs(want_g)) + 1e-30))

@@ -158,6 +158,7 @@ def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, c
     wp.load_module(kgn, device=model.device)  # before any thread launches it
     sk, im, sc, d = model.skel, model.images, state.local, model.device
     n, D = sc.loss.shape[2], model.G - 1
+    n_entries = int(sk.pair_x.shape[0]) + D  # gn_normal's: the structural pairs of J^T W J, then g
     purpose = int(krand.PURPOSE_LOCAL)
 
     def launch(copy: int, r0: int, r1: int):
@@ -172,7 +173,7 @@ def local_search(model: SearchModel, state: SearchState, policy: LaunchPolicy, c
                                                                float(cfg.local_damping), r0], outputs=[sc], device=d)
             wp.launch(kgn.gn_points, dim=(model.B, R, n),
                       inputs=[sk, im, clock, state.subsets, state.current, genome, purpose, r0], outputs=[sc], device=d)
-            wp.launch(kgn.gn_normal, dim=(model.B, R, D), inputs=[sk, clock, r0], outputs=[sc], device=d)
+            wp.launch(kgn.gn_normal, dim=(model.B, R, n_entries), inputs=[sk, clock, r0], outputs=[sc], device=d)
             gn_solve(model, clock, genome, r0, R, sc)
             wp.launch(kgn.gn_trial_points, dim=(model.B, R, n),
                       inputs=[sk, im, clock, state.subsets, state.current, purpose, r0], outputs=[sc], device=d)
