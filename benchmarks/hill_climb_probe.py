@@ -27,7 +27,8 @@ def main(argv=None):
     ap.add_argument("--links", type=int, default=17)
     ap.add_argument("--rows", type=int, default=513)
     ap.add_argument("--profile-step", type=int, default=0, metavar="B",
-                    help="instead: time every kernel of 20 eager generations of a B-image search (wp.timing_begin)")
+                    help="instead: time every kernel of 20 eager generations of a B-image search (wp.timing_begin; "
+                         "on the CPU, whose launches return when done, each stage of a generation by the clock)")
     args = ap.parse_args(argv)
     if args.profile_step:
         return profile_step(args.device, args.profile_step)
@@ -62,9 +63,15 @@ def main(argv=None):
                       f"{ev:10.3e} evals/s ({100 * ev * flops_per_eval(skel.n_links) / peak:5.1f}% of bound)", flush=True)
 
 
+#: The stages of a generation :func:`profile_step` times on the CPU (functions of warpose.search.step).
+STAGES = ("offspring", "random_predictor", "local_search", "hill_climb", "select", "track_elite", "score_best",
+          "pose", "score_full", "evolve_predictors", "refresh_trainers", "roll_trainer", "record", "advance")
+
+
 def profile_step(device, B: int) -> None:
     """GPU time per kernel over 20 generations of a humanoid search (eager launches), summed by
-    kernel name, largest first."""
+    kernel name, largest first; on the CPU (no kernel timing there) the time of each stage of
+    a generation (:data:`STAGES`, each without the stages it calls), largest first."""
     from warpose.search import Search, SearchConfig
     from warpose.skeleton import load_skeleton
 
@@ -76,6 +83,8 @@ def profile_step(device, B: int) -> None:
     for g in range(3):
         srch.generation(g)
     wp.synchronize_device(device)
+    if wp.get_device(device).is_cpu:
+        return _profile_stages(srch, B)
     wp.timing_begin()
     t0 = time.perf_counter()
     for g in range(3, 23):
@@ -92,6 +101,45 @@ def profile_step(device, B: int) -> None:
     print(f"B={B}: 20 generations, wall {wall * 1e3:.1f} ms, GPU {gpu:.1f} ms in {sum(count.values())} launches")
     for name, ms in sorted(total.items(), key=lambda kv: -kv[1])[:25]:
         print(f"  {ms / 20:9.4f} ms/generation  {count[name] / 20:5.1f} launches  {name}")
+
+
+def _profile_stages(srch, B: int) -> None:
+    """The CPU's profile: 20 generations with each stage of :data:`STAGES` clocked, a stage's
+    own time without the stages it calls (CPU launches return when their work is done)."""
+    own: dict = {}
+    calls: dict = {}
+    stack: list = []
+    saved = {name: getattr(st, name) for name in STAGES}
+
+    def clocked(name, fn):
+        def run(*a, **k):
+            t0 = time.perf_counter()
+            stack.append(0.0)
+            try:
+                return fn(*a, **k)
+            finally:
+                inner = stack.pop()
+                dt = time.perf_counter() - t0
+                own[name] = own.get(name, 0.0) + dt - inner
+                calls[name] = calls.get(name, 0) + 1
+                if stack:
+                    stack[-1] += dt
+        return run
+
+    try:
+        for name in STAGES:
+            setattr(st, name, clocked(name, saved[name]))
+        t0 = time.perf_counter()
+        for g in range(3, 23):
+            srch.generation(g)
+        wall = time.perf_counter() - t0
+    finally:
+        for name, fn in saved.items():
+            setattr(st, name, fn)
+    print(f"B={B}: 20 generations, wall {wall * 1e3:.1f} ms ({wall * 1e3 / 20:.2f} ms/generation), "
+          f"stages {sum(own.values()) * 1e3:.1f} ms")
+    for name, t in sorted(own.items(), key=lambda kv: -kv[1]):
+        print(f"  {t * 1e3 / 20:9.4f} ms/generation  {calls[name] / 20:5.1f} calls  {name}")
 
 
 if __name__ == "__main__":
