@@ -27,7 +27,7 @@
 #           (issue 27; the data sets are made on a CPU with STAGE=data and carried)
 #   paper9  warpose paper --variants CEV --images 32 --budget 1e9 (the default; run.json, metrics.json)
 #   profile benchmarks/hill_climb_probe.py --profile-step 1 and 64: GPU time per kernel of a generation (issue 24)
-#   profileab the same, the baseline checkout (BASE) and this one, back to back
+#   profileab the same, the baseline checkout (BASE) and this one, back to back (PROFILE_B: the batch sizes, "1 64")
 #   tune    humanoid rows TUNE_ROWS at TUNE_BUDGET (1e8) on TUNE_IMAGES (64) scenes from TUNE_FIRST (32): a tuning set
 #           apart from the 32 scenes every table reports, so that a setting chosen here is then measured on others
 # Rows: H8_ROWS, H9_ROWS, S8_ROWS (space-separated) replace a phase's; H8_T etc. its timeout.
@@ -122,7 +122,7 @@ if has profile; then stamp profile
   for b in 1 64; do timeout 120 python3 benchmarks/hill_climb_probe.py --device cuda:0 --profile-step "$b" 2>&1 | quiet \
     | tee -a "$r/profile.txt"; done; pack; fi
 if has profileab; then stamp profileab
-  for b in 1 64; do ab timeout 120 python3 benchmarks/hill_climb_probe.py --device cuda:0 --profile-step "$b" 2>&1 | quiet \
+  for b in ${PROFILE_B:-1 64}; do ab timeout 120 python3 benchmarks/hill_climb_probe.py --device cuda:0 --profile-step "$b" 2>&1 | quiet \
     | tee -a "$r/profile-ab.txt"; done; pack; fi
 if has tune; then stamp tune
   a=(); for x in ${TUNE_ROWS:-default}; do a+=(--row "$x"); done
