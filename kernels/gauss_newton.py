@@ -486,7 +486,7 @@ def gn_normal(
     single thread forming the whole matrix would (the earlier of the two dofs of a point's row
     times w first, ``model.pair_first``), so the sums are those of a serial accumulation, bit
     for bit (``gn_rows``'). A thread an entry rather than a dof: no read-modify-write of
-    global memory a point, and n_q + D threads a row (1,372 for the humanoid) rather than D."""
+    global memory a point, and n_q + D threads a row (1,335 for the humanoid: 1,257 pairs and 78 dofs) rather than D."""
     b, r, q = wp.tid()
     i = r + row0
     if not active(clock, b):
