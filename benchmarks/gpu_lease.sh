@@ -22,7 +22,8 @@
 # The baseline: a copy of an earlier commit's code, ignored by git (so carry it to the device by name):
 #   mkdir lease_base && git archive COMMIT kernels warpose benchmarks | tar -x -C lease_base \
 #     && rm -rf lease_base/benchmarks/results && echo COMMIT > lease_base/COMMIT
-#   track1  benchmarks/track_bench.py, one recording (TRACK_SEED, default 0) with its JSON (issue 28)
+#   track1  benchmarks/track_bench.py, one recording (TRACK_SEED, default 0) with its JSON (issue 28); TRACK_ROW: the
+#           searches' row (track_bench --search), TRACK_TAG: a tag in the file names
 #   models  benchmarks/models_protocol.sh STAGE=infer on MODELS_DIR (default $TMPDIR/models), 16 images at 1e9
 #           (issue 27; the data sets are made on a CPU with STAGE=data and carried)
 #   paper9  warpose paper --variants CEV --images 32 --budget 1e9 (the default; run.json, metrics.json)
@@ -66,8 +67,10 @@ if has track; then stamp track
   timeout "${TRACK_T:-240}" python3 benchmarks/track_bench.py --device cuda:0 --seeds 2 --out "$r/track.json" 2>&1 \
     | quiet | tee "$r/track.txt"; pack; fi
 if has track1; then sd=${TRACK_SEED:-0}; stamp "track1 seed $sd"  # one recording a call (a call's limit)
+  tag=${TRACK_TAG:-}
   timeout "${TRACK_T:-280}" python3 benchmarks/track_bench.py --device cuda:0 --recordings 0 --seeds 1 --seed "$sd" \
-    --out "$r/track-seed$sd.json" 2>&1 | quiet | tee "$r/track-seed$sd.txt"; pack; fi
+    ${TRACK_ROW:+--search "$TRACK_ROW"} --out "$r/track$tag-seed$sd.json" 2>&1 | quiet | tee "$r/track$tag-seed$sd.txt"
+  pack; fi
 if has models; then stamp models  # the skeleton files and data sets made here by STAGE=data, in MODELS_DIR
   md=${MODELS_DIR:-$tmp/models}
   STAGE=infer timeout "${MODELS_T:-480}" bash benchmarks/models_protocol.sh cuda:0 "${MODELS_BUDGET:-1e9}" 16 "$md" \

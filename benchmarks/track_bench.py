@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import asdict
 import platform
 import sys
 import time
@@ -39,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def _device_name(dev) -> str:
@@ -65,6 +67,25 @@ def between_cuts(frames, cuts, n_frames: int, settle: int = 5) -> list[int]:
     return [int(f) for f in frames if 0 <= f < n_frames and not any(c <= f < c + settle for c in cuts)]
 
 
+def search_of(args, seed: int):
+    """The tracker's search settings: :func:`warpose.track_config.track_search` (its population
+    ``--population``, default 256), or with ``--search ROW`` that row of benchmarks/ablation.py
+    (``default``: a single image's default search, ``faithful``, ``field=value,...`` overrides of
+    the default), its population unless ``--population`` says; ``seed`` either way."""
+    from dataclasses import replace
+
+    from warpose.track_config import track_search
+
+    if args.search is None:
+        return track_search(population=256 if args.population is None else args.population, seed=seed)
+    from ablation import config_of
+
+    cfg = config_of(args.search)
+    if args.population is not None:
+        cfg = replace(cfg, population=args.population)
+    return replace(cfg, seed=seed).validate()
+
+
 def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
     """Track one recording (seed) and its single-image baseline: the measurements and the recording."""
     from warpose.api import infer_batch
@@ -75,7 +96,7 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
     from warpose.track_config import track_search
 
     spec = SequenceSpec(frames=args.frames, cuts=cut_frames(args.frames, args.cuts))
-    cfg = TrackConfig(search=track_search(population=args.population, seed=seed),
+    cfg = TrackConfig(search=search_of(args, seed),
                       budget=args.budget, full_budget=args.full_budget, track_steps=args.track_steps, probe_budget=args.probe_budget,
                       full_searches=args.full_searches)
     t0 = time.perf_counter()
@@ -111,12 +132,13 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
     # -- the single-image baseline on the same frames ----------------------------------------
     frames = list(range(0, args.frames, max(1, args.single_every)))
     batch = 16 if dev.is_cuda else 1
+    pop = 256 if args.population is None else args.population  # the baseline's, whatever --search says
     single = {}
     t2 = time.perf_counter()
     if reuse is not None:
         same = {k: reuse.get(k) for k in ("skeleton", "frames", "cuts", "single_budget", "population", "single_frames")}
         want = {"skeleton": args.skeleton, "frames": args.frames, "cuts": list(spec.cuts),
-                "single_budget": args.single_budget, "population": args.population, "single_frames": frames}
+                "single_budget": args.single_budget, "population": pop, "single_frames": frames}
         if same != want or reuse.get("seed", seed) != seed:
             raise SystemExit(f"--reuse-single: of other settings ({same}, seed {reuse.get('seed')}, against {want}, "
                              f"seed {seed})")
@@ -126,7 +148,7 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
         for a in range(0, len(frames), batch):
             part = frames[a:a + batch]
             res = infer_batch([seq.points[f] for f in part], skel, budget=args.single_budget,
-                              population=args.population, seed=seed, device=str(dev), streams=part)
+                              population=pop, seed=seed, device=str(dev), streams=part)
             for f, r in zip(part, res):
                 single[f] = (joint_error(r.joint_positions, truth[f]), joint_error_sym(r.joint_positions, truth[f], sym))
             print(f"  single-image {part[0]}-{part[-1]}: Joint {np.mean([single[f][0] for f in part]):.3f} m "
@@ -144,7 +166,8 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
            "budget": args.budget, "track_steps": args.track_steps, "full_budget": args.full_budget,
            "probe_budget": cfg.for_device(dev).probe_budget, "full_searches": cfg.for_device(dev).full_searches,
            "single_budget": args.single_budget,
-           "population": args.population, "seed": seed, "single_frames": frames, "rows": rows,
+           "population": pop, "search": args.search, "search_config": asdict(cfg.search),
+           "seed": seed, "single_frames": frames, "rows": rows,
            "single_rows": {str(f): list(v) for f, v in single.items()},
            "fps_tracked": fps_tracked, "fps_all": fps_all, "track_seconds": wall, "single_seconds": single_wall,
            "track_joint": tj, "track_joint_sym": tjs, "single_joint": sj, "single_joint_sym": sjs,
@@ -227,7 +250,11 @@ def main(argv=None) -> int:
     ap.add_argument("--settle", type=int, default=5, help="frames from a cut on left out of the Joint between cuts")
     ap.add_argument("--full-searches", type=int, default=None, help="independent full searches of a start and a "
                     "re-initialisation (TrackConfig.full_searches; default: the device's, 2 on a GPU, 1 on the CPU)")
-    ap.add_argument("--population", type=int, default=256)
+    ap.add_argument("--population", type=int, default=None, help="the searches' population (default: 256, or the "
+                    "--search row's)")
+    ap.add_argument("--search", default=None, metavar="ROW", help="the tracker's searches take this row of "
+                    "benchmarks/ablation.py (default: a single image's default search, faithful, field=value,... "
+                    "overrides of it) instead of the tracker's own settings (warpose.track_config.TRACK_SEARCH)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--track-steps", type=int, default=None, help="hill-climb steps a generation in tracked frames "
                     "(TrackConfig.track_steps; default: the search's)")
@@ -237,6 +264,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.seeds < 1:
         raise SystemExit("--seeds: at least 1")
+    search_of(args, args.seed)  # a bad --search or --population is refused before any recording is made
 
     from warpose.device import resolve_device
     from warpose.synth_sequence import SequenceSpec, cut_frames, render_sequence
@@ -263,7 +291,7 @@ def main(argv=None) -> int:
     multi = None
     if args.recordings > 0:
         spec = SequenceSpec(frames=args.frames, cuts=cut_frames(args.frames, args.cuts))
-        cfg = TrackConfig(search=track_search(population=args.population, seed=args.seed),
+        cfg = TrackConfig(search=search_of(args, args.seed),
                           budget=args.budget, full_budget=args.full_budget, track_steps=args.track_steps, probe_budget=args.probe_budget,
                       full_searches=args.full_searches)
         seqs = [seq0] + [render_sequence(args.skeleton, spec, seed=args.seed + r, device=str(dev))

@@ -101,3 +101,32 @@ def test_tune_pick_picks_the_row_best_over_every_budget_and_refuses_a_bad_file_i
             env=env, timeout=120)
     assert p.returncode == 2 and p.stderr.strip().splitlines()[-1].startswith("tune_pick.py: error: ") \
         and "missing.json: cannot read" in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
+def test_track_bench_takes_a_search_row_and_refuses_a_bad_one_in_one_line():
+    """``track_bench.py --search ROW``: the tracker's searches take that row of ablation.py (a
+    single image's default search, or overrides of it), its population unless --population
+    says; without it the tracker's own settings (TRACK_SEARCH) at population 256, as before;
+    a bad row is refused in one line, exit 2, before any recording is made."""
+    from argparse import Namespace
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import track_bench
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    from warpose.search import SearchConfig
+    from warpose.track_config import TRACK_SEARCH
+
+    own = track_bench.search_of(Namespace(search=None, population=None), 3)
+    assert (own.variant, own.predictor_size, own.population, own.seed) == (TRACK_SEARCH["variant"], 64, 256, 3)
+    single = track_bench.search_of(Namespace(search="default", population=None), 4)
+    assert single == SearchConfig(seed=4)
+    tuned = track_bench.search_of(Namespace(search="cloud_starts=0", population=32), 5)
+    assert (tuned.variant, tuned.cloud_starts, tuned.population) == (SearchConfig().variant, 0.0, 32)
+    env = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    p = run([sys.executable, str(ROOT / "benchmarks" / "track_bench.py"), "--device", "cpu", "--search", "nosuch=1"],
+            timeout=120, capture_output=True, text=True, env=env, cwd=str(ROOT))
+    assert p.returncode == 2, (p.returncode, p.stderr[-2000:])
+    assert "Traceback" not in p.stderr and "recording made" not in p.stdout, p.stderr[-2000:]
+    assert "track_bench.py: error: row 'nosuch=1'" in p.stderr, p.stderr[-2000:]
