@@ -90,10 +90,8 @@ def _one(args, dev, seed: int, reuse: dict | None) -> tuple[dict, object]:
     """Track one recording (seed) and its single-image baseline: the measurements and the recording."""
     from warpose.api import infer_batch
     from warpose.metrics import body_size, joint_error, joint_error_sym, recovery
-    from warpose.search import SearchConfig
     from warpose.synth_sequence import SequenceSpec, cut_frames, render_sequence
     from warpose.track import TrackConfig, track
-    from warpose.track_config import track_search
 
     spec = SequenceSpec(frames=args.frames, cuts=cut_frames(args.frames, args.cuts))
     cfg = TrackConfig(search=search_of(args, seed),
@@ -269,8 +267,6 @@ def main(argv=None) -> int:
     from warpose.device import resolve_device
     from warpose.synth_sequence import SequenceSpec, cut_frames, render_sequence
     from warpose.track import TrackConfig, track_batch
-    from warpose.track_config import track_search
-    from warpose.search import SearchConfig
 
     dev = resolve_device(args.device)
     old = None
