@@ -330,6 +330,23 @@ def _solve_case(name):
     return skel, truth, sample_surface(skel, truth, 1200, rng)
 
 
+def _posed_sample(device, name, *, seed, rows, predictor, extra):
+    """(model, state) of ``rows`` perturbed copies of :func:`_solve_case`'s pose of ``name``, a
+    local step's first stages run on them (gn_begin: the poses; gn_points: each sample point's
+    nearest link, distance, weight and Jacobian row), the normal equations not yet formed."""
+    skel, truth, cloud = _solve_case(name)
+    rng = np.random.default_rng(seed)
+    g = _perturbed_rows(truth, rows, rng, 0.1, 0.04)
+    subset = rng.choice(len(cloud), size=predictor, replace=False)
+    _, _, model, state = _local_setup(device, g, cloud, subset, 1, extra=extra, skeleton=skel)
+    sc, sk, clock, d = state.local, model.skel, state.clock, model.device
+    wp.launch(kgn.gn_begin, dim=(1, rows), inputs=[sk, clock, state.genome, 1, 0.01, 0], outputs=[sc], device=d)
+    wp.launch(kgn.gn_points, dim=(1, rows, sc.loss.shape[2]), inputs=[sk, model.images, clock, state.subsets,
+                                                                     state.current, state.genome, 7, 0],
+              outputs=[sc], device=d)
+    return model, state
+
+
 @pytest.mark.parametrize("name", ["humanoid", "spider", "chain-1", "chain-33", "chain-64"])
 def test_the_solve_a_block_a_row_equals_the_solve_a_thread_a_row(device, name):
     """gn_solve_tiled (a block a row, the normal equations in shared memory, the factorization
@@ -339,19 +356,12 @@ def test_the_solve_a_block_a_row_equals_the_solve_a_thread_a_row(device, name):
     numpy's float64 solve of the damped matrix, for skeletons of 1, 8, 17, 33 and 64 links."""
     from warpose.kernels.search import size_class
 
-    skel, truth, cloud = _solve_case(name)
-    rng = np.random.default_rng(5)
     M = 6
-    g = _perturbed_rows(truth, M, rng, 0.1, 0.04)
-    subset = rng.choice(len(cloud), size=48, replace=False)
-    _, cfg, model, state = _local_setup(device, g, cloud, subset, 1, extra=16, skeleton=skel)
+    model, state = _posed_sample(device, name, seed=5, rows=M, predictor=48, extra=16)
     sc, sk, clock, d = state.local, model.skel, state.clock, model.device
-    n, D = sc.loss.shape[2], model.G - 1
+    D = model.G - 1
     # the factorization's pairs are laid out as the normal equations' (dof_pairs: x's pairs from pair_start[x])
     np.testing.assert_array_equal(sk.pair_x.numpy(), np.repeat(np.arange(D), np.diff(sk.pair_start.numpy())))
-    wp.launch(kgn.gn_begin, dim=(1, M), inputs=[sk, clock, state.genome, 1, 0.01, 0], outputs=[sc], device=d)
-    wp.launch(kgn.gn_points, dim=(1, M, n), inputs=[sk, model.images, clock, state.subsets, state.current, state.genome,
-                                                     7, 0], outputs=[sc], device=d)
     wp.launch(kgn.gn_normal, dim=(1, M, sk.pair_x.shape[0] + D), inputs=[sk, clock, 0], outputs=[sc], device=d)
     normal = sc.normal.numpy().copy()
     rhs = sc.rhs.numpy()[0].astype(np.float64)
@@ -396,17 +406,10 @@ def test_the_normal_equations_are_float64_numpys_of_the_jacobian_rows(device, na
     and nearest links after gn_points): every pair of a dof and its ancestor is
     sum_m w_m J[m, x] J[m, a] over the points whose row holds both dofs, g[x] = sum_m w_m J[m, x]
     d_m; the entries that are no pair are never written (they stay at a marker)."""
-    skel, truth, cloud = _solve_case(name)
-    rng = np.random.default_rng(9)
     M = 5
-    g = _perturbed_rows(truth, M, rng, 0.1, 0.04)
-    subset = rng.choice(len(cloud), size=40, replace=False)
-    _, cfg, model, state = _local_setup(device, g, cloud, subset, 1, extra=24, skeleton=skel)
+    model, state = _posed_sample(device, name, seed=9, rows=M, predictor=40, extra=24)
     sc, sk, clock, d = state.local, model.skel, state.clock, model.device
     n, D = sc.loss.shape[2], model.G - 1
-    wp.launch(kgn.gn_begin, dim=(1, M), inputs=[sk, clock, state.genome, 1, 0.01, 0], outputs=[sc], device=d)
-    wp.launch(kgn.gn_points, dim=(1, M, n), inputs=[sk, model.images, clock, state.subsets, state.current, state.genome,
-                                                     7, 0], outputs=[sc], device=d)
     sc.normal.fill_(-7.0)
     wp.launch(kgn.gn_normal, dim=(1, M, sk.pair_x.shape[0] + D), inputs=[sk, clock, 0], outputs=[sc], device=d)
     got, got_g = sc.normal.numpy()[0].astype(np.float64), sc.rhs.numpy()[0].astype(np.float64)
