@@ -30,6 +30,12 @@ def main(argv=None):
                     help="instead: time every kernel of 20 eager generations of a B-image search (wp.timing_begin; "
                          "on the CPU, whose launches return when done, each stage of a generation by the clock)")
     args = ap.parse_args(argv)
+    from warpose.device import resolve_device
+    from warpose.errors import OptionError
+
+    args.device = str(resolve_device(args.device))  # an unknown device: one line
+    if args.profile_step < 0:
+        raise OptionError(f"--profile-step takes a number of images >= 1 (0: off), got {args.profile_step}")
     if args.profile_step:
         return profile_step(args.device, args.profile_step)
     dev = wp.get_device(args.device)
@@ -143,4 +149,6 @@ def _profile_stages(srch, B: int) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from warpose.errors import run_script
+
+    run_script(main)

@@ -263,6 +263,10 @@ def main(argv=None) -> int:
     if args.seeds < 1:
         raise SystemExit("--seeds: at least 1")
     search_of(args, args.seed)  # a bad --search or --population is refused before any recording is made
+    from warpose.io.files import atomic_write, check_output_file
+
+    if args.out is not None:
+        check_output_file(args.out, what="--out")  # before the recordings, not after them
 
     from warpose.device import resolve_device
     from warpose.synth_sequence import SequenceSpec, cut_frames, render_sequence
@@ -308,8 +312,7 @@ def main(argv=None) -> int:
     out.update(multi=multi, command=command, seeds=[r["seed"] for r in runs])
     _table(args, runs, multi)
     if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(out, indent=1))
+        atomic_write(args.out, lambda tmp: Path(tmp).write_text(json.dumps(out, indent=1)), "--out")
     return 0
 
 
